@@ -1,0 +1,2 @@
+"""Example scene configs, shipped inside the package as `taichi_dem.configs` (quickstart.toml is
+the default main job of `taichi-dem run`)."""

@@ -1,0 +1,117 @@
+"""Taichi start-up: arch, precision, threads, offline cache.
+
+`init_backend` is called once per process (the CLI or a test session); it returns a `Backend`
+that says what actually runs. Precision modes (DESIGN.md section 3):
+
+- ``f64``: everything in float64 (the reference);
+- ``f32``: everything in float32;
+- ``mixed``: positions and contact/bond history in float64, forces in float32.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import taichi as ti
+
+_GPU_ORDER = ("cuda", "vulkan", "metal")
+_active: "Backend | None" = None
+
+
+class BackendError(RuntimeError):
+    """The requested backend cannot run here."""
+
+
+@dataclass(frozen=True)
+class Backend:
+    """What `ti.init` gave: arch name, precision mode, float types, threads, cache folder."""
+
+    arch: str
+    precision: str
+    threads: int
+    cache_dir: str
+    offline_cache: bool
+
+    @property
+    def real(self):
+        """Float type of positions and history (f64 unless precision is f32)."""
+        return ti.f32 if self.precision == "f32" else ti.f64
+
+    @property
+    def force_real(self):
+        """Float type of forces and other per-step derived quantities."""
+        return ti.f64 if self.precision == "f64" else ti.f32
+
+    def describe(self) -> dict:
+        """Plain-data summary for the manifest."""
+        return {"arch": self.arch, "precision": self.precision, "threads": self.threads,
+                "offline_cache": self.offline_cache, "cache_dir": self.cache_dir,
+                "taichi": ".".join(map(str, ti.__version__))}
+
+
+def available_archs() -> list[str]:
+    """Backends usable on this machine, CPU first."""
+    found = ["cpu"]
+    for name in _GPU_ORDER:
+        try:
+            if ti.lang.misc.is_arch_supported(getattr(ti, name)):
+                found.append(name)
+        except Exception:  # noqa: BLE001 - a broken driver means "not available"
+            continue
+    return found
+
+
+def resolve_arch(arch: str) -> str:
+    """'gpu' -> the best available GPU backend; a named one must be available."""
+    if arch == "cpu":
+        return arch
+    have = available_archs()
+    if arch == "gpu":
+        gpus = [a for a in _GPU_ORDER if a in have]
+        if not gpus:
+            raise BackendError("--arch gpu: no GPU backend (CUDA, Vulkan, Metal) is available on this "
+                               "machine; use --arch cpu")
+        return gpus[0]
+    if arch not in have:
+        raise BackendError(f"--arch {arch}: not available on this machine (available: {', '.join(have)})")
+    return arch
+
+
+def default_cache_dir() -> str:
+    """Taichi's offline-cache folder unless TI_OFFLINE_CACHE_FILE_PATH says otherwise."""
+    return os.environ.get("TI_OFFLINE_CACHE_FILE_PATH",
+                          str(Path.home() / ".cache" / "taichi" / "ticache"))
+
+
+def init_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0,
+                 offline_cache: bool = True, cache_dir: str | None = None,
+                 debug: bool = False) -> Backend:
+    """Initialise Taichi once. A second call with the same settings returns the active backend;
+    with other settings it raises (kernels compiled for one backend cannot be reused)."""
+    global _active
+    if precision not in ("f64", "f32", "mixed"):
+        raise BackendError(f"precision {precision!r}: allowed are f64, f32, mixed")
+    name = resolve_arch(arch)
+    n_threads = threads or (os.cpu_count() or 1)
+    cache = cache_dir or default_cache_dir()
+    wanted = Backend(name, precision, n_threads if name == "cpu" else 0, cache, offline_cache)
+    if _active is not None:
+        if _active != wanted:
+            raise BackendError(f"Taichi already runs as {_active}; cannot switch to {wanted} in one process")
+        return _active
+    kwargs = dict(arch=getattr(ti, name), default_fp=ti.f32 if precision == "f32" else ti.f64,
+                  default_ip=ti.i32, offline_cache=offline_cache, offline_cache_file_path=cache,
+                  random_seed=0, debug=debug, log_level=ti.WARN)
+    if name == "cpu":
+        kwargs["cpu_max_num_threads"] = n_threads
+    ti.init(**kwargs)
+    _active = wanted
+    return wanted
+
+
+def active_backend() -> Backend:
+    """The backend of this process; raises if Taichi was not initialised through init_backend."""
+    if _active is None:
+        raise BackendError("Taichi is not initialised: call taichi_dem.backend.init_backend first")
+    return _active

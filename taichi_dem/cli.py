@@ -1,0 +1,172 @@
+"""`taichi-dem` command line: a thin layer over package functions (DESIGN.md section 2).
+
+Exit codes: 0 success, 1 runtime failure, 2 invalid config or usage.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import runpy
+import sys
+from pathlib import Path
+
+from taichi_dem import __version__
+
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+
+
+def _add_config_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a config value (repeatable), e.g. --set neighbors.skin='0.4 nm'")
+
+
+def _add_backend_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--arch", choices=["cpu", "gpu", "cuda", "vulkan", "metal"],
+                   help="Taichi backend (gpu: best available); overrides backend.arch")
+    p.add_argument("--precision", choices=["f64", "f32", "mixed"], help="overrides backend.precision")
+    p.add_argument("--threads", type=int, help="CPU threads (0: all cores); overrides backend.threads")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="taichi-dem", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"taichi-dem {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a config's stages into a run folder")
+    run.add_argument("config", nargs="?", help="TOML config (default: the embedded configs/quickstart.toml)")
+    run.add_argument("--out", type=Path, help="run folder (default: outputs/<name>_<UTC time>)")
+    run.add_argument("--seed", type=int, help="overrides run.seed")
+    _add_backend_options(run)
+    _add_config_options(run)
+    mode = run.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true", help="continue a run folder from its last completed stage")
+    mode.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+
+    val = sub.add_parser("validate", help="check a config and print it resolved, with units")
+    val.add_argument("config", help="TOML config")
+    _add_config_options(val)
+
+    exp = sub.add_parser("export", help="write a state (or a run's last state) as VTK or LAMMPS data")
+    exp.add_argument("state", help="state .npz or run folder")
+    exp.add_argument("--vtk", type=Path, metavar="DIR", help="folder for .vtp/.pvd files")
+    exp.add_argument("--lammps", type=Path, metavar="FILE.data", help="LAMMPS data file to write")
+    exp.add_argument("--atom-style", default="bpm/sphere", help="LAMMPS atom style (default bpm/sphere)")
+    exp.add_argument("--units", default="si", help="LAMMPS unit style: si, cgs, micro, nano (default si)")
+    exp.add_argument("--density", type=float, default=4230.0, help="particle density for LAMMPS, kg/m^3")
+
+    imp = sub.add_parser("import", help="read a LAMMPS/LIGGGHTS data file into a state .npz")
+    imp.add_argument("data", type=Path, help="LAMMPS data file")
+    imp.add_argument("--out", type=Path, required=True, help="state .npz to write")
+    imp.add_argument("--atom-style", help="atom style (default: the comment after 'Atoms #')")
+    imp.add_argument("--units", default="si", help="the file's unit style: si, cgs, micro, nano (default si)")
+
+    sub.add_parser("info", help="version, Taichi, available backends, cache folder")
+
+    bench = sub.add_parser("bench", help="run a benchmark script from benchmarks/")
+    bench.add_argument("name", help="benchmark name, e.g. neighbors")
+    bench.add_argument("args", nargs=argparse.REMAINDER, help="arguments passed to the benchmark")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    from taichi_dem.config import ConfigError  # the other errors are ValueError or RuntimeError
+
+    handlers = {"run": cmd_run, "validate": cmd_validate, "export": cmd_export, "import": cmd_import,
+                "info": cmd_info, "bench": cmd_bench}
+    try:
+        return handlers[args.command](args)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except (RuntimeError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from taichi_dem.backend import init_backend
+    from taichi_dem.config import load_config
+    from taichi_dem.pipeline import console, default_run_folder, run_pipeline
+    from taichi_dem.stages import STAGES
+
+    overrides = list(args.overrides)
+    for key, value in (("run.seed", args.seed), ("backend.arch", args.arch),
+                       ("backend.precision", args.precision), ("backend.threads", args.threads)):
+        if value is not None:
+            overrides.append(f"{key}={value!r}" if isinstance(value, str) else f"{key}={value}")
+    cfg = load_config(args.config, overrides)
+    b = cfg.backend
+    folder = args.out or default_run_folder(cfg)
+    run_pipeline(cfg, folder, STAGES,
+                 lambda: init_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir).describe(),
+                 overwrite=args.overwrite, resume=args.resume, argv=["taichi-dem", *sys.argv[1:]])
+    console.print(f"run complete: {folder}")
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from taichi_dem.config import config_to_toml, load_config
+
+    print(config_to_toml(load_config(args.config, args.overrides)), end="")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from analysis.vtk_io import export_vtk
+    from taichi_dem.lammps_data import write_data
+    from taichi_dem.pipeline import latest_state
+    from taichi_dem.snapshot import load_snapshot
+
+    if args.vtk is None and args.lammps is None:
+        print("error: export needs --vtk DIR and/or --lammps FILE.data", file=sys.stderr)
+        return EXIT_USAGE
+    snap = load_snapshot(latest_state(args.state))
+    if args.vtk is not None:
+        for path in export_vtk(snap, args.vtk):
+            print(path)
+    if args.lammps is not None:
+        print(write_data(snap, args.lammps, atom_style=args.atom_style, units=args.units, density=args.density))
+    return 0
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from taichi_dem.lammps_data import read_data
+    from taichi_dem.snapshot import save_snapshot
+
+    snap = read_data(args.data, units=args.units, atom_style=args.atom_style)
+    save_snapshot(snap, args.out)
+    print(f"{args.out}: {snap.n} particles, {snap.n_bonds} bonds, box {snap.box.tolist()} m")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    import taichi as ti
+
+    from taichi_dem.backend import available_archs, default_cache_dir
+
+    print(f"taichi-dem {__version__}")
+    print(f"taichi     {'.'.join(map(str, ti.__version__))}")
+    print(f"python     {sys.version.split()[0]}")
+    print(f"backends   {', '.join(available_archs())}")
+    print(f"cache      {default_cache_dir()}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / f"{args.name}.py"
+    if not script.exists():
+        script = Path("benchmarks") / f"{args.name}.py"
+    if not script.exists():
+        print(f"error: no benchmark {args.name!r} (looked for benchmarks/{args.name}.py in the source tree "
+              "and the current folder)", file=sys.stderr)
+        return EXIT_USAGE
+    sys.argv = [str(script), *args.args]
+    runpy.run_path(str(script), run_name="__main__")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,248 @@
+"""Run configuration: TOML -> frozen pydantic models, validated once at the edge.
+
+Quantities are unit strings or SI numbers (`taichi_dem.quantity`). Every error names the key path,
+the value and what is allowed; unknown keys get a did-you-mean suggestion. The core receives the
+frozen `Config` and never reads raw dicts.
+"""
+from __future__ import annotations
+
+import difflib
+import json
+import sys
+import typing
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from taichi_dem.quantity import Length, QuantitySpec
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+StageName = Literal["particles", "neighbors", "export"]
+Arch = Literal["cpu", "gpu", "cuda", "vulkan", "metal"]
+Precision = Literal["f64", "f32", "mixed"]
+
+
+class Section(BaseModel):
+    """Base of every config section: frozen, unknown keys forbidden."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class RunSection(Section):
+    """What to run: the stages in order, the seed, the name of the run folder."""
+
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")] = "run"
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
+    stages: Annotated[tuple[StageName, ...], Field(min_length=1)] = ("particles", "neighbors", "export")
+
+    @model_validator(mode="after")
+    def _unique_stages(self) -> "RunSection":
+        seen = [s for i, s in enumerate(self.stages) if s in self.stages[:i]]
+        if seen:
+            raise ValueError(f"stage {seen[0]!r} is listed twice in run.stages {list(self.stages)}")
+        return self
+
+
+class BackendSection(Section):
+    """Where kernels run and in which precision."""
+
+    arch: Arch = "cpu"
+    precision: Precision = "f64"
+    threads: Annotated[int, Field(ge=0, le=1024)] = 0  # 0: all cores
+    offline_cache: bool = True
+    cache_dir: str | None = None  # None: Taichi's default (~/.cache/taichi/ticache)
+
+
+class ParticlesSection(Section):
+    """Random polydisperse particle set (stand-in generator until aggregates and films exist).
+
+    Centres are uniform in the box; radii lognormal with geometric mean `radius_median` and
+    geometric standard deviation `radius_sigma_g`, clipped to [radius_min, radius_max].
+    """
+
+    count: Annotated[int, Field(gt=0, le=50_000_000)] = 2000
+    box: tuple[Length, Length, Length] = (200e-9, 200e-9, 100e-9)
+    radius_median: Annotated[Length, Field(gt=0)] = 4.47e-9
+    radius_sigma_g: Annotated[float, Field(ge=1.0, le=5.0)] = 1.45
+    radius_min: Annotated[Length, Field(gt=0)] = 1.5e-9
+    radius_max: Annotated[Length, Field(gt=0)] = 11.5e-9
+    components: Annotated[int, Field(ge=1, le=2)] = 1
+    fraction_a: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
+
+    @model_validator(mode="after")
+    def _check(self) -> "ParticlesSection":
+        if any(b <= 0 for b in self.box):
+            raise ValueError(f"box must be positive in x, y and z, got {list(self.box)} m")
+        if self.radius_min > self.radius_max:
+            raise ValueError(f"radius_min ({self.radius_min} m) is above radius_max ({self.radius_max} m)")
+        return self
+
+
+class NeighborsSection(Section):
+    """Neighbour search: a pair is listed when r < R_i + R_j + reach + skin."""
+
+    skin: Annotated[Length, Field(ge=0)] = 0.5e-9
+    reach: Annotated[Length, Field(ge=0)] = 1.1e-9  # interaction range beyond touching
+    pairs_per_particle: Annotated[float, Field(gt=0, le=1000)] = 16.0  # initial pair-list capacity
+
+
+class ExportSection(Section):
+    """What the export stage writes."""
+
+    vtk: bool = True
+    lammps: bool = False
+
+
+class Config(Section):
+    """A whole run. Sections left out of the file take their defaults."""
+
+    run: RunSection = RunSection()
+    backend: BackendSection = BackendSection()
+    particles: ParticlesSection = ParticlesSection()
+    neighbors: NeighborsSection = NeighborsSection()
+    export: ExportSection = ExportSection()
+
+
+class ConfigError(ValueError):
+    """Invalid configuration; `messages` has one line per problem, each naming the key path."""
+
+    def __init__(self, source: str, messages: list[str]):
+        self.source = source
+        self.messages = messages
+        super().__init__(f"invalid config {source}:\n" + "\n".join(f"  - {m}" for m in messages))
+
+
+# ----------------------------------------------------------------------------- loading
+
+def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = ()) -> Config:
+    """Read a TOML config (None: the embedded quickstart), apply `--set key=value` overrides,
+    validate. Raises ConfigError with every problem found."""
+    source, text = _read_source(path)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(source, [f"not valid TOML: {exc}"]) from None
+    for item in overrides:
+        _apply_override(raw, item, source)
+    return validate_config(raw, source)
+
+
+def validate_config(raw: dict[str, Any], source: str = "<dict>") -> Config:
+    """Validate a raw mapping into a frozen Config."""
+    try:
+        return Config.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError(source, [_describe(err) for err in exc.errors()]) from None
+
+
+def embedded_config_path(name: str = "quickstart") -> Path:
+    """Path of a config shipped with the package (the `configs/` folder)."""
+    return Path(str(resources.files("taichi_dem.configs").joinpath(f"{name}.toml")))
+
+
+def _read_source(path: str | Path | None) -> tuple[str, str]:
+    p = embedded_config_path() if path is None else Path(path)
+    try:
+        return str(p), p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(str(p), [f"cannot read the file: {exc.strerror}"]) from None
+
+
+def _apply_override(raw: dict[str, Any], item: str, source: str) -> None:
+    """`section.key=value`: the value is read as a TOML value, or as a plain string if it is not."""
+    key, sep, text = item.partition("=")
+    parts = key.strip().split(".")
+    if not sep or not all(parts):
+        raise ConfigError(source, [f"--set {item!r}: expected section.key=value"])
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    node = raw
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(source, [f"--set {item!r}: {part!r} is not a section"])
+    node[parts[-1]] = value
+
+
+def _describe(err: dict[str, Any]) -> str:
+    """One line for one pydantic error: key path, value, what is allowed."""
+    loc = [str(p) for p in err["loc"]]
+    path = ".".join(loc) or "<top level>"
+    value = err.get("input")
+    if err["type"] == "extra_forbidden":
+        allowed = _field_names_at(Config, loc[:-1])
+        guess = difflib.get_close_matches(loc[-1], allowed, n=1)
+        hint = f"; did you mean {guess[0]!r}?" if guess else ""
+        return f"{path}: unknown key{hint} (allowed here: {', '.join(allowed)})"
+    msg = err["msg"]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+    shown = json.dumps(value) if isinstance(value, (str, int, float, bool, list)) else repr(value)
+    if isinstance(value, dict):
+        return f"{path}: {msg}"
+    return f"{path}: {msg}; got {shown}"
+
+
+def _field_names_at(model: type[BaseModel], loc: list[str]) -> list[str]:
+    """Field names of the (sub)model at a location inside Config."""
+    for part in loc:
+        field = model.model_fields.get(part)
+        if field is None or not (isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel)):
+            return []
+        model = field.annotation
+    return list(model.model_fields)
+
+
+# ----------------------------------------------------------------------------- printing
+
+def config_to_dict(cfg: BaseModel) -> dict[str, Any]:
+    """Resolved config as plain data, quantities as unit strings (round-trips through TOML)."""
+    out: dict[str, Any] = {}
+    for name, field in type(cfg).model_fields.items():
+        value = getattr(cfg, name)
+        if isinstance(value, BaseModel):
+            out[name] = config_to_dict(value)
+        else:
+            out[name] = _display(value, field.annotation, field.metadata)
+    return out
+
+
+def _display(value: Any, annotation: Any, metadata: list[Any]) -> Any:
+    spec = next((m for m in metadata if isinstance(m, QuantitySpec)), None)
+    if spec is None and typing.get_origin(annotation) is Annotated:
+        spec = next((m for m in typing.get_args(annotation)[1:] if isinstance(m, QuantitySpec)), None)
+    if spec is not None and value is not None:
+        return spec.format(value)
+    if isinstance(value, tuple):
+        args = typing.get_args(annotation)
+        item_types = args if len(args) == len(value) and Ellipsis not in args else [args[0] if args else Any] * len(value)
+        return [_display(v, t, []) for v, t in zip(value, item_types)]
+    return value
+
+
+def config_to_toml(cfg: Config) -> str:
+    """Resolved config as TOML text, quantities with their units."""
+    lines: list[str] = []
+    for section, values in config_to_dict(cfg).items():
+        lines.append(f"[{section}]")
+        lines.extend(f"{key} = {_toml_value(v)}" for key, v in values.items() if v is not None)
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return json.dumps(value)
+    return repr(value)

@@ -1,0 +1,1 @@
+"""Structure generation: particle sets, aggregates, films."""

@@ -1,0 +1,232 @@
+"""LAMMPS / LIGGGHTS data files <-> state snapshots (interchange with other DEM codes).
+
+Atom styles (columns of the `Atoms` section, optional image flags ix iy iz at the end):
+
+=========================  ===============================================
+style                      columns
+=========================  ===============================================
+sphere                     atom-ID atom-type diameter density x y z
+granular (LIGGGHTS)        atom-ID atom-type diameter density x y z
+bpm/sphere                 atom-ID molecule-ID atom-type diameter density x y z
+hybrid granular molecular  atom-ID atom-type x y z diameter density molecule-ID
+=========================  ===============================================
+
+`Velocities`: atom-ID vx vy vz wx wy wz. `Bonds`: bond-ID bond-type atom-1 atom-2.
+Mapping: atom type 1, 2 -> component 0 (A), 1 (B); molecule ID m > 0 -> aggregate m - 1, 0 -> -1;
+diameter -> 2 x nominal radius; the lower box corner moves to the origin. Bonds become intact
+sinter bridges of radius `bridge_ratio` x min(R_i, R_j) (DESIGN.md: 0.48). Densities are not
+part of a state; they are reported in `meta` on import and written from `density` on export.
+Unit styles: si, cgs, micro, nano (the file's, given by the caller).
+"""
+from __future__ import annotations
+
+import io
+import re
+from pathlib import Path
+
+import numpy as np
+
+from taichi_dem.files import write_text
+from taichi_dem.snapshot import Snapshot
+
+STYLES: dict[str, tuple[str, ...]] = {
+    "sphere": ("id", "type", "diameter", "density", "x", "y", "z"),
+    "granular": ("id", "type", "diameter", "density", "x", "y", "z"),
+    "bpm/sphere": ("id", "molecule", "type", "diameter", "density", "x", "y", "z"),
+    "hybrid granular molecular": ("id", "type", "x", "y", "z", "diameter", "density", "molecule"),
+}
+# (length, mass, time) of one unit of each LAMMPS unit style, in SI
+UNIT_STYLES: dict[str, tuple[float, float, float]] = {
+    "si": (1.0, 1.0, 1.0), "cgs": (1e-2, 1e-3, 1.0), "micro": (1e-6, 1e-15, 1e-6),
+    "nano": (1e-9, 1e-21, 1e-9),
+}
+_SECTIONS = ("Atoms", "Velocities", "Masses", "Bonds", "Angles", "Dihedrals", "Impropers",
+             "Pair Coeffs", "PairIJ Coeffs", "Bond Coeffs", "Angle Coeffs", "Dihedral Coeffs",
+             "Improper Coeffs", "Ellipsoids", "Lines", "Triangles", "Bodies")
+_HEADER = re.compile(r"^\s*([-+0-9.eE]+)\s+(atoms|bonds|angles|dihedrals|impropers|atom types|bond types|"
+                     r"angle types|dihedral types|improper types|extra bond per atom|extra angle per atom|"
+                     r"extra dihedral per atom|extra improper per atom|extra special per atom|ellipsoids|"
+                     r"lines|triangles|bodies)\s*$")
+_BOUNDS = re.compile(r"^\s*([-+0-9.eE]+)\s+([-+0-9.eE]+)\s+(xlo xhi|ylo yhi|zlo zhi)\s*$")
+
+
+class LammpsDataError(ValueError):
+    """A malformed or unsupported data file; the message names the line."""
+
+
+def _units(units: str) -> tuple[float, float, float]:
+    if units not in UNIT_STYLES:
+        raise LammpsDataError(f"unit style {units!r}: supported are {', '.join(UNIT_STYLES)}")
+    return UNIT_STYLES[units]
+
+
+def read_data(path: str | Path, units: str = "si", atom_style: str | None = None,
+              bridge_ratio: float = 0.48) -> Snapshot:
+    """Read a LAMMPS/LIGGGHTS data file into an SI snapshot. `atom_style` defaults to the comment
+    after `Atoms` (``Atoms # bpm/sphere``)."""
+    length, mass, time = _units(units)
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise LammpsDataError(f"{path}: cannot read ({exc.strerror})") from None
+    counts, bounds, sections = _parse(lines, path)
+    if "atoms" not in counts or "Atoms" not in sections:
+        raise LammpsDataError(f"{path}: no atoms (the header needs 'N atoms' and an Atoms section)")
+    for axis in ("x", "y", "z"):
+        if axis not in bounds:
+            raise LammpsDataError(f"{path}: the header has no '{axis}lo {axis}hi' line")
+    style_line, style_comment, atom_rows = sections["Atoms"]
+    style = atom_style or style_comment
+    if style not in STYLES:
+        raise LammpsDataError(f"{path}:{style_line}: atom style {style!r} is not supported "
+                              f"(supported: {', '.join(STYLES)}); name it after 'Atoms #' or pass it")
+    n = int(counts["atoms"])
+    table = _table(atom_rows, n, len(STYLES[style]), path, "Atoms", allow_extra=3)
+    cols = {name: table[:, k] for k, name in enumerate(STYLES[style])}
+    lo = np.array([bounds[a][0] for a in "xyz"])
+    box = np.array([bounds[a][1] - bounds[a][0] for a in "xyz"])
+    order = np.argsort(cols["id"], kind="stable")
+    ids = cols["id"][order].astype(np.int64)
+    pos = np.stack([cols["x"], cols["y"], cols["z"]], axis=1)[order]
+    if table.shape[1] == len(STYLES[style]) + 3:
+        pos = pos + table[order, -3:] * box
+    pos = (pos - lo) * length
+    types = cols["type"][order].astype(np.int64)
+    if types.min() < 1 or types.max() > 2:
+        bad = int(np.flatnonzero((types < 1) | (types > 2))[0])
+        raise LammpsDataError(f"{path}:{atom_rows[order[bad]][0]}: atom type {types[bad]}; taichi-dem "
+                              "reads types 1 and 2 (components A and B)")
+    radius = 0.5 * cols["diameter"][order] * length
+    if np.any(radius <= 0):
+        bad = int(np.flatnonzero(radius <= 0)[0])
+        raise LammpsDataError(f"{path}:{atom_rows[order[bad]][0]}: diameter must be positive")
+    molecule = cols.get("molecule", np.zeros(n))[order].astype(np.int64)
+    vel = np.zeros((n, 3))
+    omega = np.zeros((n, 3))
+    if "Velocities" in sections:
+        vt = _table(sections["Velocities"][2], n, 7, path, "Velocities")
+        index = _index_of(ids, vt[:, 0].astype(np.int64), sections["Velocities"][2], path)
+        vel[index] = vt[:, 1:4] * length / time
+        omega[index] = vt[:, 4:7] / time
+    bonds = np.zeros((0, 2), np.int64)
+    if counts.get("bonds", 0) > 0:
+        if "Bonds" not in sections:
+            raise LammpsDataError(f"{path}: the header says {int(counts['bonds'])} bonds but there is no Bonds section")
+        bt = _table(sections["Bonds"][2], int(counts["bonds"]), 4, path, "Bonds")
+        bonds = _index_of(ids, bt[:, 2:4].astype(np.int64).reshape(-1), sections["Bonds"][2], path,
+                          repeat=2).reshape(-1, 2)
+        bonds = np.sort(bonds, axis=1)
+    density = cols["density"][order] * mass / length**3
+    return Snapshot(pos=pos, radius=radius, box=box * length, vel=vel, omega=omega,
+                    component=(types - 1).astype(np.int8),
+                    aggregate=np.where(molecule > 0, molecule - 1, -1).astype(np.int32),
+                    bonds=bonds, bond_r=bridge_ratio * np.minimum(radius[bonds[:, 0]], radius[bonds[:, 1]]),
+                    meta={"source": str(path), "atom_style": style, "units": units,
+                          "density_kg_m3": {"min": float(density.min()), "max": float(density.max())}})
+
+
+def _parse(lines: list[str], path: Path):
+    """Header counts, box bounds and the sections: {name: (line number, style comment, rows)},
+    rows being (line number, text) of the non-blank lines."""
+    counts: dict[str, float] = {}
+    bounds: dict[str, tuple[float, float]] = {}
+    sections: dict[str, tuple[int, str, list[tuple[int, str]]]] = {}
+    current: list[tuple[int, str]] | None = None
+    for number, raw in enumerate(lines[1:], start=2):  # line 1 is the title
+        text, _, comment = raw.partition("#")
+        stripped = text.strip()
+        if not stripped:
+            continue
+        if stripped in _SECTIONS:
+            if stripped in sections:
+                raise LammpsDataError(f"{path}:{number}: section {stripped!r} appears twice")
+            current = []
+            sections[stripped] = (number, comment.strip(), current)
+            continue
+        if current is not None:
+            current.append((number, stripped))
+            continue
+        if m := _HEADER.match(stripped):
+            counts[m.group(2)] = float(m.group(1))
+        elif m := _BOUNDS.match(stripped):
+            bounds[m.group(3)[0]] = (float(m.group(1)), float(m.group(2)))
+        elif stripped.endswith("xy xz yz"):
+            raise LammpsDataError(f"{path}:{number}: triclinic boxes are not supported")
+        else:
+            raise LammpsDataError(f"{path}:{number}: not a header line or a section name: {stripped!r}")
+    return counts, bounds, sections
+
+
+def _table(rows: list[tuple[int, str]], expected: int, n_cols: int, path: Path, section: str,
+           allow_extra: int = 0) -> np.ndarray:
+    """Numeric table of a section with `expected` rows of n_cols (or n_cols + allow_extra) values."""
+    if len(rows) != expected:
+        where = rows[-1][0] if rows else "?"
+        raise LammpsDataError(f"{path}:{where}: section {section} has {len(rows)} lines, the header says {expected}")
+    width = len(rows[0][1].split()) if rows else n_cols
+    if width not in (n_cols, n_cols + allow_extra):
+        raise LammpsDataError(f"{path}:{rows[0][0]}: {section} line has {width} values, expected {n_cols}"
+                              + (f" or {n_cols + allow_extra}" if allow_extra else ""))
+    out = np.empty((len(rows), width))
+    for k, (number, text) in enumerate(rows):
+        fields = text.split()
+        if len(fields) != width:
+            raise LammpsDataError(f"{path}:{number}: {section} line has {len(fields)} values, expected {width}")
+        try:
+            out[k] = [float(f) for f in fields]
+        except ValueError:
+            raise LammpsDataError(f"{path}:{number}: {section} line has a value that is not a number: {text!r}") from None
+    return out
+
+
+def _index_of(sorted_ids: np.ndarray, wanted: np.ndarray, rows, path: Path, repeat: int = 1) -> np.ndarray:
+    """Particle indices of atom IDs; an unknown ID names its line."""
+    index = np.searchsorted(sorted_ids, wanted)
+    index = np.minimum(index, len(sorted_ids) - 1)
+    bad = np.flatnonzero(sorted_ids[index] != wanted)
+    if len(bad):
+        raise LammpsDataError(f"{path}:{rows[bad[0] // repeat][0]}: atom ID {wanted[bad[0]]} is not in Atoms")
+    return index
+
+
+def write_data(snap: Snapshot, path: str | Path, atom_style: str = "bpm/sphere", units: str = "si",
+               density: float = 4230.0) -> Path:
+    """Write a snapshot as a LAMMPS data file (atomically). Lateral positions are wrapped into the
+    box with image flags; the z bounds grow to hold every particle. Broken bridges are not
+    written. Styles without molecule IDs cannot carry bonds."""
+    if atom_style not in STYLES:
+        raise LammpsDataError(f"atom style {atom_style!r}: supported are {', '.join(STYLES)}")
+    length, mass, time = _units(units)
+    bonds = snap.bonds[snap.bond_intact]
+    if len(bonds) and "molecule" not in STYLES[atom_style]:
+        raise LammpsDataError(f"atom style {atom_style} has no bonds; use bpm/sphere or "
+                              "'hybrid granular molecular' for a state with sinter bridges")
+    if snap.component.max(initial=0) > 1:
+        raise LammpsDataError("only components 0 and 1 (atom types 1 and 2) can be written")
+    n = snap.n
+    image = np.zeros((n, 3))
+    image[:, :2] = np.floor(snap.pos[:, :2] / snap.box[:2])
+    pos = snap.pos - image * snap.box
+    zlo = min(0.0, float((snap.pos[:, 2] - snap.radius).min(initial=0.0)))
+    zhi = max(float(snap.box[2]), float((snap.pos[:, 2] + snap.radius).max(initial=0.0)))
+    cols = {"id": np.arange(1, n + 1), "type": snap.component + 1, "diameter": 2 * snap.radius / length,
+            "density": np.full(n, density * length**3 / mass), "x": pos[:, 0] / length,
+            "y": pos[:, 1] / length, "z": pos[:, 2] / length, "molecule": snap.aggregate + 1}
+    out = io.StringIO()
+    out.write(f"taichi-dem state ({units} units, atom style {atom_style})\n\n{n} atoms\n{len(bonds)} bonds\n"
+              f"2 atom types\n{1 if len(bonds) else 0} bond types\n\n")
+    out.write(f"0 {snap.box[0] / length:.17g} xlo xhi\n0 {snap.box[1] / length:.17g} ylo yhi\n"
+              f"{zlo / length:.17g} {zhi / length:.17g} zlo zhi\n\n")
+    out.write(f"Atoms # {atom_style}\n\n")
+    table = np.column_stack([cols[c] for c in STYLES[atom_style]] + [image])
+    fmt = ["%d" if c in ("id", "type", "molecule") else "%.17g" for c in STYLES[atom_style]] + ["%d"] * 3
+    np.savetxt(out, table, fmt=fmt)
+    out.write("\nVelocities\n\n")
+    np.savetxt(out, np.column_stack([cols["id"], snap.vel * time / length, snap.omega * time]),
+               fmt=["%d"] + ["%.17g"] * 6)
+    if len(bonds):
+        out.write("\nBonds\n\n")
+        np.savetxt(out, np.column_stack([np.arange(1, len(bonds) + 1), np.ones(len(bonds)), bonds + 1]),
+                   fmt="%d")
+    return write_text(path, out.getvalue())

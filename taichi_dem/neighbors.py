@@ -1,0 +1,339 @@
+"""Neighbour search: cell list by parallel counting sort, periodic in x and y, open in z.
+
+A pair (i, j), i < j, is listed when the centre distance (minimum image in x and y) is below
+``R_i + R_j + reach + skin``: ``reach`` is the interaction range beyond touching (adhesion,
+tunnelling), ``skin`` the extra margin that lets the list live for several steps. The list must
+be rebuilt once any particle has moved more than skin/2 since the last build (`needs_rebuild`).
+
+Build, all in Taichi kernels (no serial loop over cells or particles):
+
+1. cell of every particle (lateral coordinates wrapped into the box, z clamped into the grid, so
+   particles above or below the box still find their neighbours) and per-cell counts;
+2. exclusive prefix sum of the counts (blocked scan: parallel block sums, a short serial scan over
+   the block totals, parallel write-back) and a scatter of particle indices into cell order;
+3. per particle, the number of partners j > i in the 27 neighbouring cells; prefix sum of those
+   counts gives each particle's row in the pair list (CSR, `row_start`);
+4. the pairs written into their rows, each row sorted by j.
+
+The result is canonical: pairs sorted by (i, j), independent of thread scheduling, so runs are
+deterministic. The pair buffer has a fixed capacity and an overflow flag set by the kernel when
+the counted pairs do not fit; `build` then re-allocates once (logged warning) and writes the
+list, never truncating it.
+"""
+import logging
+import math
+
+import numpy as np
+import taichi as ti
+
+from taichi_dem.backend import active_backend
+from taichi_dem.state import ParticleState
+
+log = logging.getLogger(__name__)
+
+SCAN_BLOCKS = 1024  # blocks of the parallel prefix sum
+GROWTH = 1.25  # capacity after an overflow: needed pairs times this
+
+
+class NeighborError(ValueError):
+    """The neighbour search cannot be set up for this box or particle set."""
+
+
+@ti.kernel
+def exclusive_scan(src: ti.template(), dst: ti.template(), n: ti.i32, block_sum: ti.template()):
+    """dst[k] = sum(src[:k]) for k in 0..n (dst[n] is the total), as three parallel passes."""
+    nb = block_sum.shape[0]
+    size = (n + nb - 1) // nb
+    for b in range(nb):
+        s = 0
+        for k in range(b * size, ti.min((b + 1) * size, n)):
+            s += src[k]
+        block_sum[b] = s
+    ti.loop_config(serialize=True)
+    for b in range(1):
+        running = 0
+        for k in range(nb):
+            t = block_sum[k]
+            block_sum[k] = running
+            running += t
+        dst[n] = running
+    for b in range(nb):
+        s = block_sum[b]
+        for k in range(b * size, ti.min((b + 1) * size, n)):
+            dst[k] = s
+            s += src[k]
+
+
+@ti.func
+def _cell_coord(x: ti.template(), length: ti.template(), ncell: ti.i32, periodic: ti.template()) -> ti.i32:
+    """Cell index along one axis: periodic axes wrap, the open axis clamps into [0, ncell)."""
+    c = 0
+    if ti.static(periodic):
+        xw = x - length * ti.floor(x / length)
+        c = ti.cast(xw / length * ncell, ti.i32)
+    else:
+        c = ti.cast(ti.floor(x / length * ncell), ti.i32)
+    return ti.max(0, ti.min(c, ncell - 1))
+
+
+@ti.func
+def _cell_of(p, box, ncell) -> ti.i32:
+    cx = _cell_coord(p[0], box[0], ncell[0], True)
+    cy = _cell_coord(p[1], box[1], ncell[1], True)
+    cz = _cell_coord(p[2], box[2], ncell[2], False)
+    return (cz * ncell[1] + cy) * ncell[0] + cx
+
+
+@ti.func
+def _separation(pi, pj, box):
+    """pj - pi with the minimum image in x and y."""
+    d = pj - pi
+    d[0] -= box[0] * ti.round(d[0] / box[0])
+    d[1] -= box[1] * ti.round(d[1] / box[1])
+    return d
+
+
+@ti.kernel
+def _bin_particles(pos: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vector(3, ti.i32),
+                   cell_of: ti.template(), cell_count: ti.template()):
+    for c in range(ncell[0] * ncell[1] * ncell[2]):
+        cell_count[c] = 0
+    for i in range(n):
+        c = _cell_of(pos[i], box, ncell)
+        cell_of[i] = c
+        ti.atomic_add(cell_count[c], 1)
+
+
+@ti.kernel
+def _scatter(pos: ti.template(), radius: ti.template(), n: ti.i32, cell_of: ti.template(),
+             cell_start: ti.template(), cell_fill: ti.template(), cell_items: ti.template(),
+             sorted_pr: ti.template(), n_cells: ti.i32):
+    """Particle indices and (position, radius) copies in cell order, for contiguous reads."""
+    for c in range(n_cells):
+        cell_fill[c] = 0
+    for i in range(n):
+        c = cell_of[i]
+        k = cell_start[c] + ti.atomic_add(cell_fill[c], 1)
+        cell_items[k] = i
+        p = pos[i]
+        sorted_pr[k] = ti.Vector([p[0], p[1], p[2], radius[i]])
+
+
+# Half stencil: the 13 neighbour-cell offsets that are lexicographically positive in (z, y, x);
+# with the own cell (partners later in the cell) every pair of cells is visited once.
+_FORWARD = [(ox, oy, oz) for oz in (-1, 0, 1) for oy in (-1, 0, 1) for ox in (-1, 0, 1)
+            if (oz, oy, ox) > (0, 0, 0)]
+
+
+@ti.func
+def _neighbor_cell(c: ti.i32, o: ti.template(), ncell: ti.i32, periodic: ti.template()) -> ti.i32:
+    """Neighbour cell index along one axis, -1 when there is none. A periodic axis of two cells
+    is walked without wrapping (the minimum image covers both sides), so no cell pair repeats."""
+    t = c + o
+    if t < 0 or t >= ncell:
+        t = -1
+        if ti.static(periodic):
+            if ncell > 2:
+                t = (c + o + ncell) % ncell
+    return t
+
+
+@ti.kernel
+def _find_pairs(n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vector(3, ti.i32),
+                margin: ti.f64, r_max: ti.f64, cell_of: ti.template(), cell_start: ti.template(),
+                cell_items: ti.template(), sorted_pr: ti.template(), row_count: ti.template(),
+                scratch: ti.template(), n_found: ti.template()):
+    """Every pair within the cutoff, once, into `scratch` (unordered) with per-row counts;
+    writes past the capacity are dropped and show as n_found > capacity."""
+    capacity = scratch.shape[0]
+    for i in range(n):
+        row_count[i] = 0
+    n_found[None] = 0
+    for k in range(n):
+        i = cell_items[k]
+        c = cell_of[i]
+        cx = c % ncell[0]
+        cy = (c // ncell[0]) % ncell[1]
+        cz = c // (ncell[0] * ncell[1])
+        pi = sorted_pr[k]
+        xi = ti.Vector([pi[0], pi[1], pi[2]])
+        # distance from particle i to the lower and upper faces of its cell, per axis; a
+        # neighbour cell farther than r_i + r_max + margin cannot hold a partner
+        size = box / ncell
+        lower = ti.Vector([xi[0] - box[0] * ti.floor(xi[0] / box[0]) - cx * size[0],
+                           xi[1] - box[1] * ti.floor(xi[1] / box[1]) - cy * size[1],
+                           xi[2] - cz * size[2]])
+        upper = size - lower
+        reach_sq = (pi[3] + r_max + margin) ** 2
+        for oi in ti.static(range(len(_FORWARD) + 1)):
+            lo, hi = k + 1, cell_start[c + 1]  # own cell: partners after k
+            if ti.static(oi > 0):
+                o = ti.static(_FORWARD[oi - 1])
+                x = _neighbor_cell(cx, o[0], ncell[0], True)
+                y = _neighbor_cell(cy, o[1], ncell[1], True)
+                z = _neighbor_cell(cz, o[2], ncell[2], False)
+                gap_sq = 0.0
+                for a in ti.static(range(3)):
+                    if ti.static(o[a] < 0):
+                        gap_sq += ti.max(lower[a], 0.0) ** 2
+                    elif ti.static(o[a] > 0):
+                        gap_sq += ti.max(upper[a], 0.0) ** 2
+                lo, hi = 0, 0
+                if x >= 0 and y >= 0 and z >= 0 and gap_sq < reach_sq:
+                    cc = (z * ncell[1] + y) * ncell[0] + x
+                    lo, hi = cell_start[cc], cell_start[cc + 1]
+            for k2 in range(lo, hi):
+                pj = sorted_pr[k2]
+                d = _separation(xi, ti.Vector([pj[0], pj[1], pj[2]]), box)
+                cut = pi[3] + pj[3] + margin
+                if d.dot(d) < cut * cut:
+                    j = cell_items[k2]
+                    a, b = ti.min(i, j), ti.max(i, j)
+                    ti.atomic_add(row_count[a], 1)
+                    slot = ti.atomic_add(n_found[None], 1)
+                    if slot < capacity:
+                        scratch[slot] = ti.Vector([a, b])
+
+
+@ti.kernel
+def _order_pairs(n_pairs: ti.i32, n: ti.i32, scratch: ti.template(), row_start: ti.template(),
+                 row_fill: ti.template(), pairs: ti.template(), pos: ti.template(),
+                 pos_at_build: ti.template()):
+    """Counting sort of the pairs by i into CSR rows, then each row sorted by j: the canonical
+    (i, j) order, whatever order the threads found them in."""
+    for i in range(n):
+        row_fill[i] = 0
+    for p in range(n_pairs):
+        a = scratch[p][0]
+        pairs[row_start[a] + ti.atomic_add(row_fill[a], 1)] = scratch[p]
+    for i in range(n):
+        lo, hi = row_start[i], row_start[i + 1]
+        for a in range(lo + 1, hi):
+            key = pairs[a]
+            b = a - 1
+            while b >= lo and pairs[b][1] > key[1]:
+                pairs[b + 1] = pairs[b]
+                b -= 1
+            pairs[b + 1] = key
+        pos_at_build[i] = pos[i]
+
+
+@ti.kernel
+def _max_radius(radius: ti.template(), n: ti.i32) -> ti.f64:
+    r = 0.0
+    for i in range(n):
+        ti.atomic_max(r, ti.cast(radius[i], ti.f64))
+    return r
+
+
+@ti.kernel
+def _max_displacement_sq(pos: ti.template(), pos_at_build: ti.template(), n: ti.i32,
+                         box: ti.types.vector(3, ti.f64)) -> ti.f64:
+    m = 0.0
+    for i in range(n):
+        d = _separation(pos_at_build[i], pos[i], box)
+        ti.atomic_max(m, ti.cast(d.dot(d), ti.f64))
+    return m
+
+
+class NeighborList:
+    """Half pair list (i < j) for one particle state; kernel units (nm).
+
+    Parameters: capacity (particles), box (nm: periodic x, y; grid height z), r_max (largest
+    radius, nm, fixes the cell size), reach and skin (nm), pairs_per_particle (initial capacity).
+    Fields after `build`: `pairs` (vec2 i32, sorted by (i, j)), `row_start` (CSR rows of i,
+    length n+1), `n_pairs`, `overflow` (1 when the last count did not fit the capacity).
+    """
+
+    def __init__(self, capacity: int, box, r_max: float, reach: float, skin: float,
+                 pairs_per_particle: float = 16.0):
+        real = active_backend().real
+        self.capacity = int(capacity)
+        self.box = np.asarray(box, dtype=np.float64).reshape(3)
+        self.r_max, self.reach, self.skin = float(r_max), float(reach), float(skin)
+        self.margin = self.reach + self.skin
+        cutoff = 2.0 * self.r_max + self.margin
+        for axis, name in ((0, "x"), (1, "y")):
+            if self.box[axis] < 2.0 * cutoff:
+                raise NeighborError(
+                    f"box {name} = {self.box[axis]:g} nm is below twice the largest neighbour cutoff "
+                    f"2 (2 r_max + reach + skin) = {2 * cutoff:g} nm; widen the box or use smaller particles")
+        self.ncell = np.maximum(1, np.floor(self.box / cutoff).astype(np.int32))
+        self.n_cells = int(np.prod(self.ncell))
+        c = self.capacity
+        self.cell_of = ti.field(ti.i32, shape=c)
+        self.cell_count = ti.field(ti.i32, shape=self.n_cells)
+        self.cell_start = ti.field(ti.i32, shape=self.n_cells + 1)
+        self.cell_fill = ti.field(ti.i32, shape=self.n_cells)
+        self.cell_items = ti.field(ti.i32, shape=c)
+        self.sorted_pr = ti.Vector.field(4, real, shape=c)
+        self.row_count = ti.field(ti.i32, shape=c)
+        self.row_start = ti.field(ti.i32, shape=c + 1)
+        self.row_fill = ti.field(ti.i32, shape=c)
+        self.pos_at_build = ti.Vector.field(3, real, shape=c)
+        self.block_sum = ti.field(ti.i32, shape=SCAN_BLOCKS)
+        self.n_found = ti.field(ti.i32, shape=())
+        self.reallocations = 0
+        self.overflow = False
+        self._allocate_pairs(max(1, math.ceil(pairs_per_particle * c)))
+        self.n = 0
+        self.n_pairs = 0
+
+    @classmethod
+    def for_state(cls, state: ParticleState, reach: float, skin: float,
+                  pairs_per_particle: float = 16.0) -> "NeighborList":
+        """A list sized for `state`: its capacity, box and largest radius."""
+        return cls(state.capacity, state.box, _max_radius(state.radius, state.n), reach, skin,
+                   pairs_per_particle)
+
+    def _allocate_pairs(self, capacity: int) -> None:
+        self.pair_capacity = int(capacity)
+        self.scratch = ti.Vector.field(2, ti.i32, shape=self.pair_capacity)
+        self.pairs = ti.Vector.field(2, ti.i32, shape=self.pair_capacity)
+
+    def build(self, state: ParticleState) -> int:
+        """Rebuild the list for the live particles of `state`; returns the number of pairs."""
+        n = state.n
+        if n > self.capacity:
+            raise NeighborError(f"{n} particles exceed the neighbour-list capacity {self.capacity}")
+        r_max = _max_radius(state.radius, n)
+        if r_max > self.r_max * (1 + 1e-6):
+            raise NeighborError(f"largest radius {r_max:g} nm exceeds the r_max {self.r_max:g} nm "
+                                "the cell grid was built for; make a new NeighborList")
+        box = tuple(float(b) for b in self.box)
+        ncell = tuple(int(c) for c in self.ncell)
+        _bin_particles(state.pos, n, box, ncell, self.cell_of, self.cell_count)
+        exclusive_scan(self.cell_count, self.cell_start, self.n_cells, self.block_sum)
+        _scatter(state.pos, state.radius, n, self.cell_of, self.cell_start, self.cell_fill,
+                 self.cell_items, self.sorted_pr, self.n_cells)
+        found = self._find(n, box, ncell)
+        self.overflow = found > self.pair_capacity
+        if self.overflow:
+            new = math.ceil(found * GROWTH)
+            log.warning("neighbour pair list overflow: %d pairs do not fit the capacity %d; "
+                        "re-allocating to %d (raise neighbors.pairs_per_particle to avoid this)",
+                        found, self.pair_capacity, new)
+            self._allocate_pairs(new)
+            self.reallocations += 1
+            found = self._find(n, box, ncell)
+        exclusive_scan(self.row_count, self.row_start, n, self.block_sum)
+        _order_pairs(found, n, self.scratch, self.row_start, self.row_fill, self.pairs, state.pos,
+                     self.pos_at_build)
+        self.n, self.n_pairs = n, found
+        return found
+
+    def _find(self, n: int, box: tuple, ncell: tuple) -> int:
+        _find_pairs(n, box, ncell, self.margin, self.r_max, self.cell_of, self.cell_start, self.cell_items,
+                    self.sorted_pr, self.row_count, self.scratch, self.n_found)
+        return int(self.n_found[None])
+
+    def needs_rebuild(self, state: ParticleState) -> bool:
+        """True once a particle has moved more than skin/2 since the last build."""
+        if state.n != self.n:
+            return True
+        box = tuple(float(b) for b in self.box)
+        return _max_displacement_sq(state.pos, self.pos_at_build, state.n, box) > (0.5 * self.skin) ** 2
+
+    def pairs_numpy(self) -> np.ndarray:
+        """The pair list as an (M, 2) int array sorted by (i, j)."""
+        return self.pairs.to_numpy()[: self.n_pairs]

@@ -1,0 +1,1 @@
+"""Contact and bond models as small Taichi functions."""

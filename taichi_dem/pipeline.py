@@ -1,0 +1,171 @@
+"""Run folders: the config's stages in order, each writing `state_<stage>.npz`, plus
+`manifest.json`, `results.json` and `log.txt` (DESIGN.md section 2).
+
+Every file is written to a temporary name and renamed when complete. An existing non-empty
+folder is refused unless `overwrite` (only a folder that holds a run manifest is cleared) or
+`resume` (completed stages are skipped; the config must be the one the run started with).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from taichi_dem import __version__
+from taichi_dem.config import Config, config_to_dict
+from taichi_dem.files import write_json
+from taichi_dem.snapshot import Snapshot, load_snapshot, save_snapshot
+
+log = logging.getLogger("taichi_dem")
+console = Console(stderr=True)
+
+
+class RunFolderError(RuntimeError):
+    """The run folder cannot be used as asked."""
+
+
+@dataclass
+class RunContext:
+    """What a stage gets: the frozen config, the run folder and a progress display."""
+
+    config: Config
+    folder: Path
+    progress: Progress
+    backend: dict[str, Any] = field(default_factory=dict)
+
+
+StageFn = Callable[[RunContext, "Snapshot | None"], tuple[Snapshot, dict[str, Any]]]
+
+
+def config_hash(cfg: Config) -> str:
+    """Hash of the resolved config without the backend section (which may change on resume)."""
+    data = {k: v for k, v in config_to_dict(cfg).items() if k != "backend"}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def git_revision() -> str | None:
+    """Git revision of the source tree this package runs from, '+dirty' when modified."""
+    src = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "-C", str(src), "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return rev + ("+dirty" if dirty else "")
+
+
+def default_run_folder(cfg: Config, root: Path = Path("outputs")) -> Path:
+    """outputs/<config name>_<UTC time>/"""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    return root / f"{cfg.run.name}_{stamp}"
+
+
+def prepare_folder(folder: Path, cfg: Config, overwrite: bool, resume: bool) -> dict[str, Any] | None:
+    """Make the run folder usable; returns the previous manifest when resuming."""
+    if overwrite and resume:
+        raise RunFolderError("--overwrite and --resume exclude each other")
+    manifest_path = folder / "manifest.json"
+    if folder.exists() and not folder.is_dir():
+        raise RunFolderError(f"{folder} exists and is not a folder")
+    if not folder.exists() or not any(folder.iterdir()):
+        if resume:
+            raise RunFolderError(f"--resume: {folder} holds no run to resume")
+        folder.mkdir(parents=True, exist_ok=True)
+        return None
+    if not (overwrite or resume):
+        raise RunFolderError(f"run folder {folder} exists and is not empty; pass --resume to continue "
+                             "it, --overwrite to replace it, or choose another --out")
+    if not manifest_path.exists():
+        raise RunFolderError(f"{folder} is not a taichi-dem run folder (no manifest.json); refusing to "
+                             f"{'overwrite' if overwrite else 'resume'} it")
+    if overwrite:
+        shutil.rmtree(folder)
+        folder.mkdir(parents=True)
+        return None
+    previous = json.loads(manifest_path.read_text(encoding="utf-8"))
+    if previous.get("config_hash") != config_hash(cfg):
+        raise RunFolderError(f"--resume: the config differs from the one {folder} was started with "
+                             "(see its manifest.json); start a new run folder instead")
+    return previous
+
+
+def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_backend: Callable[[], dict[str, Any]],
+                 overwrite: bool = False, resume: bool = False, argv: list[str] | None = None) -> Path:
+    """Run the config's stages into `folder`; returns the folder. `start_backend` initialises
+    Taichi (after the folder checks, so a refused folder costs no start-up) and describes it."""
+    previous = prepare_folder(folder, cfg, overwrite, resume)
+    backend = start_backend()
+    handler = logging.FileHandler(folder / "log.txt", encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    done = {s["name"]: s for s in (previous or {}).get("stages", []) if s.get("completed")}
+    manifest = {
+        "taichi_dem_version": __version__, "git_revision": git_revision(), "config": config_to_dict(cfg),
+        "config_hash": config_hash(cfg), "seed": cfg.run.seed, "backend": backend,
+        "python": sys.version.split()[0], "platform": platform.platform(), "argv": argv or sys.argv,
+        "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), "stages": [],
+    }
+    results: dict[str, Any] = json.loads((folder / "results.json").read_text()) if previous and \
+        (folder / "results.json").exists() else {}
+    snapshot: Snapshot | None = None
+    try:
+        log.info("run %s into %s (config %s, seed %d)", cfg.run.name, folder, manifest["config_hash"], cfg.run.seed)
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      TimeElapsedColumn(), console=console, transient=False) as progress:
+            overall = progress.add_task("stages", total=len(cfg.run.stages))
+            ctx = RunContext(cfg, folder, progress, backend)
+            for name in cfg.run.stages:
+                state_file = folder / f"state_{name}.npz"
+                if name in done and state_file.exists():
+                    snapshot = load_snapshot(state_file)
+                    manifest["stages"].append({**done[name], "resumed": True})
+                    log.info("stage %s: already complete, skipped", name)
+                    progress.advance(overall)
+                    continue
+                progress.update(overall, description=f"stage {name}")
+                t0 = time.perf_counter()
+                snapshot, stage_results = stages[name](ctx, snapshot)
+                snapshot = snapshot.with_meta(stage=name, config_hash=manifest["config_hash"])
+                save_snapshot(snapshot, state_file)
+                wall = time.perf_counter() - t0
+                results[name] = stage_results
+                write_json(folder / "results.json", results)
+                manifest["stages"].append({"name": name, "completed": True, "wall_s": round(wall, 3),
+                                           "state": state_file.name})
+                write_json(folder / "manifest.json", manifest)
+                log.info("stage %s: done in %.2f s", name, wall)
+                progress.advance(overall)
+        manifest["finished_utc"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        write_json(folder / "manifest.json", manifest)
+    finally:
+        log.removeHandler(handler)
+        handler.close()
+    return folder
+
+
+def latest_state(path: str | Path) -> Path:
+    """A state file, or the state of the last completed stage of a run folder."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    manifest = path / "manifest.json"
+    if manifest.exists():
+        stages = [s for s in json.loads(manifest.read_text()).get("stages", []) if s.get("completed")]
+        if stages:
+            return path / stages[-1]["state"]
+    raise RunFolderError(f"{path}: neither a state file nor a run folder with a completed stage")

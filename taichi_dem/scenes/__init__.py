@@ -1,0 +1,1 @@
+"""Scenes: protocols that drive the integrator (compaction, relaxation)."""

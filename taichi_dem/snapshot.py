@@ -1,0 +1,150 @@
+"""`state.npz`: the particle/bond file every stage reads and writes (DESIGN.md section 7).
+
+numpy only (no Taichi), so `analysis/` and other programs can read states. All values are SI.
+
+=============  ========  =======  ==========================================================
+key            shape     dtype    meaning
+=============  ========  =======  ==========================================================
+format         ()        str      "taichi-dem-state"
+format_version ()        int      FORMAT_VERSION
+pos            (N, 3)    f8       centre positions, m
+radius         (N,)      f8       nominal radius (with the water layer), m
+vel            (N, 3)    f8       velocity, m/s
+omega          (N, 3)    f8       angular velocity, 1/s
+component      (N,)      i1       component index (0 = A, 1 = B)
+aggregate      (N,)      i4       aggregate id, -1 = none
+bonds          (M, 2)    i4       particle indices of each sinter bridge, i < j
+bond_intact    (M,)      bool     bridge not broken
+bond_r         (M,)      f8       bridge radius, m
+box            (3,)      f8       box size; periodic in x and y, z is the box height, m
+plate_z        ()        f8       plate height, m (NaN: no plate)
+meta           ()        str      JSON: config hash, stage, step, time, ...
+=============  ========  =======  ==========================================================
+"""
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from taichi_dem.files import atomic_path
+
+FORMAT = "taichi-dem-state"
+FORMAT_VERSION = 1
+
+_PARTICLE_ARRAYS = {  # key: (trailing shape, dtype)
+    "pos": ((3,), np.float64), "radius": ((), np.float64), "vel": ((3,), np.float64),
+    "omega": ((3,), np.float64), "component": ((), np.int8), "aggregate": ((), np.int32),
+}
+_BOND_ARRAYS = {"bonds": ((2,), np.int32), "bond_intact": ((), np.bool_), "bond_r": ((), np.float64)}
+
+
+class StateFileError(ValueError):
+    """A state file that is missing, not a state file, truncated or inconsistent."""
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot:
+    """Host-side copy of a particle state and its bonds, in SI units."""
+
+    pos: np.ndarray
+    radius: np.ndarray
+    box: np.ndarray
+    vel: np.ndarray | None = None
+    omega: np.ndarray | None = None
+    component: np.ndarray | None = None
+    aggregate: np.ndarray | None = None
+    bonds: np.ndarray | None = None
+    bond_intact: np.ndarray | None = None
+    bond_r: np.ndarray | None = None
+    plate_z: float = float("nan")
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(np.asarray(self.pos).reshape(-1, 3))
+        m = 0 if self.bonds is None else len(np.asarray(self.bonds).reshape(-1, 2))
+        defaults = {"vel": np.zeros((n, 3)), "omega": np.zeros((n, 3)),
+                    "component": np.zeros(n, np.int8), "aggregate": np.full(n, -1, np.int32),
+                    "bonds": np.zeros((0, 2), np.int32), "bond_intact": np.ones(m, bool),
+                    "bond_r": np.zeros(m)}
+        for key, (shape, dtype) in {**_PARTICLE_ARRAYS, **_BOND_ARRAYS}.items():
+            value = getattr(self, key)
+            value = defaults[key] if value is None else value
+            object.__setattr__(self, key, np.ascontiguousarray(np.asarray(value, dtype=dtype).reshape((-1, *shape))))
+        object.__setattr__(self, "box", np.asarray(self.box, dtype=np.float64).reshape(3))
+        object.__setattr__(self, "plate_z", float(self.plate_z))
+        _check_consistent(self)
+
+    @property
+    def n(self) -> int:
+        """Number of particles."""
+        return len(self.radius)
+
+    @property
+    def n_bonds(self) -> int:
+        """Number of bonds (intact or broken)."""
+        return len(self.bonds)
+
+    def with_meta(self, **meta: Any) -> "Snapshot":
+        """Copy with entries added to `meta`."""
+        return replace(self, meta={**self.meta, **meta})
+
+
+def _check_consistent(s: Snapshot) -> None:
+    n, m = len(s.radius), len(s.bonds)
+    for key in _PARTICLE_ARRAYS:
+        if len(getattr(s, key)) != n:
+            raise StateFileError(f"{key} has {len(getattr(s, key))} rows, radius has {n}")
+    for key in _BOND_ARRAYS:
+        if len(getattr(s, key)) != m:
+            raise StateFileError(f"{key} has {len(getattr(s, key))} rows, bonds has {m}")
+    if m and (s.bonds.min() < 0 or s.bonds.max() >= n):
+        raise StateFileError(f"bonds refer to particle indices outside 0..{n - 1}")
+    if not np.all(np.isfinite(s.pos)) or not np.all(s.radius > 0):
+        raise StateFileError("positions must be finite and radii positive")
+    if not np.all(s.box > 0):
+        raise StateFileError(f"box must be positive, got {s.box.tolist()} m")
+
+
+def save_snapshot(snapshot: Snapshot, path: str | Path) -> Path:
+    """Write `path` atomically: to a temporary name in the same folder, then rename."""
+    path = Path(path)
+    arrays = {key: getattr(snapshot, key) for key in {**_PARTICLE_ARRAYS, **_BOND_ARRAYS}}
+    arrays.update(format=np.array(FORMAT), format_version=np.array(FORMAT_VERSION),
+                  box=snapshot.box, plate_z=np.array(snapshot.plate_z),
+                  meta=np.array(json.dumps(snapshot.meta, sort_keys=True)))
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+    return path
+
+
+def load_snapshot(path: str | Path) -> Snapshot:
+    """Read a state file; a wrong, truncated or inconsistent file raises StateFileError."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            contents = {key: data[key] for key in data.files}
+    except FileNotFoundError:
+        raise StateFileError(f"{path}: no such file") from None
+    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as exc:
+        raise StateFileError(f"{path}: not a readable state file (truncated or not .npz: {exc})") from None
+    if str(contents.get("format", "")) != FORMAT:
+        raise StateFileError(f"{path}: not a taichi-dem state file (no format={FORMAT!r} entry)")
+    version = int(contents.get("format_version", -1))
+    if version != FORMAT_VERSION:
+        raise StateFileError(f"{path}: state format version {version}; this taichi-dem reads "
+                             f"version {FORMAT_VERSION}")
+    required = {*_PARTICLE_ARRAYS, *_BOND_ARRAYS, "box", "plate_z", "meta"}
+    missing = sorted(required - contents.keys())
+    if missing:
+        raise StateFileError(f"{path}: missing arrays {missing}")
+    try:
+        return Snapshot(**{k: contents[k] for k in {*_PARTICLE_ARRAYS, *_BOND_ARRAYS, "box"}},
+                        plate_z=float(contents["plate_z"]), meta=json.loads(str(contents["meta"])))
+    except (StateFileError, ValueError) as exc:
+        raise StateFileError(f"{path}: {exc}") from None

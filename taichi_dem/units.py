@@ -1,0 +1,73 @@
+"""SI <-> kernel units, used only at the edges (config parsing, file I/O).
+
+Kernels work in nm, ps and ag (1 ag = 1e-21 kg). Derived kernel units:
+
+=====================  ==========================  ================
+quantity               kernel unit                 SI value
+=====================  ==========================  ================
+length                 nm                          1e-9 m
+time                   ps                          1e-12 s
+mass                   ag                          1e-21 kg
+velocity               nm/ps                       1e3 m/s
+angular velocity       1/ps                        1e12 1/s
+force                  ag nm/ps^2                  1e-6 N
+energy, torque         ag nm^2/ps^2                1e-15 J
+pressure, stress       ag/(nm ps^2)                1e12 Pa
+density                ag/nm^3                     1e6 kg/m^3
+moment of inertia      ag nm^2                     1e-39 kg m^2
+=====================  ==========================  ================
+
+A quantity is named by its dimension: exponents of (length, time, mass).
+"""
+from __future__ import annotations
+
+from enum import Enum
+
+import numpy as np
+
+LENGTH_SI = 1e-9  # m per kernel length unit
+TIME_SI = 1e-12  # s per kernel time unit
+MASS_SI = 1e-21  # kg per kernel mass unit
+
+
+class Dim(Enum):
+    """Physical dimensions as exponents of (length, time, mass)."""
+
+    DIMENSIONLESS = (0, 0, 0)
+    LENGTH = (1, 0, 0)
+    AREA = (2, 0, 0)
+    VOLUME = (3, 0, 0)
+    TIME = (0, 1, 0)
+    MASS = (0, 0, 1)
+    VELOCITY = (1, -1, 0)
+    ACCELERATION = (1, -2, 0)
+    ANGULAR_VELOCITY = (0, -1, 0)
+    FORCE = (1, -2, 1)
+    ENERGY = (2, -2, 1)
+    PRESSURE = (-1, -2, 1)
+    DENSITY = (-3, 0, 1)
+    INERTIA = (2, 0, 1)
+    STIFFNESS = (0, -2, 1)  # N/m
+    DAMPING = (-2, -1, 1)  # N s/m^3
+
+    @property
+    def si_per_kernel(self) -> float:
+        """SI value of one kernel unit of this dimension."""
+        length, time, mass = self.value
+        return LENGTH_SI**length * TIME_SI**time * MASS_SI**mass
+
+
+def to_kernel(value_si, dim: Dim):
+    """Convert an SI value (scalar or array) to kernel units."""
+    return np.asarray(value_si, dtype=np.float64) / dim.si_per_kernel if _is_array(value_si) \
+        else float(value_si) / dim.si_per_kernel
+
+
+def to_si(value_kernel, dim: Dim):
+    """Convert a kernel-unit value (scalar or array) to SI."""
+    return np.asarray(value_kernel, dtype=np.float64) * dim.si_per_kernel if _is_array(value_kernel) \
+        else float(value_kernel) * dim.si_per_kernel
+
+
+def _is_array(value) -> bool:
+    return isinstance(value, (np.ndarray, list, tuple))
