@@ -193,7 +193,8 @@ def _index_of(sorted_ids: np.ndarray, wanted: np.ndarray, rows, path: Path, repe
 def write_data(snap: Snapshot, path: str | Path, atom_style: str = "bpm/sphere", units: str = "si",
                density: float = 4230.0) -> Path:
     """Write a snapshot as a LAMMPS data file (atomically). Lateral positions are wrapped into the
-    box with image flags; the z bounds grow to hold every particle. Broken bridges are not
+    box with image flags; the z bounds are [0, box z], grown to hold every centre (a centre below
+z = 0 moves the origin on reading back). Broken bridges are not
     written. Styles without molecule IDs cannot carry bonds."""
     if atom_style not in STYLES:
         raise LammpsDataError(f"atom style {atom_style!r}: supported are {', '.join(STYLES)}")
@@ -208,8 +209,8 @@ def write_data(snap: Snapshot, path: str | Path, atom_style: str = "bpm/sphere",
     image = np.zeros((n, 3))
     image[:, :2] = np.floor(snap.pos[:, :2] / snap.box[:2])
     pos = snap.pos - image * snap.box
-    zlo = min(0.0, float((snap.pos[:, 2] - snap.radius).min(initial=0.0)))
-    zhi = max(float(snap.box[2]), float((snap.pos[:, 2] + snap.radius).max(initial=0.0)))
+    zlo = min(0.0, float(snap.pos[:, 2].min(initial=0.0)))  # centres must lie inside the box
+    zhi = max(float(snap.box[2]), float(np.nextafter(snap.pos[:, 2].max(initial=0.0), np.inf)))
     cols = {"id": np.arange(1, n + 1), "type": snap.component + 1, "diameter": 2 * snap.radius / length,
             "density": np.full(n, density * length**3 / mass), "x": pos[:, 0] / length,
             "y": pos[:, 1] / length, "z": pos[:, 2] / length, "molecule": snap.aggregate + 1}

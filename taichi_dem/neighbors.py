@@ -174,10 +174,12 @@ def _find_pairs(n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vect
                 z = _neighbor_cell(cz, o[2], ncell[2], False)
                 gap_sq = 0.0
                 for a in ti.static(range(3)):
-                    if ti.static(o[a] < 0):
-                        gap_sq += ti.max(lower[a], 0.0) ** 2
-                    elif ti.static(o[a] > 0):
-                        gap_sq += ti.max(upper[a], 0.0) ** 2
+                    if ti.static(o[a] != 0):
+                        g = lower[a] if ti.static(o[a] < 0) else upper[a]
+                        if ti.static(a < 2):
+                            if ncell[a] == 2:  # the other cell touches both faces
+                                g = ti.min(lower[a], upper[a])
+                        gap_sq += ti.max(g, 0.0) ** 2
                 lo, hi = 0, 0
                 if x >= 0 and y >= 0 and z >= 0 and gap_sq < reach_sq:
                     cc = (z * ncell[1] + y) * ncell[0] + x

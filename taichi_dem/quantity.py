@@ -79,9 +79,9 @@ class QuantitySpec:
     def format(self, value_si: float) -> str:
         """SI float -> unit string in the display unit, e.g. '0.5 nm'."""
         if self.dim is Dim.DIMENSIONLESS:
-            return f"{value_si:.6g}"
+            return f"{value_si:.12g}"
         q = registry().Quantity(value_si, _SI_UNIT[self.dim].replace("^", "**")).to(self.display)
-        return f"{q.magnitude:.6g} {self.display}"
+        return f"{q.magnitude:.12g} {self.display}"
 
     def _error(self, value: Any, why: str) -> PydanticCustomError:
         return PydanticCustomError(

@@ -1,0 +1,15 @@
+"""One Taichi start per test session (kernel compilation dominates small tests); the offline
+cache keeps compiled kernels between sessions."""
+import os
+
+import pytest
+
+PRECISION = os.environ.get("TAICHI_DEM_TEST_PRECISION", "f64")
+
+
+@pytest.fixture(scope="session")
+def backend():
+    """The session's Taichi backend: CPU, precision from TAICHI_DEM_TEST_PRECISION (f64)."""
+    from taichi_dem.backend import init_backend
+
+    return init_backend("cpu", PRECISION, threads=0)

@@ -1,0 +1,51 @@
+"""VTK files read back with vtk's XML readers, every array compared."""
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from analysis.vtk_io import export_vtk, read_polydata, write_bonds, write_particles
+from helpers import make_snapshot
+
+
+def test_particles_read_back(tmp_path):
+    s = make_snapshot(n=40, m=6)
+    coord = np.arange(40) % 5
+    data = read_polydata(write_particles(tmp_path / "p.vtp", s, {"coordination": coord}))
+    np.testing.assert_array_equal(data["points"], s.pos)
+    np.testing.assert_array_equal(data["cells"], np.arange(40))
+    np.testing.assert_array_equal(data["radius"], s.radius)
+    np.testing.assert_array_equal(data["diameter"], 2 * s.radius)
+    np.testing.assert_array_equal(data["component"], s.component)
+    np.testing.assert_array_equal(data["aggregate"], s.aggregate)
+    np.testing.assert_array_equal(data["velocity"], s.vel)
+    np.testing.assert_array_equal(data["id"], np.arange(40))
+    np.testing.assert_array_equal(data["coordination"], coord)
+
+
+def test_bonds_read_back(tmp_path):
+    s = make_snapshot(n=40, m=6)
+    ratio = np.linspace(0, 1, 6)
+    data = read_polydata(write_bonds(tmp_path / "b.vtp", s, {"stress_ratio": ratio}))
+    assert len(data["cells"]) == 12
+    np.testing.assert_array_equal(data["intact"], s.bond_intact.astype(np.uint8))
+    np.testing.assert_array_equal(data["radius"], s.bond_r)
+    np.testing.assert_array_equal(data["stress_ratio"], ratio)
+    np.testing.assert_array_equal(data["particle_i"], s.bonds[:, 0])
+    # each line starts at its first particle and ends at the minimum image of the second
+    start = data["points"][data["cells"][0::2]]
+    end = data["points"][data["cells"][1::2]]
+    np.testing.assert_allclose(start, s.pos[s.bonds[:, 0]])
+    d = s.pos[s.bonds[:, 1]] - s.pos[s.bonds[:, 0]]
+    d[:, :2] -= s.box[:2] * np.round(d[:, :2] / s.box[:2])
+    np.testing.assert_allclose(end - start, d, atol=1e-20)
+
+
+def test_export_writes_a_series(tmp_path):
+    s = make_snapshot(n=10, m=2).with_meta(time=2.5e-9)
+    files = export_vtk(s, tmp_path / "vtk")
+    assert [f.name for f in files] == ["particles.vtp", "particles_bonds.vtp", "series.pvd"]
+    root = ET.parse(files[-1]).getroot()
+    sets = root.findall("./Collection/DataSet")
+    assert [d.get("file") for d in sets] == ["particles.vtp", "particles_bonds.vtp"]
+    assert float(sets[0].get("timestep")) == 2.5e-9
+    assert sorted(p.name for p in (tmp_path / "vtk").iterdir()) == sorted(f.name for f in files)
