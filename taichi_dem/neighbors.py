@@ -93,6 +93,18 @@ def _separation(pi, pj, box):
     return d
 
 
+@ti.func
+def _wrapped_separation(pi, pj, box):
+    """pj - pi with the minimum image in x and y, for coordinates already wrapped into the box."""
+    d = pj - pi
+    for a in ti.static(range(2)):
+        if d[a] > 0.5 * box[a]:
+            d[a] -= box[a]
+        elif d[a] < -0.5 * box[a]:
+            d[a] += box[a]
+    return d
+
+
 @ti.kernel
 def _bin_particles(pos: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vector(3, ti.i32),
                    cell_of: ti.template(), cell_count: ti.template()):
@@ -105,10 +117,12 @@ def _bin_particles(pos: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64
 
 
 @ti.kernel
-def _scatter(pos: ti.template(), radius: ti.template(), n: ti.i32, cell_of: ti.template(),
+def _scatter(pos: ti.template(), radius: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64),
+             cell_of: ti.template(),
              cell_start: ti.template(), cell_fill: ti.template(), cell_items: ti.template(),
              sorted_pr: ti.template(), n_cells: ti.i32):
-    """Particle indices and (position, radius) copies in cell order, for contiguous reads."""
+    """Particle indices and (position wrapped into the box laterally, radius) copies in cell
+    order, for contiguous reads."""
     for c in range(n_cells):
         cell_fill[c] = 0
     for i in range(n):
@@ -116,7 +130,8 @@ def _scatter(pos: ti.template(), radius: ti.template(), n: ti.i32, cell_of: ti.t
         k = cell_start[c] + ti.atomic_add(cell_fill[c], 1)
         cell_items[k] = i
         p = pos[i]
-        sorted_pr[k] = ti.Vector([p[0], p[1], p[2], radius[i]])
+        sorted_pr[k] = ti.Vector([p[0] - box[0] * ti.floor(p[0] / box[0]),
+                                  p[1] - box[1] * ti.floor(p[1] / box[1]), p[2], radius[i]])
 
 
 # Half stencil: the 13 neighbour-cell offsets that are lexicographically positive in (z, y, x);
@@ -186,7 +201,7 @@ def _find_pairs(n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vect
                     lo, hi = cell_start[cc], cell_start[cc + 1]
             for k2 in range(lo, hi):
                 pj = sorted_pr[k2]
-                d = _separation(xi, ti.Vector([pj[0], pj[1], pj[2]]), box)
+                d = _wrapped_separation(xi, ti.Vector([pj[0], pj[1], pj[2]]), box)
                 cut = pi[3] + pj[3] + margin
                 if d.dot(d) < cut * cut:
                     j = cell_items[k2]
@@ -306,7 +321,7 @@ class NeighborList:
         ncell = tuple(int(c) for c in self.ncell)
         _bin_particles(state.pos, n, box, ncell, self.cell_of, self.cell_count)
         exclusive_scan(self.cell_count, self.cell_start, self.n_cells, self.block_sum)
-        _scatter(state.pos, state.radius, n, self.cell_of, self.cell_start, self.cell_fill,
+        _scatter(state.pos, state.radius, n, box, self.cell_of, self.cell_start, self.cell_fill,
                  self.cell_items, self.sorted_pr, self.n_cells)
         found = self._find(n, box, ncell)
         self.overflow = found > self.pair_capacity

@@ -35,8 +35,8 @@ def test_mass_and_inertia_of_spheres(backend, snap):
     state = ParticleState.from_snapshot(snap, density=4230.0)
     r = snap.radius
     m = 4230.0 * 4 / 3 * np.pi * r**3
-    np.testing.assert_allclose(state.mass.to_numpy() * 1e-21, m, rtol=TOL[backend.precision])
-    np.testing.assert_allclose(state.inertia.to_numpy() * 1e-39, 0.4 * m * r**2, rtol=TOL[backend.precision])
+    np.testing.assert_allclose(state.mass.to_numpy().astype(float) * 1e-21, m, rtol=TOL[backend.precision])
+    np.testing.assert_allclose(state.inertia.to_numpy().astype(float) * 1e-39, 0.4 * m * r**2, rtol=TOL[backend.precision])
 
 
 def test_capacity_is_enforced(backend, snap):
