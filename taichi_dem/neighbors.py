@@ -118,9 +118,8 @@ def _bin_particles(pos: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64
 
 @ti.kernel
 def _scatter(pos: ti.template(), radius: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64),
-             cell_of: ti.template(),
-             cell_start: ti.template(), cell_fill: ti.template(), cell_items: ti.template(),
-             sorted_pr: ti.template(), n_cells: ti.i32):
+             cell_of: ti.template(), cell_start: ti.template(), cell_fill: ti.template(),
+             cell_items: ti.template(), sorted_pr: ti.template(), n_cells: ti.i32):
     """Particle indices and (position wrapped into the box laterally, radius) copies in cell
     order, for contiguous reads."""
     for c in range(n_cells):
