@@ -175,7 +175,7 @@ class TunableGrower:
         self.q_agg, self.q_start, self.q_size_a, self.q_size_b, self.q_best, self.q_done = \
             (ti.field(ti.i32, shape=q) for _ in range(6))
         self.q_cm_a, self.q_cm_b = (ti.Vector.field(3, f64, shape=q) for _ in range(2))
-        self.q_pm_a, self.q_pm_b = (ti.field(f64, shape=q) for _ in range(2))
+        self.q_pm_a, self.q_pm_b, self.q_dev = (ti.field(f64, shape=q) for _ in range(3))
         self.rad.from_numpy(radius.astype(np.float64))
         self.c_start.from_numpy(cl_start.astype(np.int32))
         self.c_size.from_numpy(sizes.astype(np.int32))
@@ -343,20 +343,27 @@ class TunableGrower:
 
     @ti.func
     def _cca_candidate(self, q: ti.i32, level: ti.i32, rnd: ti.i32, t: ti.i32):
-        """Trial t of joining group B of pair q onto group A: (valid geometry, rotation, new cm)."""
+        """Trial t of joining group B of pair q onto group A: (|Gamma - Gamma_law|, rotation of B,
+        new centre of mass of B); the deviation is +inf for a trial without a geometry.
+
+        A random orientation of B and random partners i in A and j in B; B is put where j
+        touches i at dc and the centres of mass are Gamma apart. Gamma is the law distance;
+        below the last level three trials in four take a random distance that the chosen
+        partners can reach, so that pairs whose law distance is out of reach (two single
+        particles, or small groups of particles much smaller than the aggregate's mean radius)
+        join as near the law as they can. The last level, which makes the aggregate, is exact."""
         agg = self.q_agg[q]
         a = self.a_mean_r[agg]
         n1 = ti.cast(self.q_size_a[q], ti.f64)
         n2 = ti.cast(self.q_size_b[q], ti.f64)
-        rg1 = self.q_pm_a[q] + a * a
-        rg2 = self.q_pm_b[q] + a * a
         nt = n1 + n2
         g2 = a * a * nt * nt / (n1 * n2) * ti.pow(nt / self.p.prefactor, 2.0 / self.p.fractal_dimension) \
-            - nt / n2 * rg1 - nt / n1 * rg2
+            - nt / n2 * (self.q_pm_a[q] + a * a) - nt / n1 * (self.q_pm_b[q] + a * a)
+        g_law = ti.sqrt(ti.max(g2, 0.0))
         st = self._seed()
-        att = self.a_attempt[agg]
         key = (level + 64) * 4096 + rnd
-        u = ti.Vector([_uniform(st, att, self.q_start[q], key, t, 8 + k) for k in ti.static(range(8))])
+        u = ti.Vector([_uniform(st, self.a_attempt[agg], self.q_start[q], key, t, 8 + k)
+                       for k in ti.static(range(9))])
         rot = _random_rotation(u[0], u[1], u[2])
         lo_b = self.q_start[q] + self.q_size_a[q]
         i = self.q_start[q] + ti.min(ti.cast(u[3] * n1, ti.i32), self.q_size_a[q] - 1)
@@ -367,48 +374,68 @@ class TunableGrower:
         rho1 = (xi - cm1).norm()
         rho2 = bj.norm()
         dc = self.p.placement_factor * (self.rad[i] + self.rad[j])
-        ok = 0
+        # reachable centre distances for these partners
+        g_min = ti.max(0.0, ti.max(rho1 - dc - rho2, ti.max(dc - rho1 - rho2, rho2 - rho1 - dc)))
+        g_max = rho1 + dc + rho2
+        exact_only = self.q_size_a[q] + self.q_size_b[q] == self.a_size[agg]  # this pair makes the aggregate
+        g = g_law
+        if not exact_only and t % 4 != 0:
+            g = g_min + u[8] * (g_max - g_min)
+        dev = ti.math.inf
         cm2 = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
         full = rot
-        if g2 > 0.0:
-            g = ti.sqrt(g2)
-            t_lo = ti.max(ti.abs(rho1 - dc), ti.abs(g - rho2))
-            t_hi = ti.min(rho1 + dc, g + rho2)
-            if t_lo <= t_hi:
-                dist = t_lo + u[5] * (t_hi - t_lo)  # |P - cm1|, P the new centre of particle j
-                p = xi + dc * _unit_vector(u[5], u[6])
-                if rho1 > 1e-12 * a:
-                    p = _circle_point(cm1, dist, xi, dc, 2.0 * math.pi * u[6])
-                if (p - cm1).norm() > 1e-12 * a:
-                    ok = 1
-                    cm2 = p
-                    if rho2 > 1e-12 * a:
-                        cm2 = _circle_point(cm1, g, p, rho2, 2.0 * math.pi * u[7])
-                        full = _rotation_between(bj / rho2, (p - cm2).normalized()) @ rot
-        return ok, full, cm2
+        t_lo = ti.max(ti.abs(rho1 - dc), ti.abs(g - rho2))
+        t_hi = ti.min(rho1 + dc, g + rho2)
+        if (g2 > 0.0 or not exact_only) and t_lo <= t_hi:
+            dist = t_lo + u[5] * (t_hi - t_lo)  # |P - cm1|, P the new centre of particle j
+            p = xi + dc * _unit_vector(u[5], u[6])
+            if rho1 > 1e-12 * a:
+                p = _circle_point(cm1, dist, xi, dc, 2.0 * math.pi * u[6])
+            if (p - cm1).norm() > 1e-12 * a:
+                dev = ti.abs(g - g_law)
+                cm2 = p
+                if rho2 > 1e-12 * a:
+                    cm2 = _circle_point(cm1, g, p, rho2, 2.0 * math.pi * u[7])
+                    full = _rotation_between(bj / rho2, (p - cm2).normalized()) @ rot
+        return dev, full, cm2
+
+    @ti.func
+    def _cca_active(self, q: ti.i32) -> ti.i32:
+        return self.a_status[self.q_agg[q]] == PENDING and self.q_done[q] == 0
+
+    @ti.func
+    def _cca_valid(self, q: ti.i32, rot, cm2) -> ti.i32:
+        """No particle of the moved group B overlaps group A."""
+        ok = 1
+        lo = self.q_start[q]
+        lo_b = lo + self.q_size_a[q]
+        for m in range(lo_b, lo_b + self.q_size_b[q]):
+            if ok == 1:
+                ok = self._free_of_overlap(cm2 + rot @ (self.pos[m] - self.q_cm_b[q]), self.rad[m], lo, lo_b)
+        return ok
 
     @ti.kernel
     def _cca_trials(self, n_pairs: ti.i32, level: ti.i32, rnd: ti.i32):
+        """Per pair: smallest deviation of a valid trial, then the lowest trial with it."""
         for q in range(n_pairs):
             self.q_best[q] = TRIAL_NONE
+            self.q_dev[q] = ti.math.inf
         for q, t in ti.ndrange(n_pairs, self.p.trials):
-            if self.a_status[self.q_agg[q]] == PENDING and self.q_done[q] == 0:
-                ok, rot, cm2 = self._cca_candidate(q, level, rnd, t)
-                if ok == 1:
-                    lo = self.q_start[q]
-                    lo_b = lo + self.q_size_a[q]
-                    for m in range(lo_b, lo_b + self.q_size_b[q]):
-                        if ok == 1:
-                            x = cm2 + rot @ (self.pos[m] - self.q_cm_b[q])
-                            ok = self._free_of_overlap(x, self.rad[m], lo, lo_b)
-                    if ok == 1:
-                        ti.atomic_min(self.q_best[q], t)
+            if self._cca_active(q):
+                dev, rot, cm2 = self._cca_candidate(q, level, rnd, t)
+                if dev < ti.math.inf and self._cca_valid(q, rot, cm2) == 1:
+                    ti.atomic_min(self.q_dev[q], dev)
+        for q, t in ti.ndrange(n_pairs, self.p.trials):
+            if self._cca_active(q):
+                dev, rot, cm2 = self._cca_candidate(q, level, rnd, t)
+                if dev == self.q_dev[q] and dev < ti.math.inf and self._cca_valid(q, rot, cm2) == 1:
+                    ti.atomic_min(self.q_best[q], t)
 
     @ti.kernel
     def _cca_commit(self, n_pairs: ti.i32, level: ti.i32, rnd: ti.i32, last_round: ti.i32) -> ti.i32:
         waiting = 0
         for q in range(n_pairs):
-            if self.a_status[self.q_agg[q]] == PENDING and self.q_done[q] == 0:
+            if self._cca_active(q):
                 if self.q_best[q] < TRIAL_NONE:
                     _, rot, cm2 = self._cca_candidate(q, level, rnd, self.q_best[q])
                     lo_b = self.q_start[q] + self.q_size_a[q]
