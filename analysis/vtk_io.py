@@ -4,7 +4,8 @@ Coordinates and lengths are SI (m) like every file of taichi-dem. In ParaView, s
 with the Point Gaussian representation (or the Glyph filter, Sphere glyph, scale array `diameter`,
 scale factor 1) and colour by `component`, `aggregate` or `velocity`.
 
-Particle point data: `radius`, `diameter` (m), `component`, `aggregate`, `velocity` (m/s), `id`,
+Particle point data: `radius`, `diameter` (m), `component`, `aggregate`, `cluster`, `velocity`
+(m/s), `omega` (1/s), `id`,
 plus any per-particle arrays the caller adds (`coordination`, potential, ...). Bond cell data:
 `intact`, plus caller arrays such as `stress_ratio`.
 """
@@ -65,7 +66,7 @@ def _write(poly: vtkPolyData, path: Path) -> Path:
 def particle_arrays(snap: Snapshot) -> dict[str, np.ndarray]:
     """The standard per-particle point data of a snapshot."""
     return {"radius": snap.radius, "diameter": 2.0 * snap.radius, "component": snap.component,
-            "aggregate": snap.aggregate, "velocity": snap.vel, "omega": snap.omega,
+            "aggregate": snap.aggregate, "cluster": snap.cluster, "velocity": snap.vel, "omega": snap.omega,
             "id": np.arange(snap.n, dtype=np.int64)}
 
 

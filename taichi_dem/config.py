@@ -12,7 +12,7 @@ import sys
 import typing
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -23,7 +23,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-StageName = Literal["particles", "neighbors", "export"]
+StageName = Literal["particles", "aggregates", "neighbors", "export"]
 Arch = Literal["cpu", "gpu", "cuda", "vulkan", "metal"]
 Precision = Literal["f64", "f32", "mixed"]
 
@@ -84,6 +84,98 @@ class ParticlesSection(Section):
         return self
 
 
+class RadiusTabulated(Section):
+    """Tabulated radii: rows of kind `primary_radius_nm` (values in nm) of a CSV with columns
+    kind,value,probability; no table: the thesis distribution shipped with the package."""
+
+    kind: Literal["tabulated"] = "tabulated"
+    table: str | None = None
+
+
+class RadiusLognormal(Section):
+    """Lognormal radii, truncated to [min, max]."""
+
+    kind: Literal["lognormal"]
+    geometric_mean: Annotated[Length, Field(gt=0)]
+    sigma_g: Annotated[float, Field(ge=1.0, le=5.0)]
+    min: Annotated[Length, Field(ge=0)] = 0.0
+    max: Annotated[Length, Field(gt=0)] | None = None
+
+
+class RadiusMonodisperse(Section):
+    kind: Literal["monodisperse"]
+    value: Annotated[Length, Field(gt=0)]
+
+
+class CountTabulated(Section):
+    """Tabulated particles per aggregate: rows of kind `aggregate_size` of a CSV (kind,value,
+    probability); no table: the thesis distribution (13-128 particles)."""
+
+    kind: Literal["tabulated"] = "tabulated"
+    table: str | None = None
+
+
+class CountLognormal(Section):
+    """Lognormal particles per aggregate, rounded, truncated to [min, max]."""
+
+    kind: Literal["lognormal"]
+    geometric_mean: Annotated[float, Field(gt=1.0)]
+    sigma_g: Annotated[float, Field(ge=1.0, le=5.0)]
+    min: Annotated[int, Field(ge=1)] = 1
+    max: Annotated[int, Field(ge=1)] | None = None
+
+
+class CountMonodisperse(Section):
+    kind: Literal["monodisperse"]
+    value: Annotated[int, Field(ge=1, le=100_000)]
+
+
+RadiusDistribution = Annotated[Union[RadiusTabulated, RadiusLognormal, RadiusMonodisperse],
+                               Field(discriminator="kind")]
+CountDistribution = Annotated[Union[CountTabulated, CountLognormal, CountMonodisperse],
+                              Field(discriminator="kind")]
+
+
+class AggregatesSection(Section):
+    """Fractal aggregates by the tunable PCA + CCA method (DESIGN.md section 4).
+
+    Particles touch when their centre distance is below contact_factor x (R_i + R_j) and
+    overlap below overlap_factor x (R_i + R_j); a joining particle is placed at the mean of the
+    two factors. trials, max_rounds and max_restarts bound the search (speed knobs).
+    """
+
+    count: Annotated[int, Field(ge=1, le=10_000_000)] = 100
+    method: Literal["tunable"] = "tunable"
+    fractal_dimension: Annotated[float, Field(gt=1.0, lt=3.0)] = 1.8
+    prefactor: Annotated[float, Field(gt=0.0, le=10.0)] = 1.3
+    cluster_size: Annotated[int, Field(ge=1, le=100_000)] = 6
+    contact_factor: Annotated[float, Field(gt=1.0, le=1.5)] = 1.01
+    overlap_factor: Annotated[float, Field(ge=1.0, le=1.5)] = 1.001
+    radius: RadiusDistribution = RadiusTabulated()
+    size: CountDistribution = CountTabulated()
+    components: Annotated[int, Field(ge=1, le=2)] = 1
+    fraction_a: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
+    mixing: Literal["clusters", "blend"] = "clusters"
+    radius_b: RadiusDistribution | None = None
+    trials: Annotated[int, Field(ge=1, le=4096)] = 32
+    max_rounds: Annotated[int, Field(ge=1, le=100_000)] = 64
+    max_restarts: Annotated[int, Field(ge=0, le=100_000)] = 20
+
+    @model_validator(mode="after")
+    def _check(self) -> "AggregatesSection":
+        if self.overlap_factor >= self.contact_factor:
+            raise ValueError(f"overlap_factor ({self.overlap_factor}) must be below contact_factor "
+                             f"({self.contact_factor})")
+        if self.radius_b is not None and self.components != 2:
+            raise ValueError("radius_b is the radius distribution of component B: set components = 2 to use it")
+        return self
+
+    @property
+    def placement_factor(self) -> float:
+        """Centre distance of a newly joined particle to its partner, in radius sums."""
+        return 0.5 * (self.overlap_factor + self.contact_factor)
+
+
 class NeighborsSection(Section):
     """Neighbour search: a pair is listed when r < R_i + R_j + reach + skin."""
 
@@ -105,6 +197,7 @@ class Config(Section):
     run: RunSection = RunSection()
     backend: BackendSection = BackendSection()
     particles: ParticlesSection = ParticlesSection()
+    aggregates: AggregatesSection = AggregatesSection()
     neighbors: NeighborsSection = NeighborsSection()
     export: ExportSection = ExportSection()
 
@@ -232,10 +325,18 @@ def config_to_toml(cfg: Config) -> str:
     """Resolved config as TOML text, quantities with their units."""
     lines: list[str] = []
     for section, values in config_to_dict(cfg).items():
-        lines.append(f"[{section}]")
-        lines.extend(f"{key} = {_toml_value(v)}" for key, v in values.items() if v is not None)
-        lines.append("")
+        _emit_table(lines, section, values)
     return "\n".join(lines)
+
+
+def _emit_table(lines: list[str], path: str, values: dict[str, Any]) -> None:
+    lines.append(f"[{path}]")
+    lines.extend(f"{key} = {_toml_value(v)}" for key, v in values.items()
+                 if v is not None and not isinstance(v, dict))
+    lines.append("")
+    for key, v in values.items():
+        if isinstance(v, dict):
+            _emit_table(lines, f"{path}.{key}", v)
 
 
 def _toml_value(value: Any) -> str:

@@ -50,6 +50,23 @@ def write_json(path: str | Path, data: Any) -> Path:
     return write_text(path, json.dumps(data, indent=2, sort_keys=True, default=_jsonable) + "\n")
 
 
+def write_csv(path: str | Path, columns: dict[str, Any]) -> Path:
+    """Write equally long numeric columns as CSV (header = the keys) atomically; integer
+    columns as integers, the others with 17 significant digits."""
+    import io
+
+    import numpy as np
+
+    arrays = [np.asarray(v) for v in columns.values()]
+    if len({len(a) for a in arrays}) > 1:
+        raise ValueError(f"CSV columns of different lengths: {[len(a) for a in arrays]}")
+    fmt = ["%d" if np.issubdtype(a.dtype, np.integer) or a.dtype == bool else "%.17g" for a in arrays]
+    out = io.StringIO()
+    np.savetxt(out, np.column_stack([a.astype(np.float64) for a in arrays]) if arrays[0].size else
+               np.zeros((0, len(arrays))), fmt=fmt, delimiter=",", header=",".join(columns), comments="")
+    return write_text(path, out.getvalue())
+
+
 def _jsonable(value: Any) -> Any:
     if hasattr(value, "tolist"):
         return value.tolist()

@@ -13,6 +13,7 @@ vel            (N, 3)    f8       velocity, m/s
 omega          (N, 3)    f8       angular velocity, 1/s
 component      (N,)      i1       component index (0 = A, 1 = B)
 aggregate      (N,)      i4       aggregate id, -1 = none
+cluster        (N,)      i4       PCA cluster id (global), -1 = none (format version 2)
 bonds          (M, 2)    i4       particle indices of each sinter bridge, i < j
 bond_intact    (M,)      bool     bridge not broken
 bond_r         (M,)      f8       bridge radius, m
@@ -34,11 +35,13 @@ import numpy as np
 from taichi_dem.files import atomic_path
 
 FORMAT = "taichi-dem-state"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)  # version 1 had no `cluster`
 
 _PARTICLE_ARRAYS = {  # key: (trailing shape, dtype)
     "pos": ((3,), np.float64), "radius": ((), np.float64), "vel": ((3,), np.float64),
     "omega": ((3,), np.float64), "component": ((), np.int8), "aggregate": ((), np.int32),
+    "cluster": ((), np.int32),
 }
 _BOND_ARRAYS = {"bonds": ((2,), np.int32), "bond_intact": ((), np.bool_), "bond_r": ((), np.float64)}
 
@@ -58,6 +61,7 @@ class Snapshot:
     omega: np.ndarray | None = None
     component: np.ndarray | None = None
     aggregate: np.ndarray | None = None
+    cluster: np.ndarray | None = None
     bonds: np.ndarray | None = None
     bond_intact: np.ndarray | None = None
     bond_r: np.ndarray | None = None
@@ -69,6 +73,7 @@ class Snapshot:
         m = 0 if self.bonds is None else len(np.asarray(self.bonds).reshape(-1, 2))
         defaults = {"vel": np.zeros((n, 3)), "omega": np.zeros((n, 3)),
                     "component": np.zeros(n, np.int8), "aggregate": np.full(n, -1, np.int32),
+                    "cluster": np.full(n, -1, np.int32),
                     "bonds": np.zeros((0, 2), np.int32), "bond_intact": np.ones(m, bool),
                     "bond_r": np.zeros(m)}
         for key, (shape, dtype) in {**_PARTICLE_ARRAYS, **_BOND_ARRAYS}.items():
@@ -136,9 +141,11 @@ def load_snapshot(path: str | Path) -> Snapshot:
     if str(contents.get("format", "")) != FORMAT:
         raise StateFileError(f"{path}: not a taichi-dem state file (no format={FORMAT!r} entry)")
     version = int(contents.get("format_version", -1))
-    if version != FORMAT_VERSION:
+    if version not in READABLE_VERSIONS:
         raise StateFileError(f"{path}: state format version {version}; this taichi-dem reads "
-                             f"version {FORMAT_VERSION}")
+                             f"versions {', '.join(map(str, READABLE_VERSIONS))}")
+    if version == 1:
+        contents["cluster"] = np.full(len(contents.get("radius", [])), -1, np.int32)
     required = {*_PARTICLE_ARRAYS, *_BOND_ARRAYS, "box", "plate_z", "meta"}
     missing = sorted(required - contents.keys())
     if missing:

@@ -28,6 +28,53 @@ def particles_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsho
                   "radius_max_m": float(snap.radius.max()), "box_m": snap.box.tolist()}
 
 
+def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
+    """Fractal aggregates (config section [aggregates]): state, aggregates.csv, plots, statistics."""
+    from analysis.aggregates import aggregate_table, coordination, fit_fractal
+    from analysis.mixing import predicted_c_het
+    from analysis.plots import histograms_against_targets, rg_against_n
+    from taichi_dem.files import write_csv
+    from taichi_dem.generation.aggregates import count_distribution, make_aggregates, radius_distribution
+
+    cfg = ctx.config.aggregates
+    task = ctx.progress.add_task("aggregates grown", total=cfg.count)
+    snap, growth = make_aggregates(cfg, ctx.config.run.seed,
+                                   progress=lambda done: ctx.progress.update(task, completed=done))
+    table = aggregate_table(snap)
+    rg_a, rgpm_a = table["rg"] / table["a"], table["rg_point_mass"] / table["a"]
+    df, kf = fit_fractal(table["n"], rg_a)
+    multi = table["n"] > 1
+    df_pm, kf_pm = fit_fractal(table["n"][multi], rgpm_a[multi]) if multi.sum() > 1 else (float("nan"),) * 2
+    law_error = table["n"] / (cfg.prefactor * rg_a**cfg.fractal_dimension) - 1.0
+    coord = coordination(snap)
+    write_csv(ctx.folder / "aggregates.csv", {
+        "aggregate": np.arange(len(table["n"])), "n": table["n"], "a_m": table["a"], "rg_m": table["rg"],
+        "rg_point_mass_m": table["rg_point_mass"], "law_error": law_error, "fraction_a": table["fraction_a"],
+        "bonds": table["bonds"], "het_bonds": table["het_bonds"], "restarts": growth["restarts"]})
+    plots = ctx.folder / "plots"
+    rg_against_n(plots / "aggregates_rg.png", table["n"], rg_a, df, kf, cfg.fractal_dimension, cfg.prefactor)
+    reference = np.random.default_rng([ctx.config.run.seed, 99])
+    histograms_against_targets(plots / "aggregates_sizes.png", [
+        ("particles per aggregate", table["n"].astype(float),
+         count_distribution(cfg.size).sample(reference, 100_000)),
+        ("primary-particle radius (nm)", snap.radius * 1e9, radius_distribution(cfg.radius).sample(reference, 100_000)),
+    ])
+    results = {
+        "aggregates": int(len(table["n"])), "particles": snap.n, "bridges": snap.n_bonds,
+        "fit": {"fractal_dimension": df, "prefactor": kf, "definition": "Rg^2 = point-mass Rg^2 + a^2, "
+                "a = mean radius of the aggregate"},
+        "fit_point_mass_rg": {"fractal_dimension": df_pm, "prefactor": kf_pm},
+        "law_error_max": float(np.abs(law_error).max()),
+        "restarts": {"total": int(growth["restarts"].sum()), "max": int(growth["restarts"].max())},
+        "coordination": coord, "fraction_a": float((snap.component == 0).mean()),
+        "mean_primary_radius_m": float(snap.radius.mean()), "mean_particles_per_aggregate": float(table["n"].mean()),
+    }
+    if cfg.components == 2:
+        results["c_het_predicted"] = 0.0 if cfg.mixing == "blend" else \
+            predicted_c_het(table["n"], cfg.cluster_size, cfg.fraction_a)
+    return snap, results
+
+
 def neighbors_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Neighbour list of the current state (config section [neighbors]); reports its size."""
     from taichi_dem.neighbors import NeighborList
@@ -62,6 +109,7 @@ def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, 
 
 STAGES: dict[str, StageFn] = {
     "particles": particles_stage,
+    "aggregates": aggregates_stage,
     "neighbors": neighbors_stage,
     "export": export_stage,
 }

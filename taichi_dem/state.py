@@ -32,7 +32,7 @@ class ParticleState:
     """Per-particle fields, kernel units (nm, ps, ag).
 
     pos, vel, omega: vec3 (nm, nm/ps, 1/ps); radius (nm, nominal); mass (ag); inertia (ag nm^2);
-    component, aggregate, flags: i32. `box` (nm, numpy) is the periodic box (x, y) and its height (z).
+    component, aggregate, cluster, flags: i32. `box` (nm, numpy) is the periodic box (x, y) and its height (z).
     """
 
     def __init__(self, capacity: int):
@@ -51,6 +51,7 @@ class ParticleState:
         self.inertia = ti.field(real, shape=capacity)
         self.component = ti.field(ti.i32, shape=capacity)
         self.aggregate = ti.field(ti.i32, shape=capacity)
+        self.cluster = ti.field(ti.i32, shape=capacity)
         self.flags = ti.field(ti.i32, shape=capacity)
 
     @classmethod
@@ -80,6 +81,7 @@ class ParticleState:
         self.inertia.from_numpy(_padded(to_kernel(inertia, Dim.INERTIA), c, self._np_real))
         self.component.from_numpy(_padded(snap.component, c, np.int32))
         self.aggregate.from_numpy(_padded(snap.aggregate, c, np.int32))
+        self.cluster.from_numpy(_padded(snap.cluster, c, np.int32))
         self.flags.from_numpy(np.zeros(c, np.int32))
         self.n = snap.n
         self.box = to_kernel(snap.box, Dim.LENGTH)
@@ -95,6 +97,7 @@ class ParticleState:
             omega=to_si(self.omega.to_numpy()[:n], Dim.ANGULAR_VELOCITY),
             radius=to_si(self.radius.to_numpy()[:n], Dim.LENGTH),
             component=self.component.to_numpy()[:n], aggregate=self.aggregate.to_numpy()[:n],
+            cluster=self.cluster.to_numpy()[:n],
             box=to_si(self.box, Dim.LENGTH), plate_z=to_si(self.plate_z, Dim.LENGTH),
             meta=meta or {}, **kw)
 

@@ -10,6 +10,7 @@ def make_snapshot(n=20, m=5, seed=0):
     bonds[:, 1] = np.where(bonds[:, 0] == bonds[:, 1], (bonds[:, 0] + 1) % n, bonds[:, 1])
     return Snapshot(pos=rng.uniform(0, 1e-7, (n, 3)), radius=rng.uniform(2e-9, 5e-9, n),
                     box=[1e-7, 1e-7, 1e-7], vel=rng.normal(size=(n, 3)), omega=rng.normal(size=(n, 3)) * 1e9,
-                    component=rng.integers(0, 2, n), aggregate=rng.integers(-1, 4, n), bonds=bonds,
+                    component=rng.integers(0, 2, n), aggregate=rng.integers(-1, 4, n),
+                    cluster=rng.integers(-1, 9, n), bonds=bonds,
                     bond_intact=rng.uniform(size=m) > 0.3, bond_r=rng.uniform(1e-9, 2e-9, m), plate_z=9e-8,
                     meta={"stage": "test", "step": 12})

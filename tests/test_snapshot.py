@@ -9,7 +9,8 @@ from taichi_dem.snapshot import FORMAT_VERSION, Snapshot, StateFileError, load_s
 def test_round_trip_every_array(tmp_path):
     s = make_snapshot()
     t = load_snapshot(save_snapshot(s, tmp_path / "state.npz"))
-    for key in ("pos", "radius", "vel", "omega", "component", "aggregate", "bonds", "bond_intact", "bond_r", "box"):
+    for key in ("pos", "radius", "vel", "omega", "component", "aggregate", "cluster", "bonds", "bond_intact",
+                "bond_r", "box"):
         np.testing.assert_array_equal(getattr(t, key), getattr(s, key))
         assert getattr(t, key).dtype == getattr(s, key).dtype
     assert t.plate_z == s.plate_z and t.meta == s.meta
@@ -19,7 +20,7 @@ def test_round_trip_every_array(tmp_path):
 def test_file_keys_are_the_design(tmp_path):
     path = save_snapshot(make_snapshot(), tmp_path / "s.npz")
     with np.load(path) as data:
-        assert set(data.files) == {"pos", "radius", "vel", "omega", "component", "aggregate", "bonds",
+        assert set(data.files) == {"pos", "radius", "vel", "omega", "component", "aggregate", "cluster", "bonds",
                                    "bond_intact", "bond_r", "box", "plate_z", "meta", "format", "format_version"}
         assert int(data["format_version"]) == FORMAT_VERSION
 
@@ -61,6 +62,15 @@ def test_wrong_version_and_missing_array(tmp_path):
     np.savez(tmp_path / "m.npz", **contents)
     with pytest.raises(StateFileError, match="omega"):
         load_snapshot(tmp_path / "m.npz")
+
+
+def test_reads_format_version_1(tmp_path):
+    path = save_snapshot(make_snapshot(), tmp_path / "s.npz")
+    with np.load(path) as data:
+        contents = {k: data[k] for k in data.files if k != "cluster"}
+    np.savez(tmp_path / "v1.npz", **{**contents, "format_version": np.array(1)})
+    s = load_snapshot(tmp_path / "v1.npz")
+    assert (s.cluster == -1).all() and s.n == 20
 
 
 def test_inconsistent_arrays():

@@ -24,6 +24,7 @@ def test_snapshot_round_trip_in_kernel_units(backend, snap):
         np.testing.assert_allclose(getattr(back, key), getattr(snap, key), rtol=TOL[backend.precision])
     np.testing.assert_array_equal(back.component, snap.component)
     np.testing.assert_array_equal(back.aggregate, snap.aggregate)
+    np.testing.assert_array_equal(back.cluster, snap.cluster)
     np.testing.assert_array_equal(back.bonds, snap.bonds)
     np.testing.assert_array_equal(back.bond_intact, snap.bond_intact)
     assert back.meta == {"x": 1}

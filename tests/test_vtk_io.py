@@ -17,6 +17,7 @@ def test_particles_read_back(tmp_path):
     np.testing.assert_array_equal(data["diameter"], 2 * s.radius)
     np.testing.assert_array_equal(data["component"], s.component)
     np.testing.assert_array_equal(data["aggregate"], s.aggregate)
+    np.testing.assert_array_equal(data["cluster"], s.cluster)
     np.testing.assert_array_equal(data["velocity"], s.vel)
     np.testing.assert_array_equal(data["id"], np.arange(40))
     np.testing.assert_array_equal(data["coordination"], coord)

@@ -1,0 +1,47 @@
+"""Matplotlib figures (PNG, written atomically). Functions take arrays, never states or configs."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from taichi_dem.files import atomic_path  # noqa: E402
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def rg_against_n(path: str | Path, n: np.ndarray, rg_over_a: np.ndarray, df: float, kf: float,
+                 target_df: float, target_kf: float) -> Path:
+    """log Rg/a against log N with the target law and the fit."""
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.loglog(rg_over_a, n, "o", ms=3, alpha=0.5, label="aggregates")
+    x = np.geomspace(rg_over_a.min(), rg_over_a.max(), 50)
+    ax.loglog(x, target_kf * x**target_df, "k-", label=f"target Df={target_df:g}, kf={target_kf:g}")
+    ax.loglog(x, kf * x**df, "r--", label=f"fit Df={df:.3f}, kf={kf:.3f}")
+    ax.set_xlabel("Rg / a")
+    ax.set_ylabel("N")
+    ax.legend()
+    return _save(fig, path)
+
+
+def histograms_against_targets(path: str | Path, panels: list[tuple[str, np.ndarray, np.ndarray]]) -> Path:
+    """One panel per (label, sampled values, large sample of the target distribution)."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
+    for ax, (label, sampled, target) in zip(axes[0], panels):
+        bins = np.histogram_bin_edges(np.concatenate([sampled, target]), bins=30)
+        ax.hist(target, bins=bins, density=True, histtype="step", color="k", label="target")
+        ax.hist(sampled, bins=bins, density=True, alpha=0.5, label=f"sampled ({len(sampled)})")
+        ax.set_xlabel(label)
+        ax.set_ylabel("probability density")
+        ax.legend()
+    return _save(fig, path)

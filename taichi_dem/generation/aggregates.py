@@ -1,0 +1,115 @@
+"""An ensemble of aggregates from the [aggregates] config: sizes, components, radii, growth,
+sinter bridges, and the aggregates laid out on a grid in a box (one state, SI).
+
+Random streams (all from the run seed): aggregate sizes, components, radii and the growth each
+have their own, so changing, say, the component fraction does not change the sizes.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from taichi_dem.config import AggregatesSection, CountLognormal, CountMonodisperse, RadiusLognormal, \
+    RadiusMonodisperse
+from taichi_dem.generation.sizes import Distribution, Lognormal, Monodisperse, read_table
+from taichi_dem.generation.tunable import GrowthParams, grow_aggregates, split_clusters
+from taichi_dem.snapshot import Snapshot
+
+NM = 1e-9
+BRIDGE_RATIO = 0.48  # sinter-bridge radius / smaller particle radius (DESIGN.md section 5)
+
+
+def radius_distribution(cfg) -> Distribution:
+    """Radius distribution in nm."""
+    if isinstance(cfg, RadiusLognormal):
+        return Lognormal(cfg.geometric_mean / NM, cfg.sigma_g, cfg.min / NM,
+                         float("inf") if cfg.max is None else cfg.max / NM)
+    if isinstance(cfg, RadiusMonodisperse):
+        return Monodisperse(cfg.value / NM)
+    return read_table(cfg.table, "primary_radius_nm")
+
+
+def count_distribution(cfg) -> Distribution:
+    """Particles-per-aggregate distribution."""
+    if isinstance(cfg, CountLognormal):
+        return Lognormal(cfg.geometric_mean, cfg.sigma_g, cfg.min,
+                         float("inf") if cfg.max is None else cfg.max, integer=True)
+    if isinstance(cfg, CountMonodisperse):
+        return Monodisperse(cfg.value)
+    return read_table(cfg.table, "aggregate_size")
+
+
+def _streams(seed: int) -> dict[str, np.random.Generator]:
+    names = ("sizes", "components", "radii")
+    return {name: np.random.default_rng([seed, k]) for k, name in enumerate(names)}
+
+
+def plan(cfg: AggregatesSection, seed: int):
+    """Sizes, per-cluster sizes and components, per-particle radii (nm) and components."""
+    rng = _streams(seed)
+    sizes = count_distribution(cfg.size).sample(rng["sizes"], cfg.count).astype(np.int64)
+    clusters = [split_clusters(int(n), cfg.cluster_size) for n in sizes]
+    n_clusters = np.array([len(c) for c in clusters])
+    cluster_sizes = np.concatenate(clusters)
+    if cfg.components == 1:
+        cluster_component = np.zeros(len(cluster_sizes), np.int8)
+    elif cfg.mixing == "clusters":  # each PCA cluster is A with probability fraction_a
+        cluster_component = (rng["components"].uniform(size=len(cluster_sizes)) >= cfg.fraction_a).astype(np.int8)
+    else:  # blend: whole aggregates are A or B
+        per_aggregate = (rng["components"].uniform(size=cfg.count) >= cfg.fraction_a).astype(np.int8)
+        cluster_component = np.repeat(per_aggregate, n_clusters)
+    component = np.repeat(cluster_component, cluster_sizes)
+    radius = radius_distribution(cfg.radius).sample(rng["radii"], len(component))
+    if cfg.radius_b is not None:
+        radius_b = radius_distribution(cfg.radius_b).sample(rng["radii"], len(component))
+        radius = np.where(component == 1, radius_b, radius)
+    return sizes, clusters, radius, component
+
+
+def touching_pairs(pos_nm: np.ndarray, radius_nm: np.ndarray, box_nm: np.ndarray, group: np.ndarray,
+                   factor: float) -> np.ndarray:
+    """Pairs (i < j) of the same group closer than factor x (R_i + R_j), by the neighbour list."""
+    from taichi_dem.neighbors import NeighborList
+    from taichi_dem.state import ParticleState
+
+    snap = Snapshot(pos=pos_nm * NM, radius=radius_nm * NM, box=box_nm * NM)
+    state = ParticleState.from_snapshot(snap)
+    nlist = NeighborList.for_state(state, reach=2 * (factor - 1) * float(radius_nm.max()), skin=0.0,
+                                   pairs_per_particle=4.0)
+    nlist.build(state)
+    pairs = nlist.pairs_numpy().astype(np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = pos_nm[j] - pos_nm[i]
+    d[:, :2] -= box_nm[:2] * np.round(d[:, :2] / box_nm[:2])
+    keep = (group[i] == group[j]) & (np.linalg.norm(d, axis=1) < factor * (radius_nm[i] + radius_nm[j]))
+    return pairs[keep]
+
+
+def layout(pos_nm: np.ndarray, radius_nm: np.ndarray, sizes: np.ndarray, gap_nm: float):
+    """Aggregates (each about its centre of mass) on a cubic grid, `gap_nm` apart at their
+    widest; returns positions and the box (nm)."""
+    agg = np.repeat(np.arange(len(sizes)), sizes)
+    extent = np.zeros(len(sizes))
+    np.maximum.at(extent, agg, np.linalg.norm(pos_nm, axis=1) + radius_nm)
+    spacing = 2.0 * extent.max() + gap_nm
+    side = int(np.ceil(len(sizes) ** (1.0 / 3.0) - 1e-9))
+    cell = np.stack(np.unravel_index(np.arange(len(sizes)), (side, side, side), order="F"), axis=1)
+    return pos_nm + (cell[agg] + 0.5) * spacing, np.full(3, side * spacing)
+
+
+def make_aggregates(cfg: AggregatesSection, seed: int, progress=None) -> tuple[Snapshot, dict]:
+    """Grow the configured ensemble; returns the snapshot (SI) and growth statistics."""
+    sizes, clusters, radius, component = plan(cfg, seed)
+    params = GrowthParams(cfg.fractal_dimension, cfg.prefactor, cfg.placement_factor, cfg.overlap_factor,
+                          cfg.trials, cfg.max_rounds, cfg.max_restarts, seed)
+    pos, restarts = grow_aggregates(radius, sizes, cfg.cluster_size, params, progress)
+    cutoff = 4.0 * radius.max() * cfg.contact_factor
+    pos, box = layout(pos, radius, sizes, gap_nm=cutoff)
+    box = np.maximum(box, 2.5 * cutoff)  # the neighbour search needs two cutoffs across
+    aggregate = np.repeat(np.arange(len(sizes)), sizes).astype(np.int32)
+    cluster = np.repeat(np.arange(sum(len(c) for c in clusters)), np.concatenate(clusters)).astype(np.int32)
+    bonds = touching_pairs(pos, radius, box, aggregate, cfg.contact_factor)
+    bond_r = BRIDGE_RATIO * np.minimum(radius[bonds[:, 0]], radius[bonds[:, 1]])
+    snap = Snapshot(pos=pos * NM, radius=radius * NM, box=box * NM, component=component,
+                    aggregate=aggregate, cluster=cluster, bonds=bonds, bond_r=bond_r * NM,
+                    meta={"generator": "tunable", "seed": seed})
+    return snap, {"restarts": restarts}
