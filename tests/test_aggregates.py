@@ -10,17 +10,25 @@ from analysis.mixing import predicted_c_het
 from taichi_dem.config import ConfigError, validate_config
 
 
-def make(backend, seed=11, **aggregates):
+@pytest.fixture(scope="module")
+def grower(backend):
+    """One grower for the module: its kernels compile once."""
+    from taichi_dem.generation.tunable import TunableGrower
+
+    return TunableGrower(16384, 16384, 512)
+
+
+def make(grower, seed=11, **aggregates):
     from taichi_dem.generation.aggregates import make_aggregates
 
     cfg = validate_config({"aggregates": aggregates}).aggregates
-    return make_aggregates(cfg, seed)[0], cfg
+    return make_aggregates(cfg, seed, grower=grower)[0], cfg
 
 
 @pytest.fixture(scope="module")
-def thesis(backend):
+def thesis(grower):
     """150 aggregates of the thesis size distributions, default Df, kf, N_pc."""
-    return make(backend, count=150)
+    return make(grower, count=150)
 
 
 def test_every_aggregate_obeys_the_law(thesis):
@@ -60,7 +68,7 @@ def test_no_overlap_and_connected(thesis):
     assert all(len(set(label[snap.aggregate == a])) == 1 for a in range(n_comp))
 
 
-def test_sizes_are_the_sampled_ones(thesis, backend):
+def test_sizes_are_the_sampled_ones(thesis):
     from taichi_dem.generation.aggregates import plan
 
     snap, cfg = thesis
@@ -70,18 +78,18 @@ def test_sizes_are_the_sampled_ones(thesis, backend):
     np.testing.assert_array_equal(np.bincount(snap.cluster), np.concatenate(clusters))
 
 
-def test_same_seed_same_aggregates_other_seed_other(backend):
-    a, _ = make(backend, count=20, seed=5)
-    b, _ = make(backend, count=20, seed=5)
-    c, _ = make(backend, count=20, seed=6)
+def test_same_seed_same_aggregates_other_seed_other(grower):
+    a, _ = make(grower, count=20, seed=5)
+    b, _ = make(grower, count=20, seed=5)
+    c, _ = make(grower, count=20, seed=6)
     np.testing.assert_array_equal(a.pos, b.pos)
     np.testing.assert_array_equal(a.bonds, b.bonds)
     assert a.n != c.n or not np.array_equal(a.pos, c.pos)
 
 
 @pytest.mark.parametrize("cluster_size", [1, 2, 4, 8, 16])
-def test_heterogeneous_coordination_matches_prediction(backend, cluster_size):
-    snap, cfg = make(backend, count=250, cluster_size=cluster_size, components=2, fraction_a=0.5)
+def test_heterogeneous_coordination_matches_prediction(grower, cluster_size):
+    snap, cfg = make(grower, count=250, cluster_size=cluster_size, components=2, fraction_a=0.5)
     measured = coordination(snap)["heterogeneous"]
     predicted = predicted_c_het(np.bincount(snap.aggregate), cluster_size, 0.5)
     assert measured == pytest.approx(predicted, rel=0.10)
@@ -100,25 +108,25 @@ def test_c_het_falls_with_cluster_size():
     assert values[0] == pytest.approx(40 / 41)  # particle-level mixing: 4 x_A x_B (N-1)/N
 
 
-def test_blend_gives_pure_aggregates(backend):
-    snap, _ = make(backend, count=60, components=2, mixing="blend", fraction_a=0.3)
+def test_blend_gives_pure_aggregates(grower):
+    snap, _ = make(grower, count=60, components=2, mixing="blend", fraction_a=0.3)
     frac = aggregate_table(snap)["fraction_a"]
     assert set(np.unique(frac)) <= {0.0, 1.0}
     assert coordination(snap)["heterogeneous"] == 0.0
 
 
-def test_component_b_radius_distribution(backend):
-    snap, _ = make(backend, count=40, components=2, cluster_size=3,
+def test_component_b_radius_distribution(grower):
+    snap, _ = make(grower, count=40, components=2, cluster_size=3,
                    radius_b={"kind": "monodisperse", "value": "3 nm"})
     np.testing.assert_allclose(snap.radius[snap.component == 1], 3e-9)
     assert len(np.unique(snap.radius[snap.component == 0])) > 3
 
 
-def test_unreachable_target_fails_clearly(backend):
+def test_unreachable_target_fails_clearly(grower):
     from taichi_dem.generation.tunable import GrowthError
 
     with pytest.raises(GrowthError, match="cannot be met"):
-        make(backend, count=5, fractal_dimension=1.01, prefactor=1.3, max_restarts=2, max_rounds=4)
+        make(grower, count=5, fractal_dimension=1.01, prefactor=1.3, max_restarts=2, max_rounds=4)
 
 
 def test_config_checks():

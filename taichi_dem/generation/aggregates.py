@@ -65,25 +65,6 @@ def plan(cfg: AggregatesSection, seed: int):
     return sizes, clusters, radius, component
 
 
-def touching_pairs(pos_nm: np.ndarray, radius_nm: np.ndarray, box_nm: np.ndarray, group: np.ndarray,
-                   factor: float) -> np.ndarray:
-    """Pairs (i < j) of the same group closer than factor x (R_i + R_j), by the neighbour list."""
-    from taichi_dem.neighbors import NeighborList
-    from taichi_dem.state import ParticleState
-
-    snap = Snapshot(pos=pos_nm * NM, radius=radius_nm * NM, box=box_nm * NM)
-    state = ParticleState.from_snapshot(snap)
-    nlist = NeighborList.for_state(state, reach=2 * (factor - 1) * float(radius_nm.max()), skin=0.0,
-                                   pairs_per_particle=4.0)
-    nlist.build(state)
-    pairs = nlist.pairs_numpy().astype(np.int64)
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = pos_nm[j] - pos_nm[i]
-    d[:, :2] -= box_nm[:2] * np.round(d[:, :2] / box_nm[:2])
-    keep = (group[i] == group[j]) & (np.linalg.norm(d, axis=1) < factor * (radius_nm[i] + radius_nm[j]))
-    return pairs[keep]
-
-
 def layout(pos_nm: np.ndarray, radius_nm: np.ndarray, sizes: np.ndarray, gap_nm: float):
     """Aggregates (each about its centre of mass) on a cubic grid, `gap_nm` apart at their
     widest; returns positions and the box (nm)."""
@@ -96,18 +77,17 @@ def layout(pos_nm: np.ndarray, radius_nm: np.ndarray, sizes: np.ndarray, gap_nm:
     return pos_nm + (cell[agg] + 0.5) * spacing, np.full(3, side * spacing)
 
 
-def make_aggregates(cfg: AggregatesSection, seed: int, progress=None) -> tuple[Snapshot, dict]:
-    """Grow the configured ensemble; returns the snapshot (SI) and growth statistics."""
+def make_aggregates(cfg: AggregatesSection, seed: int, progress=None, grower=None) -> tuple[Snapshot, dict]:
+    """Grow the configured ensemble; returns the snapshot (SI) and growth statistics. A
+    `TunableGrower` with room for the ensemble can be passed to reuse its compiled kernels."""
     sizes, clusters, radius, component = plan(cfg, seed)
     params = GrowthParams(cfg.fractal_dimension, cfg.prefactor, cfg.placement_factor, cfg.overlap_factor,
                           cfg.trials, cfg.max_rounds, cfg.max_restarts, seed)
-    pos, restarts = grow_aggregates(radius, sizes, cfg.cluster_size, params, progress)
-    cutoff = 4.0 * radius.max() * cfg.contact_factor
-    pos, box = layout(pos, radius, sizes, gap_nm=cutoff)
-    box = np.maximum(box, 2.5 * cutoff)  # the neighbour search needs two cutoffs across
+    pos, bonds, restarts = grow_aggregates(radius, sizes, cfg.cluster_size, params, cfg.contact_factor,
+                                           progress, grower)
+    pos, box = layout(pos, radius, sizes, gap_nm=4.0 * radius.max() * cfg.contact_factor)
     aggregate = np.repeat(np.arange(len(sizes)), sizes).astype(np.int32)
     cluster = np.repeat(np.arange(sum(len(c) for c in clusters)), np.concatenate(clusters)).astype(np.int32)
-    bonds = touching_pairs(pos, radius, box, aggregate, cfg.contact_factor)
     bond_r = BRIDGE_RATIO * np.minimum(radius[bonds[:, 0]], radius[bonds[:, 1]])
     snap = Snapshot(pos=pos * NM, radius=radius * NM, box=box * NM, component=component,
                     aggregate=aggregate, cluster=cluster, bonds=bonds, bond_r=bond_r * NM,

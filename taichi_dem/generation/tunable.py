@@ -23,11 +23,16 @@ counter-based hash of (seed, attempt, item, step, round, trial), never from a sh
 An aggregate whose step finds no valid trial within `max_rounds` launches is regrown from scratch
 (a restart, counted); after `max_restarts` the target is declared unreachable.
 """
+import logging
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import taichi as ti
+
+from taichi_dem.state import CapacityError
+
+log = logging.getLogger(__name__)
 
 TRIAL_NONE = 2**30  # "no valid trial" in the per-item minimum
 PENDING, DONE, FAILED = 0, 1, 2
@@ -144,64 +149,89 @@ def _rotation_between(u, v):
 class TunableGrower:
     """Fields for growing many aggregates at once; kernel lengths in the caller's unit (nm)."""
 
-    def __init__(self, radius: np.ndarray, cluster_sizes: list[np.ndarray], params: GrowthParams):
-        self.p = params
-        self._seed32 = (params.seed ^ (params.seed >> 32)) & 0x7FFFFFFF
-        n = len(radius)
-        n_clusters = np.array([len(c) for c in cluster_sizes])
-        sizes = np.concatenate(cluster_sizes)
-        agg_sizes = np.array([c.sum() for c in cluster_sizes])
-        self.n, self.n_aggregates, self.n_clusters = n, len(cluster_sizes), len(sizes)
-        self.max_cluster = int(sizes.max())
-        agg_start = np.concatenate([[0], np.cumsum(agg_sizes)[:-1]])
-        cl_start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        mean_r = np.array([radius[s:s + m].mean() for s, m in zip(agg_start, agg_sizes)]) if n else np.zeros(0)
-        f64 = ti.f64
-        self.pos = ti.Vector.field(3, f64, shape=n)
-        self.rad = ti.field(f64, shape=n)
-        self.c_start, self.c_size, self.c_agg, self.c_n = (ti.field(ti.i32, shape=self.n_clusters) for _ in range(4))
-        self.c_cm = ti.Vector.field(3, f64, shape=self.n_clusters)
-        self.c_pm = ti.field(f64, shape=self.n_clusters)
-        self.c_best = ti.field(ti.i32, shape=self.n_clusters)
-        self.c_dev = ti.field(f64, shape=self.n_clusters)
-        self.a_start, self.a_size, self.a_status, self.a_attempt = \
-            (ti.field(ti.i32, shape=self.n_aggregates) for _ in range(4))
-        self.a_mean_r = ti.field(f64, shape=self.n_aggregates)
-        self.a_cm = ti.Vector.field(3, f64, shape=self.n_aggregates)
-        self.levels = pairing_levels(cluster_sizes)
-        self.pair_capacity = max([1] + [len(lv.agg) for lv in self.levels])
-        self.n_pairs = 0
-        q = self.pair_capacity
+    def __init__(self, particles: int, clusters: int, aggregates: int):
+        """Fields for up to `particles` particles in `clusters` clusters and `aggregates`
+        aggregates. Counts and parameters are runtime values, so one grower (and its compiled
+        kernels) serves any ensemble that fits (`fits`, `load`)."""
+        f64, i32 = ti.f64, ti.i32
+        self.capacity = (max(int(particles), 1), max(int(clusters), 1), max(int(aggregates), 1))
+        p, c, a = self.capacity
+        q = c  # pairs of a level: at most half the clusters
+        self.pos = ti.Vector.field(3, f64, shape=p)
+        self.rad = ti.field(f64, shape=p)
+        self.c_start, self.c_size, self.c_agg, self.c_n, self.c_best = (ti.field(i32, shape=c) for _ in range(5))
+        self.c_cm = ti.Vector.field(3, f64, shape=c)
+        self.c_pm, self.c_dev = (ti.field(f64, shape=c) for _ in range(2))
+        self.a_start, self.a_size, self.a_status, self.a_attempt = (ti.field(i32, shape=a) for _ in range(4))
+        self.a_mean_r = ti.field(f64, shape=a)
+        self.a_cm = ti.Vector.field(3, f64, shape=a)
         self.q_agg, self.q_start, self.q_size_a, self.q_size_b, self.q_best, self.q_done = \
-            (ti.field(ti.i32, shape=q) for _ in range(6))
+            (ti.field(i32, shape=q) for _ in range(6))
         self.q_cm_a, self.q_cm_b = (ti.Vector.field(3, f64, shape=q) for _ in range(2))
         self.q_pm_a, self.q_pm_b, self.q_dev = (ti.field(f64, shape=q) for _ in range(3))
-        self.rad.from_numpy(radius.astype(np.float64))
-        self.c_start.from_numpy(cl_start.astype(np.int32))
-        self.c_size.from_numpy(sizes.astype(np.int32))
-        self.c_agg.from_numpy(np.repeat(np.arange(self.n_aggregates), n_clusters).astype(np.int32))
-        self.a_start.from_numpy(agg_start.astype(np.int32))
-        self.a_size.from_numpy(agg_sizes.astype(np.int32))
-        self.a_mean_r.from_numpy(mean_r.astype(np.float64))
+        # runtime counts and parameters
+        self.nc, self.na, self.nt, self.seed = (ti.field(i32, shape=()) for _ in range(4))
+        self.df, self.kf, self.place, self.overlap = (ti.field(f64, shape=()) for _ in range(4))
+        self.pair_capacity = q
+        self.a_touching = ti.field(i32, shape=a)
+        self.a_touch_start = ti.field(i32, shape=a)
+        self._allocate_touching(4 * p)
+
+    def _allocate_touching(self, capacity: int) -> None:
+        self.touch_capacity = int(capacity)
+        self.touching = ti.Vector.field(2, ti.i32, shape=self.touch_capacity)
+
+    def fits(self, n_particles: int, n_clusters: int, n_aggregates: int) -> bool:
+        return all(x <= cap for x, cap in zip((n_particles, n_clusters, n_aggregates), self.capacity))
+
+    def load(self, radius: np.ndarray, cluster_sizes: list[np.ndarray], params: GrowthParams) -> None:
+        """Set up an ensemble: radii (aggregate-major, cluster-major) and each aggregate's
+        cluster sizes."""
+        n_clusters = np.array([len(c) for c in cluster_sizes])
+        sizes = np.concatenate(cluster_sizes).astype(np.int64)
+        agg_sizes = np.array([c.sum() for c in cluster_sizes], dtype=np.int64)
+        n, nc, na = len(radius), len(sizes), len(cluster_sizes)
+        if not self.fits(n, nc, na):
+            raise CapacityError(f"{n} particles, {nc} clusters, {na} aggregates exceed the grower's "
+                                f"capacity {self.capacity}")
+        self.p = params
+        self.n, self.n_clusters, self.n_aggregates = n, nc, na
+        self.max_cluster = int(sizes.max())
+        agg_start = np.concatenate([[0], np.cumsum(agg_sizes)[:-1]])
+        aggregate_of = np.repeat(np.arange(na), agg_sizes)
+        p_cap, c_cap, a_cap = self.capacity
+        self.rad.from_numpy(_padded(radius, p_cap, np.float64))
+        self.c_start.from_numpy(_padded(np.concatenate([[0], np.cumsum(sizes)[:-1]]), c_cap))
+        self.c_size.from_numpy(_padded(sizes, c_cap))
+        self.c_agg.from_numpy(_padded(np.repeat(np.arange(na), n_clusters), c_cap))
+        self.a_start.from_numpy(_padded(agg_start, a_cap))
+        self.a_size.from_numpy(_padded(agg_sizes, a_cap))
+        self.a_mean_r.from_numpy(_padded(np.bincount(aggregate_of, radius, minlength=na) / agg_sizes, a_cap,
+                                         np.float64))
         self.a_status.fill(PENDING)
         self.a_attempt.fill(0)
-        self.restarts = np.zeros(self.n_aggregates, np.int64)
+        self.levels = pairing_levels(cluster_sizes)
+        self.nc[None], self.na[None], self.nt[None] = nc, na, params.trials
+        self.seed[None] = (params.seed ^ (params.seed >> 32)) & 0x7FFFFFFF
+        self.df[None], self.kf[None] = params.fractal_dimension, params.prefactor
+        self.place[None], self.overlap[None] = params.placement_factor, params.overlap_factor
+        self.restarts = np.zeros(na, np.int64)
 
     # --- shared parameters of the law
     @ti.func
     def _law_rg2(self, n: ti.f64, a: ti.f64) -> ti.f64:
         """Target Rg^2 = a^2 (n/kf)^(2/Df)."""
-        return a * a * ti.pow(n / self.p.prefactor, 2.0 / self.p.fractal_dimension)
+        return a * a * ti.pow(n / self.kf[None], 2.0 / self.df[None])
 
     @ti.func
     def _seed(self) -> ti.u32:
-        return ti.cast(self._seed32, ti.u32)
+        return ti.cast(self.seed[None], ti.u32)
 
     # --- PCA
     @ti.kernel
     def _reset(self):
         """Clusters of pending aggregates back to one particle at the origin."""
-        for c in range(self.n_clusters):
+        for c in range(self.nc[None]):
             if self.a_status[self.c_agg[c]] == PENDING:
                 self.c_n[c] = 1
                 self.pos[self.c_start[c]] = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
@@ -237,11 +267,11 @@ class TunableGrower:
         dev = 0.0
         p = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
         if n == 2:  # particles 1 and 2 touch
-            p = self.pos[start] + self.p.placement_factor * (self.rad[start] + self.rad[new]) * _unit_vector(u0, u1)
+            p = self.pos[start] + self.place[None] * (self.rad[start] + self.rad[new]) * _unit_vector(u0, u1)
         else:
             g_law = ti.sqrt(ti.max(self._pca_gamma2(c, n), 0.0))
             k = start + ti.min(ti.cast(u0 * (n - 1), ti.i32), n - 2)
-            dc = self.p.placement_factor * (self.rad[k] + self.rad[new])
+            dc = self.place[None] * (self.rad[k] + self.rad[new])
             rho = (self.pos[k] - self.c_cm[c]).norm()
             g_lo, g_hi = ti.abs(rho - dc), rho + dc
             g = ti.min(ti.max(g_law, g_lo), g_hi)
@@ -256,7 +286,7 @@ class TunableGrower:
         ok = 1
         for m in range(lo, hi):
             d = (p - self.pos[m]).norm()
-            if d < self.p.overlap_factor * (r + self.rad[m]):
+            if d < self.overlap[None] * (r + self.rad[m]):
                 ok = 0
                 break
         return ok
@@ -274,15 +304,15 @@ class TunableGrower:
     def _pca_trials(self, n: ti.i32, rnd: ti.i32):
         """Per cluster: the smallest law deviation of a valid trial, then the lowest trial number
         with that deviation (two order-independent minima: deterministic)."""
-        for c in range(self.n_clusters):
+        for c in range(self.nc[None]):
             self.c_best[c] = TRIAL_NONE
             self.c_dev[c] = ti.math.inf
-        for c, t in ti.ndrange(self.n_clusters, self.p.trials):
+        for c, t in ti.ndrange(self.nc[None], self.nt[None]):
             if self._pca_active(c, n):
                 dev, p = self._pca_candidate(c, n, rnd, t)
                 if self._pca_valid(c, n, p):
                     ti.atomic_min(self.c_dev[c], dev)
-        for c, t in ti.ndrange(self.n_clusters, self.p.trials):
+        for c, t in ti.ndrange(self.nc[None], self.nt[None]):
             if self._pca_active(c, n):
                 dev, p = self._pca_candidate(c, n, rnd, t)
                 if dev == self.c_dev[c] and self._pca_valid(c, n, p):
@@ -292,7 +322,7 @@ class TunableGrower:
     def _pca_commit(self, n: ti.i32, rnd: ti.i32, last_round: ti.i32) -> ti.i32:
         """Place the winners; returns how many clusters still wait for particle n."""
         waiting = 0
-        for c in range(self.n_clusters):
+        for c in range(self.nc[None]):
             if self._pca_active(c, n):
                 if self.c_best[c] < TRIAL_NONE:
                     _, p = self._pca_candidate(c, n, rnd, self.c_best[c])
@@ -317,10 +347,9 @@ class TunableGrower:
     # --- CCA: hierarchical pairing of neighbouring groups (clusters, then merged pairs)
     def _load_pairs(self, pairs: "Pairs") -> None:
         m = len(pairs.agg)
-        self.q_agg.from_numpy(_padded(pairs.agg, self.pair_capacity))
-        self.q_start.from_numpy(_padded(pairs.start, self.pair_capacity))
-        self.q_size_a.from_numpy(_padded(pairs.size_a, self.pair_capacity))
-        self.q_size_b.from_numpy(_padded(pairs.size_b, self.pair_capacity))
+        for field, values in ((self.q_agg, pairs.agg), (self.q_start, pairs.start), (self.q_size_a, pairs.size_a),
+                              (self.q_size_b, pairs.size_b)):
+            field.from_numpy(_padded(values, self.pair_capacity))
         self.n_pairs = m
 
     @ti.func
@@ -357,7 +386,7 @@ class TunableGrower:
         n1 = ti.cast(self.q_size_a[q], ti.f64)
         n2 = ti.cast(self.q_size_b[q], ti.f64)
         nt = n1 + n2
-        g2 = a * a * nt * nt / (n1 * n2) * ti.pow(nt / self.p.prefactor, 2.0 / self.p.fractal_dimension) \
+        g2 = a * a * nt * nt / (n1 * n2) * ti.pow(nt / self.kf[None], 2.0 / self.df[None]) \
             - nt / n2 * (self.q_pm_a[q] + a * a) - nt / n1 * (self.q_pm_b[q] + a * a)
         g_law = ti.sqrt(ti.max(g2, 0.0))
         st = self._seed()
@@ -373,7 +402,7 @@ class TunableGrower:
         bj = rot @ (self.pos[j] - self.q_cm_b[q])
         rho1 = (xi - cm1).norm()
         rho2 = bj.norm()
-        dc = self.p.placement_factor * (self.rad[i] + self.rad[j])
+        dc = self.place[None] * (self.rad[i] + self.rad[j])
         # reachable centre distances for these partners
         g_min = ti.max(0.0, ti.max(rho1 - dc - rho2, ti.max(dc - rho1 - rho2, rho2 - rho1 - dc)))
         g_max = rho1 + dc + rho2
@@ -420,12 +449,12 @@ class TunableGrower:
         for q in range(n_pairs):
             self.q_best[q] = TRIAL_NONE
             self.q_dev[q] = ti.math.inf
-        for q, t in ti.ndrange(n_pairs, self.p.trials):
+        for q, t in ti.ndrange(n_pairs, self.nt[None]):
             if self._cca_active(q):
                 dev, rot, cm2 = self._cca_candidate(q, level, rnd, t)
                 if dev < ti.math.inf and self._cca_valid(q, rot, cm2) == 1:
                     ti.atomic_min(self.q_dev[q], dev)
-        for q, t in ti.ndrange(n_pairs, self.p.trials):
+        for q, t in ti.ndrange(n_pairs, self.nt[None]):
             if self._cca_active(q):
                 dev, rot, cm2 = self._cca_candidate(q, level, rnd, t)
                 if dev == self.q_dev[q] and dev < ti.math.inf and self._cca_valid(q, rot, cm2) == 1:
@@ -452,13 +481,55 @@ class TunableGrower:
     def _finish(self):
         """Pending aggregates that got through every step are done (their centre of mass kept);
         failed ones go back to pending for a restart."""
-        for a in range(self.n_aggregates):
+        for a in range(self.na[None]):
             if self.a_status[a] == PENDING:
                 self.a_status[a] = DONE
                 self.a_cm[a], _ = self._group_stats(self.a_start[a], self.a_size[a])
             elif self.a_status[a] == FAILED:
                 self.a_status[a] = PENDING
                 self.a_attempt[a] += 1
+
+    # --- contacts
+    @ti.func
+    def _touches(self, i: ti.i32, j: ti.i32, factor: ti.f64) -> ti.i32:
+        return (self.pos[i] - self.pos[j]).norm() < factor * (self.rad[i] + self.rad[j])
+
+    @ti.kernel
+    def _count_touching(self, factor: ti.f64):
+        for a in range(self.na[None]):
+            lo = self.a_start[a]
+            hi = lo + self.a_size[a]
+            count = 0
+            for i in range(lo, hi):
+                for j in range(i + 1, hi):
+                    count += self._touches(i, j, factor)
+            self.a_touching[a] = count
+
+    @ti.kernel
+    def _fill_touching(self, factor: ti.f64):
+        for a in range(self.na[None]):
+            lo = self.a_start[a]
+            hi = lo + self.a_size[a]
+            k = self.a_touch_start[a]
+            for i in range(lo, hi):
+                for j in range(i + 1, hi):
+                    if self._touches(i, j, factor):
+                        self.touching[k] = ti.Vector([i, j])
+                        k += 1
+
+    def touching_pairs(self, factor: float) -> np.ndarray:
+        """Pairs (i < j, sorted) of the same aggregate whose centre distance is below factor x the
+        radius sum: the sinter bridges. All pairs of each aggregate, aggregates in parallel."""
+        self._count_touching(factor)
+        counts = self.a_touching.to_numpy()[: self.n_aggregates].astype(np.int64)
+        total = int(counts.sum())
+        if total > self.touch_capacity:
+            log.warning("touching-pair buffer overflow: %d pairs for capacity %d; re-allocating", total,
+                        self.touch_capacity)
+            self._allocate_touching(2 * total)
+        self.a_touch_start.from_numpy(_padded(np.concatenate([[0], np.cumsum(counts)[:-1]]), self.capacity[2]))
+        self._fill_touching(factor)
+        return self.touching.to_numpy()[:total].astype(np.int64)
 
     # --- driver
     def _rounds(self, trials, commit, *args) -> None:
@@ -471,7 +542,7 @@ class TunableGrower:
         """Grow every aggregate; returns positions (n, 3), each aggregate centred on its centre
         of mass. Raises GrowthError when an aggregate cannot be grown within the restarts."""
         for attempt in range(self.p.max_restarts + 1):
-            pending = self.a_status.to_numpy() == PENDING
+            pending = self.a_status.to_numpy()[: self.n_aggregates] == PENDING
             if not pending.any():
                 break
             if attempt:
@@ -486,8 +557,8 @@ class TunableGrower:
                 self._rounds(self._cca_trials, self._cca_commit, self.n_pairs, level)
             self._finish()
             if progress is not None:
-                progress(int((self.a_status.to_numpy() == DONE).sum()))
-        status = self.a_status.to_numpy()
+                progress(int((self.a_status.to_numpy()[: self.n_aggregates] == DONE).sum()))
+        status = self.a_status.to_numpy()[: self.n_aggregates]
         if (status != DONE).any():
             bad = np.flatnonzero(status != DONE)
             sizes = self.a_size.to_numpy()[bad]
@@ -496,8 +567,9 @@ class TunableGrower:
                 f"grown with Df = {self.p.fractal_dimension}, kf = {self.p.prefactor} after {self.p.max_restarts} "
                 "restarts: the law N = kf (Rg/a)^Df cannot be met by touching spheres of these sizes. "
                 "Choose Df and kf nearer the usual 1.6-2.2 and 1.0-2.0, or raise aggregates.max_restarts")
-        pos = self.pos.to_numpy()
-        return pos - np.repeat(self.a_cm.to_numpy(), self.a_size.to_numpy(), axis=0)
+        pos = self.pos.to_numpy()[: self.n]
+        na = self.n_aggregates
+        return pos - np.repeat(self.a_cm.to_numpy()[:na], self.a_size.to_numpy()[:na], axis=0)
 
 
 @dataclass(frozen=True)
@@ -534,8 +606,12 @@ def pairing_levels(cluster_sizes: list[np.ndarray]) -> list[Pairs]:
     return levels
 
 
-def _padded(values: np.ndarray, capacity: int) -> np.ndarray:
-    out = np.zeros(capacity, np.int32)
+def _power_of_two(x: int, least: int = 64) -> int:
+    return max(least, 1 << max(int(x) - 1, 0).bit_length())
+
+
+def _padded(values: np.ndarray, capacity: int, dtype=np.int32) -> np.ndarray:
+    out = np.zeros(capacity, dtype)
     out[: len(values)] = values
     return out
 
@@ -548,10 +624,18 @@ def split_clusters(n_particles: int, cluster_size: int) -> np.ndarray:
 
 
 def grow_aggregates(radius_nm: np.ndarray, aggregate_sizes: np.ndarray, cluster_size: int,
-                    params: GrowthParams, progress=None) -> tuple[np.ndarray, np.ndarray]:
-    """Grow aggregates of the given sizes from the radii (nm, aggregate-major, cluster-major). Returns positions (nm, each
-    aggregate about its centre of mass) and restarts per aggregate."""
-    grower = TunableGrower(np.asarray(radius_nm, np.float64),
-                           [split_clusters(int(n), cluster_size) for n in aggregate_sizes], params)
-    return grower.grow(progress), grower.restarts
-
+                    params: GrowthParams, contact_factor: float = 1.01, progress=None,
+                    grower: "TunableGrower | None" = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Grow aggregates of the given sizes from the radii (nm, aggregate-major, cluster-major).
+    Returns positions (nm, each aggregate about its centre of mass), the touching pairs inside
+    aggregates (centre distance < contact_factor x radius sum) and restarts per aggregate.
+    Pass a `grower` with enough capacity to reuse its compiled kernels."""
+    clusters = [split_clusters(int(n), cluster_size) for n in aggregate_sizes]
+    n_clusters = sum(len(c) for c in clusters)
+    if grower is None or not grower.fits(len(radius_nm), n_clusters, len(clusters)):
+        # capacities rounded up to powers of two: Taichi's offline cache then serves later runs
+        # of similar size with the kernels already compiled
+        grower = TunableGrower(*(_power_of_two(x) for x in (len(radius_nm), n_clusters, len(clusters))))
+    grower.load(np.asarray(radius_nm, np.float64), clusters, params)
+    pos = grower.grow(progress)
+    return pos, grower.touching_pairs(contact_factor), grower.restarts
