@@ -11,7 +11,8 @@ from taichi_dem.cli import main
 from taichi_dem.snapshot import load_snapshot
 from test_neighbors import reference_pairs
 
-SMALL = ["--set", "particles.count=400", "--set", "particles.box=['80 nm', '80 nm', '60 nm']"]
+SMALL = ["--set", "run.stages=['particles', 'neighbors', 'export']", "--set", "particles.count=400",
+         "--set", "particles.box=['80 nm', '80 nm', '60 nm']"]
 PRECISION = os.environ.get("TAICHI_DEM_TEST_PRECISION", "f64")
 
 
@@ -141,3 +142,34 @@ def test_console_script_f32_subprocess(tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert results["neighbors"]["pairs"] == len(reference_pairs(snap.pos * 1e9, snap.radius * 1e9,
                                                                 snap.box * 1e9, 1.6))
+
+
+@pytest.mark.parametrize("name", ["aggregates", "aggregates_mixed"])
+def test_aggregate_configs_run(backend, tmp_path, name):
+    from pathlib import Path
+
+    config = Path(__file__).parent.parent / "configs" / f"{name}.toml"
+    out = tmp_path / name
+    assert main(["run", str(config), "--out", str(out), "--precision", PRECISION,
+                 "--set", "aggregates.count=30"]) == 0
+    results = json.loads((out / "results.json").read_text())["aggregates"]
+    assert results["aggregates"] == 30 and results["law_error_max"] < 1e-6
+    snap = load_snapshot(out / "state_aggregates.npz")
+    assert snap.n == results["particles"] and snap.n_bonds == results["bridges"] >= snap.n - 30
+    assert (snap.cluster >= 0).all() and (snap.aggregate >= 0).all()
+    for name_ in ("aggregates.csv", "plots/aggregates_rg.png", "plots/aggregates_sizes.png",
+                  "vtk/particles.vtp", "vtk/particles_bonds.vtp"):
+        assert (out / name_).is_file(), name_
+    if "c_het_predicted" in results:
+        assert results["coordination"]["heterogeneous"] > 0
+
+
+def test_default_main_job(backend, tmp_path):
+    """`taichi-dem run` with no config: the embedded quickstart, end to end."""
+    out = tmp_path / "quickstart"
+    assert main(["run", "--out", str(out), "--precision", PRECISION]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [s["name"] for s in manifest["stages"]] == ["aggregates", "neighbors", "export"]
+    results = json.loads((out / "results.json").read_text())
+    assert results["aggregates"]["aggregates"] == 60 and results["neighbors"]["pairs"] > 0
+    assert (out / "vtk" / "series.pvd").is_file()
