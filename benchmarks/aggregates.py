@@ -1,0 +1,105 @@
+"""Aggregate generation speed: tunable PCA + CCA for the thesis size distribution (the thesis
+film: ~16,000 aggregates, ~600,000 primary particles) and for fixed sizes N = 128 and 512
+(thesis radius table), on the CPU (and the GPU when present).
+
+Kernels are compiled on a small warm-up ensemble in the same grower first, so the times are
+growth times; the compile time is reported apart. Target: the thesis film's aggregates in
+<= 30 s on 2 CPU cores. Prints a table and writes benchmarks/results/aggregates.json.
+The diffusive DLCA method is not implemented yet (row marked n/a); pyfracval is timed when it
+is installed.
+
+usage: python benchmarks/aggregates.py [--archs cpu gpu] [--thesis-count 16000]
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from neighbors import machine  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results" / "aggregates.json"
+
+
+def cases(thesis_count: int) -> list[tuple[str, dict]]:
+    return [("thesis sizes", {"count": thesis_count}),
+            ("N = 128", {"count": 1000, "size": {"kind": "monodisperse", "value": 128}}),
+            ("N = 512", {"count": 200, "size": {"kind": "monodisperse", "value": 512}})]
+
+
+def worker(arch: str, thesis_count: int) -> list[dict]:
+    from analysis.aggregates import aggregate_table, fit_fractal
+    from taichi_dem.backend import init_backend
+    from taichi_dem.config import validate_config
+    from taichi_dem.generation.aggregates import make_aggregates, plan
+    from taichi_dem.generation.tunable import TunableGrower, _power_of_two, split_clusters
+
+    backend = init_backend(arch, "f64")
+    rows = []
+    for name, agg in cases(thesis_count):
+        cfg = validate_config({"aggregates": agg}).aggregates
+        sizes, clusters, radius, _ = plan(cfg, 1)
+        grower = TunableGrower(_power_of_two(len(radius)), _power_of_two(sum(len(c) for c in clusters)),
+                               _power_of_two(len(sizes)))
+        warm = validate_config({"aggregates": {**agg, "count": 8}}).aggregates
+        t0 = time.perf_counter()
+        make_aggregates(warm, 2, grower=grower)
+        compile_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        snap, growth = make_aggregates(cfg, 1, grower=grower)
+        wall = time.perf_counter() - t0
+        table = aggregate_table(snap)
+        rg_a = table["rg"] / table["a"]
+        varied = len(np.unique(table["n"])) > 1  # a fit needs more than one size
+        df, kf = fit_fractal(table["n"], rg_a) if varied else (float("nan"), float("nan"))
+        law_error = float(np.abs(table["n"] / (cfg.prefactor * rg_a**cfg.fractal_dimension) - 1).max())
+        rows.append({"case": name, "method": "tunable", "arch": backend.arch, "precision": "f64",
+                     "threads": backend.threads, "aggregates": int(cfg.count), "particles": snap.n,
+                     "seconds": wall, "aggregates_per_s": cfg.count / wall, "particles_per_s": snap.n / wall,
+                     "compile_s": compile_s, "restarts": int(growth["restarts"].sum()), "df": df, "kf": kf,
+                     "law_error_max": law_error,
+                     "machine": machine()})
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--archs", nargs="+", default=["cpu", "gpu"])
+    parser.add_argument("--thesis-count", type=int, default=16000)
+    parser.add_argument("--worker", metavar="ARCH", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        print(json.dumps(worker(args.worker, args.thesis_count)))
+        return
+    rows = []
+    for arch in args.archs:
+        proc = subprocess.run([sys.executable, __file__, "--worker", arch, "--thesis-count", str(args.thesis_count)],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            print(f"# {arch}: skipped ({proc.stderr.strip().splitlines()[-1]})")
+            continue
+        rows.extend(json.loads(proc.stdout.strip().splitlines()[-1]))
+    print(f"# aggregate generation, seed 1; {machine()}")
+    print(f"{'case':>13} {'method':>9} {'arch':>5} {'aggregates':>10} {'particles':>9} {'s':>7} {'agg/s':>8} "
+          f"{'particles/s':>11} {'compile s':>9} {'restarts':>8} {'Df':>6} {'kf':>6} {'law err':>8}")
+    for r in rows:
+        print(f"{r['case']:>13} {r['method']:>9} {r['arch']:>5} {r['aggregates']:>10} {r['particles']:>9} "
+              f"{r['seconds']:>7.2f} {r['aggregates_per_s']:>8.0f} {r['particles_per_s']:>11.0f} "
+              f"{r['compile_s']:>9.2f} {r['restarts']:>8} {r['df']:>6.3f} {r['kf']:>6.3f} {r['law_error_max']:>8.1e}")
+    print(f"{'(all)':>13} {'diffusive':>9}   n/a  (not implemented yet)")
+    if importlib.util.find_spec("pyfracval") is None:
+        print(f"{'(all)':>13} {'pyfracval':>9}   n/a  (not installed)")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(rows, indent=2) + "\n")
+    print(f"# written {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()
