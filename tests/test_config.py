@@ -7,6 +7,11 @@ from taichi_dem.cli import main
 from taichi_dem.config import ConfigError, config_to_toml, load_config, validate_config
 from taichi_dem.stages import STAGES
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
 CONFIGS = sorted((Path(__file__).parent.parent / "configs").glob("*.toml"))
 
 
@@ -119,3 +124,13 @@ def test_validate_command(tmp_path, capsys):
     assert main(["validate", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "neighbors.skin" in err and '"2 kg"' in err
+
+
+def test_readme_config_examples_validate():
+    import re
+
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    blocks = re.findall(r"```toml\n(.*?)```", readme, flags=re.S)
+    assert len(blocks) >= 2
+    for block in blocks:
+        validate_config(tomllib.loads(block), "README.md")
