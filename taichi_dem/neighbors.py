@@ -1,4 +1,5 @@
-"""Neighbour search: cell list by parallel counting sort, periodic in x and y, open in z.
+"""Neighbour search: cell list by parallel counting sort, periodic in x and y, open in z (or,
+with `periodic_z`, periodic in z too, for bulk boxes).
 
 A pair (i, j), i < j, is listed when the centre distance (minimum image in x and y) is below
 ``R_i + R_j + reach + skin``: ``reach`` is the interaction range beyond touching (adhesion,
@@ -77,27 +78,28 @@ def _cell_coord(x: ti.template(), length: ti.template(), ncell: ti.i32, periodic
 
 
 @ti.func
-def _cell_of(p, box, ncell) -> ti.i32:
+def _cell_of(p, box, ncell, pz: ti.template()) -> ti.i32:
     cx = _cell_coord(p[0], box[0], ncell[0], True)
     cy = _cell_coord(p[1], box[1], ncell[1], True)
-    cz = _cell_coord(p[2], box[2], ncell[2], False)
+    cz = _cell_coord(p[2], box[2], ncell[2], pz)
     return (cz * ncell[1] + cy) * ncell[0] + cx
 
 
 @ti.func
-def _separation(pi, pj, box):
-    """pj - pi with the minimum image in x and y."""
+def _separation(pi, pj, box, pz: ti.template()):
+    """pj - pi with the minimum image in x and y (and z when pz)."""
     d = pj - pi
-    d[0] -= box[0] * ti.round(d[0] / box[0])
-    d[1] -= box[1] * ti.round(d[1] / box[1])
+    for a in ti.static(range(3 if pz else 2)):
+        d[a] -= box[a] * ti.round(d[a] / box[a])
     return d
 
 
 @ti.func
-def _wrapped_separation(pi, pj, box):
-    """pj - pi with the minimum image in x and y, for coordinates already wrapped into the box."""
+def _wrapped_separation(pi, pj, box, pz: ti.template()):
+    """pj - pi with the minimum image in x and y (and z when pz), for coordinates already
+    wrapped into the box."""
     d = pj - pi
-    for a in ti.static(range(2)):
+    for a in ti.static(range(3 if pz else 2)):
         if d[a] > 0.5 * box[a]:
             d[a] -= box[a]
         elif d[a] < -0.5 * box[a]:
@@ -107,11 +109,11 @@ def _wrapped_separation(pi, pj, box):
 
 @ti.kernel
 def _bin_particles(pos: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vector(3, ti.i32),
-                   cell_of: ti.template(), cell_count: ti.template()):
+                   cell_of: ti.template(), cell_count: ti.template(), pz: ti.template()):
     for c in range(ncell[0] * ncell[1] * ncell[2]):
         cell_count[c] = 0
     for i in range(n):
-        c = _cell_of(pos[i], box, ncell)
+        c = _cell_of(pos[i], box, ncell, pz)
         cell_of[i] = c
         ti.atomic_add(cell_count[c], 1)
 
@@ -119,7 +121,7 @@ def _bin_particles(pos: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64
 @ti.kernel
 def _scatter(pos: ti.template(), radius: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64),
              cell_of: ti.template(), cell_start: ti.template(), cell_fill: ti.template(),
-             cell_items: ti.template(), sorted_pr: ti.template(), n_cells: ti.i32):
+             cell_items: ti.template(), sorted_pr: ti.template(), n_cells: ti.i32, pz: ti.template()):
     """Particle indices and (position wrapped into the box laterally, radius) copies in cell
     order, for contiguous reads."""
     for c in range(n_cells):
@@ -129,8 +131,11 @@ def _scatter(pos: ti.template(), radius: ti.template(), n: ti.i32, box: ti.types
         k = cell_start[c] + ti.atomic_add(cell_fill[c], 1)
         cell_items[k] = i
         p = pos[i]
+        z = p[2]
+        if ti.static(pz):
+            z = p[2] - box[2] * ti.floor(p[2] / box[2])
         sorted_pr[k] = ti.Vector([p[0] - box[0] * ti.floor(p[0] / box[0]),
-                                  p[1] - box[1] * ti.floor(p[1] / box[1]), p[2], radius[i]])
+                                  p[1] - box[1] * ti.floor(p[1] / box[1]), z, radius[i]])
 
 
 # Half stencil: the 13 neighbour-cell offsets that are lexicographically positive in (z, y, x);
@@ -156,7 +161,7 @@ def _neighbor_cell(c: ti.i32, o: ti.template(), ncell: ti.i32, periodic: ti.temp
 def _find_pairs(n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vector(3, ti.i32),
                 margin: ti.f64, r_max: ti.f64, cell_of: ti.template(), cell_start: ti.template(),
                 cell_items: ti.template(), sorted_pr: ti.template(), row_count: ti.template(),
-                scratch: ti.template(), n_found: ti.template()):
+                scratch: ti.template(), n_found: ti.template(), pz: ti.template()):
     """Every pair within the cutoff, once, into `scratch` (unordered) with per-row counts;
     writes past the capacity are dropped and show as n_found > capacity."""
     capacity = scratch.shape[0]
@@ -185,12 +190,12 @@ def _find_pairs(n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vect
                 o = ti.static(_FORWARD[oi - 1])
                 x = _neighbor_cell(cx, o[0], ncell[0], True)
                 y = _neighbor_cell(cy, o[1], ncell[1], True)
-                z = _neighbor_cell(cz, o[2], ncell[2], False)
+                z = _neighbor_cell(cz, o[2], ncell[2], pz)
                 gap_sq = 0.0
                 for a in ti.static(range(3)):
                     if ti.static(o[a] != 0):
                         g = lower[a] if ti.static(o[a] < 0) else upper[a]
-                        if ti.static(a < 2):
+                        if ti.static(a < 2 or pz):
                             if ncell[a] == 2:  # the other cell touches both faces
                                 g = ti.min(lower[a], upper[a])
                         gap_sq += ti.max(g, 0.0) ** 2
@@ -200,7 +205,7 @@ def _find_pairs(n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vect
                     lo, hi = cell_start[cc], cell_start[cc + 1]
             for k2 in range(lo, hi):
                 pj = sorted_pr[k2]
-                d = _wrapped_separation(xi, ti.Vector([pj[0], pj[1], pj[2]]), box)
+                d = _wrapped_separation(xi, ti.Vector([pj[0], pj[1], pj[2]]), box, pz)
                 cut = pi[3] + pj[3] + margin
                 if d.dot(d) < cut * cut:
                     j = cell_items[k2]
@@ -244,10 +249,10 @@ def _max_radius(radius: ti.template(), n: ti.i32) -> ti.f64:
 
 @ti.kernel
 def _max_displacement_sq(pos: ti.template(), pos_at_build: ti.template(), n: ti.i32,
-                         box: ti.types.vector(3, ti.f64)) -> ti.f64:
+                         box: ti.types.vector(3, ti.f64), pz: ti.template()) -> ti.f64:
     m = 0.0
     for i in range(n):
-        d = _separation(pos_at_build[i], pos[i], box)
+        d = _separation(pos_at_build[i], pos[i], box, pz)
         ti.atomic_max(m, ti.cast(d.dot(d), ti.f64))
     return m
 
@@ -262,14 +267,15 @@ class NeighborList:
     """
 
     def __init__(self, capacity: int, box, r_max: float, reach: float, skin: float,
-                 pairs_per_particle: float = 16.0):
+                 pairs_per_particle: float = 16.0, periodic_z: bool = False):
         real = active_backend().real
         self.capacity = int(capacity)
         self.box = np.asarray(box, dtype=np.float64).reshape(3)
         self.r_max, self.reach, self.skin = float(r_max), float(reach), float(skin)
         self.margin = self.reach + self.skin
         cutoff = 2.0 * self.r_max + self.margin
-        for axis, name in ((0, "x"), (1, "y")):
+        self.periodic_z = bool(periodic_z)
+        for axis, name in ((0, "x"), (1, "y"), (2, "z"))[: 3 if self.periodic_z else 2]:
             if self.box[axis] < 2.0 * cutoff:
                 raise NeighborError(
                     f"box {name} = {self.box[axis]:g} nm is below twice the largest neighbour cutoff "
@@ -297,10 +303,10 @@ class NeighborList:
 
     @classmethod
     def for_state(cls, state: ParticleState, reach: float, skin: float,
-                  pairs_per_particle: float = 16.0) -> "NeighborList":
+                  pairs_per_particle: float = 16.0, periodic_z: bool = False) -> "NeighborList":
         """A list sized for `state`: its capacity, box and largest radius."""
         return cls(state.capacity, state.box, _max_radius(state.radius, state.n), reach, skin,
-                   pairs_per_particle)
+                   pairs_per_particle, periodic_z)
 
     def _allocate_pairs(self, capacity: int) -> None:
         self.pair_capacity = int(capacity)
@@ -318,10 +324,10 @@ class NeighborList:
                                 "the cell grid was built for; make a new NeighborList")
         box = tuple(float(b) for b in self.box)
         ncell = tuple(int(c) for c in self.ncell)
-        _bin_particles(state.pos, n, box, ncell, self.cell_of, self.cell_count)
+        _bin_particles(state.pos, n, box, ncell, self.cell_of, self.cell_count, self.periodic_z)
         exclusive_scan(self.cell_count, self.cell_start, self.n_cells, self.block_sum)
         _scatter(state.pos, state.radius, n, box, self.cell_of, self.cell_start, self.cell_fill,
-                 self.cell_items, self.sorted_pr, self.n_cells)
+                 self.cell_items, self.sorted_pr, self.n_cells, self.periodic_z)
         found = self._find(n, box, ncell)
         self.overflow = found > self.pair_capacity
         if self.overflow:
@@ -340,7 +346,7 @@ class NeighborList:
 
     def _find(self, n: int, box: tuple, ncell: tuple) -> int:
         _find_pairs(n, box, ncell, self.margin, self.r_max, self.cell_of, self.cell_start, self.cell_items,
-                    self.sorted_pr, self.row_count, self.scratch, self.n_found)
+                    self.sorted_pr, self.row_count, self.scratch, self.n_found, self.periodic_z)
         return int(self.n_found[None])
 
     def needs_rebuild(self, state: ParticleState) -> bool:
@@ -348,7 +354,8 @@ class NeighborList:
         if state.n != self.n:
             return True
         box = tuple(float(b) for b in self.box)
-        return _max_displacement_sq(state.pos, self.pos_at_build, state.n, box) > (0.5 * self.skin) ** 2
+        return _max_displacement_sq(state.pos, self.pos_at_build, state.n, box, self.periodic_z) > \
+            (0.5 * self.skin) ** 2
 
     def pairs_numpy(self) -> np.ndarray:
         """The pair list as an (M, 2) int array sorted by (i, j)."""

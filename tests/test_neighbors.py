@@ -175,3 +175,26 @@ def test_exclusive_scan(backend, n):
     exclusive_scan(src, dst, n, ti.field(ti.i32, shape=SCAN_BLOCKS))
     expected = np.concatenate([[0], np.cumsum(values[:n])])
     np.testing.assert_array_equal(dst.to_numpy()[: n + 1], expected)
+
+
+@pytest.mark.parametrize("height", [60.0, 24.0])  # 24 nm: two cells along z
+def test_fully_periodic_box(backend, height):
+    from taichi_dem.neighbors import NeighborList
+    from taichi_dem.state import ParticleState
+
+    rng = np.random.default_rng(21)
+    n, box = 1500, np.array([70.0, 80.0, height])
+    pos = rng.uniform(0, 1, (n, 3)) * box
+    pos[:30] += box * rng.integers(-1, 2, (30, 3))  # unwrapped in all three directions
+    radius = rng.uniform(1.5, 4.0, n)
+    state = ParticleState.from_snapshot(Snapshot(pos=pos * 1e-9, radius=radius * 1e-9, box=box * 1e-9))
+    nlist = NeighborList.for_state(state, REACH, SKIN, periodic_z=True)
+    nlist.build(state)
+    p = pos % box
+    pairs = cKDTree(p, boxsize=box).query_pairs(2 * radius.max() + REACH + SKIN, output_type="ndarray")
+    d = p[pairs[:, 1]] - p[pairs[:, 0]]
+    d -= box * np.round(d / box)
+    pairs = np.sort(pairs[np.linalg.norm(d, axis=1) < radius[pairs[:, 0]] + radius[pairs[:, 1]] + REACH + SKIN], axis=1)
+    np.testing.assert_array_equal(nlist.pairs_numpy(), pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))])
+    dz = p[pairs[:, 1], 2] - p[pairs[:, 0], 2]
+    assert (np.abs(dz) > box[2] / 2).any()  # some pairs meet across the z boundary
