@@ -2,9 +2,8 @@
 ensemble fit of N = kf (Rg/a)^Df, and bonded coordination by kind (DESIGN.md sections 4, 6).
 
 Rg is the law's radius of gyration, Rg^2 = (1/N) sum |r_i - r_cm|^2 + a^2 with a the aggregate's
-arithmetic mean radius; `rg_point_mass` is the first term alone. Positions are unwrapped per
-aggregate by the minimum image against the aggregate's first particle (an aggregate narrower
-than half the box).
+arithmetic mean radius; `rg_point_mass` is the first term alone. Aggregates are made contiguous
+along their bonds (`unwrapped_positions`), so they may be wider than the box.
 """
 from __future__ import annotations
 
@@ -13,17 +12,32 @@ import numpy as np
 from taichi_dem.snapshot import Snapshot
 
 
-def _unwrapped(snap: Snapshot, members: np.ndarray) -> np.ndarray:
-    order = np.argsort(snap.aggregate[members], kind="stable")
-    idx = members[order]
-    agg = snap.aggregate[idx]
-    starts = np.flatnonzero(np.concatenate([[True], agg[1:] != agg[:-1]]))
-    ref = np.repeat(idx[starts], np.diff(np.concatenate([starts, [len(idx)]])))
-    d = snap.pos[idx] - snap.pos[ref]
-    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
-    out = np.empty_like(snap.pos)
-    out[idx] = snap.pos[ref] + d
-    return out
+def unwrapped_positions(snap: Snapshot) -> np.ndarray:
+    """Positions with every aggregate made contiguous: walking its bonds from its first particle,
+    each bonded neighbour is put at the minimum image (x, y) of its partner. Vectorised over
+    bonds, one pass per level of the bond graph; particles without bonds keep their position."""
+    pos = snap.pos.copy()
+    bonds = snap.bonds[(snap.aggregate[snap.bonds[:, 0]] == snap.aggregate[snap.bonds[:, 1]])
+                       & (snap.aggregate[snap.bonds[:, 0]] >= 0)] if snap.n_bonds else np.zeros((0, 2), int)
+    placed = np.zeros(snap.n, bool)
+    first = np.unique(snap.aggregate, return_index=True)[1]
+    placed[first] = True
+    placed[np.bincount(bonds.reshape(-1), minlength=snap.n) == 0] = True
+    box = snap.box[:2]
+    while len(bonds):
+        forward = placed[bonds[:, 0]] & ~placed[bonds[:, 1]]
+        backward = placed[bonds[:, 1]] & ~placed[bonds[:, 0]]
+        if not (forward.any() or backward.any()):
+            break
+        for src, dst in ((bonds[forward, 0], bonds[forward, 1]), (bonds[backward, 1], bonds[backward, 0])):
+            dst, keep = np.unique(dst, return_index=True)
+            src = src[keep]
+            d = pos[dst] - pos[src]
+            d[:, :2] -= box * np.round(d[:, :2] / box)
+            pos[dst] = pos[src] + d
+            placed[dst] = True
+        bonds = bonds[~(placed[bonds[:, 0]] & placed[bonds[:, 1]])]
+    return pos
 
 
 def aggregate_table(snap: Snapshot) -> dict[str, np.ndarray]:
@@ -32,7 +46,7 @@ def aggregate_table(snap: Snapshot) -> dict[str, np.ndarray]:
     members = np.flatnonzero(snap.aggregate >= 0)
     agg = snap.aggregate[members]
     m = int(agg.max(initial=-1)) + 1
-    pos = _unwrapped(snap, members)[members]
+    pos = unwrapped_positions(snap)[members]
     n = np.bincount(agg, minlength=m).astype(np.int64)
     a = np.bincount(agg, snap.radius[members], minlength=m) / np.maximum(n, 1)
     cm = np.stack([np.bincount(agg, pos[:, k], minlength=m) for k in range(3)], axis=1) / np.maximum(n, 1)[:, None]

@@ -136,6 +136,17 @@ CountDistribution = Annotated[Union[CountTabulated, CountLognormal, CountMonodis
                               Field(discriminator="kind")]
 
 
+class DiffusiveSection(Section):
+    """Diffusive DLCA (aggregates.method = "diffusive"): `particles` monomers (radii from
+    aggregates.radius) in a periodic cube at `volume_fraction`, random walks of step
+    `step` x n^(-1/3.6) (default step: the mean radius), until aggregates.count clusters remain."""
+
+    particles: Annotated[int, Field(ge=2, le=10_000_000)] = 2000
+    volume_fraction: Annotated[float, Field(gt=0.0, le=0.3)] = 0.02
+    step: Annotated[Length, Field(gt=0)] | None = None
+    max_sweeps: Annotated[int, Field(ge=1, le=100_000_000)] = 200_000
+
+
 class AggregatesSection(Section):
     """Fractal aggregates by the tunable PCA + CCA method (DESIGN.md section 4).
 
@@ -145,7 +156,7 @@ class AggregatesSection(Section):
     """
 
     count: Annotated[int, Field(ge=1, le=10_000_000)] = 100
-    method: Literal["tunable"] = "tunable"
+    method: Literal["tunable", "diffusive"] = "tunable"
     fractal_dimension: Annotated[float, Field(gt=1.0, lt=3.0)] = 1.8
     prefactor: Annotated[float, Field(gt=0.0, le=10.0)] = 1.3
     cluster_size: Annotated[int, Field(ge=1, le=100_000)] = 6
@@ -157,6 +168,7 @@ class AggregatesSection(Section):
     fraction_a: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
     mixing: Literal["clusters", "blend"] = "clusters"
     radius_b: RadiusDistribution | None = None
+    diffusive: DiffusiveSection = DiffusiveSection()
     trials: Annotated[int, Field(ge=1, le=4096)] = 32
     max_rounds: Annotated[int, Field(ge=1, le=100_000)] = 64
     max_restarts: Annotated[int, Field(ge=0, le=100_000)] = 20
@@ -166,6 +178,11 @@ class AggregatesSection(Section):
         if self.overlap_factor >= self.contact_factor:
             raise ValueError(f"overlap_factor ({self.overlap_factor}) must be below contact_factor "
                              f"({self.contact_factor})")
+        if self.method == "diffusive" and self.count >= self.diffusive.particles:
+            raise ValueError(f"count ({self.count}) must be below diffusive.particles ({self.diffusive.particles}): "
+                             "the diffusive run stops when count clusters remain")
+        if self.method == "diffusive" and self.components != 1:
+            raise ValueError("the diffusive method grows one component (components = 1)")
         if self.radius_b is not None and self.components != 2:
             raise ValueError("radius_b is the radius distribution of component B: set components = 2 to use it")
         return self

@@ -37,7 +37,8 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     from taichi_dem.generation.aggregates import count_distribution, make_aggregates, radius_distribution
 
     cfg = ctx.config.aggregates
-    task = ctx.progress.add_task("aggregates grown", total=cfg.count)
+    total = cfg.count if cfg.method == "tunable" else cfg.diffusive.particles - cfg.count
+    task = ctx.progress.add_task("aggregates grown" if cfg.method == "tunable" else "merges", total=total)
     snap, growth = make_aggregates(cfg, ctx.config.run.seed,
                                    progress=lambda done: ctx.progress.update(task, completed=done))
     table = aggregate_table(snap)
@@ -45,7 +46,7 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     df, kf = fit_fractal(table["n"], rg_a)
     multi = table["n"] > 1
     df_pm, kf_pm = fit_fractal(table["n"][multi], rgpm_a[multi]) if multi.sum() > 1 else (float("nan"),) * 2
-    law_error = table["n"] / (cfg.prefactor * rg_a**cfg.fractal_dimension) - 1.0
+    law_error = table["n"] / (cfg.prefactor * rg_a**cfg.fractal_dimension) - 1.0  # tunable target
     coord = coordination(snap)
     write_csv(ctx.folder / "aggregates.csv", {
         "aggregate": np.arange(len(table["n"])), "n": table["n"], "a_m": table["a"], "rg_m": table["rg"],
@@ -54,21 +55,27 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     plots = ctx.folder / "plots"
     rg_against_n(plots / "aggregates_rg.png", table["n"], rg_a, df, kf, cfg.fractal_dimension, cfg.prefactor)
     reference = np.random.default_rng([ctx.config.run.seed, 99])
-    histograms_against_targets(plots / "aggregates_sizes.png", [
-        ("particles per aggregate", table["n"].astype(float),
-         count_distribution(cfg.size).sample(reference, 100_000)),
-        ("primary-particle radius (nm)", snap.radius * 1e9, radius_distribution(cfg.radius).sample(reference, 100_000)),
-    ])
+    radius_panel = ("primary-particle radius (nm)", snap.radius * 1e9,
+                    radius_distribution(cfg.radius).sample(reference, 100_000))
+    size_panel = ("particles per aggregate", table["n"].astype(float),
+                  count_distribution(cfg.size).sample(reference, 100_000))
+    # the diffusive method has no target aggregate size: its sizes are an output
+    histograms_against_targets(plots / "aggregates_sizes.png",
+                               [size_panel, radius_panel] if cfg.method == "tunable" else [radius_panel])
     results = {
         "aggregates": int(len(table["n"])), "particles": snap.n, "bridges": snap.n_bonds,
         "fit": {"fractal_dimension": df, "prefactor": kf, "definition": "Rg^2 = point-mass Rg^2 + a^2, "
                 "a = mean radius of the aggregate"},
         "fit_point_mass_rg": {"fractal_dimension": df_pm, "prefactor": kf_pm},
-        "law_error_max": float(np.abs(law_error).max()),
+        "method": cfg.method,
+        "law_error_max": float(np.abs(law_error).max()) if cfg.method == "tunable" else None,
         "restarts": {"total": int(growth["restarts"].sum()), "max": int(growth["restarts"].max())},
         "coordination": coord, "fraction_a": float((snap.component == 0).mean()),
         "mean_primary_radius_m": float(snap.radius.mean()), "mean_particles_per_aggregate": float(table["n"].mean()),
     }
+    if cfg.method == "diffusive":
+        results["diffusive"] = {"sweeps": growth["sweeps"], "box_m": growth["box_nm"] * 1e-9,
+                                "step_m": growth["step_nm"] * 1e-9}
     if cfg.components == 2:
         results["c_het_predicted"] = 0.0 if cfg.mixing == "blend" else \
             predicted_c_het(table["n"], cfg.cluster_size, cfg.fraction_a)

@@ -173,3 +173,16 @@ def test_default_main_job(backend, tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert results["aggregates"]["aggregates"] == 60 and results["neighbors"]["pairs"] > 0
     assert (out / "vtk" / "series.pvd").is_file()
+
+
+def test_diffusive_method_run(backend, tmp_path):
+    from pathlib import Path
+
+    config = Path(__file__).parent.parent / "configs" / "aggregates.toml"
+    out = tmp_path / "dlca"
+    assert main(["run", str(config), "--out", str(out), "--precision", PRECISION,
+                 "--set", "aggregates.method=diffusive", "--set", "aggregates.count=10",
+                 "--set", "aggregates.diffusive.particles=300"]) == 0
+    results = json.loads((out / "results.json").read_text())["aggregates"]
+    assert results["method"] == "diffusive" and results["aggregates"] <= 10 and results["particles"] == 300
+    assert results["diffusive"]["sweeps"] > 0 and (out / "plots" / "aggregates_sizes.png").is_file()

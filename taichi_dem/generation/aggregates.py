@@ -77,9 +77,23 @@ def layout(pos_nm: np.ndarray, radius_nm: np.ndarray, sizes: np.ndarray, gap_nm:
     return pos_nm + (cell[agg] + 0.5) * spacing, np.full(3, side * spacing)
 
 
+def make_diffusive(cfg: AggregatesSection, seed: int, progress=None) -> tuple[Snapshot, dict]:
+    """Diffusive DLCA of cfg.diffusive.particles monomers until cfg.count clusters remain."""
+    from taichi_dem.generation.diffusive import DiffusionParams, diffuse
+
+    d = cfg.diffusive
+    radius = radius_distribution(cfg.radius).sample(_streams(seed)["radii"], d.particles)
+    params = DiffusionParams(d.volume_fraction, cfg.count, None if d.step is None else d.step / NM,
+                             cfg.placement_factor, cfg.contact_factor, d.max_sweeps, seed)
+    snap, stats = diffuse(radius, params, progress)
+    return snap, {"restarts": np.zeros(int(snap.aggregate.max()) + 1, np.int64), **stats}
+
+
 def make_aggregates(cfg: AggregatesSection, seed: int, progress=None, grower=None) -> tuple[Snapshot, dict]:
     """Grow the configured ensemble; returns the snapshot (SI) and growth statistics. A
     `TunableGrower` with room for the ensemble can be passed to reuse its compiled kernels."""
+    if cfg.method == "diffusive":
+        return make_diffusive(cfg, seed, progress)
     sizes, clusters, radius, component = plan(cfg, seed)
     params = GrowthParams(cfg.fractal_dimension, cfg.prefactor, cfg.placement_factor, cfg.overlap_factor,
                           cfg.trials, cfg.max_rounds, cfg.max_restarts, seed)

@@ -1,0 +1,73 @@
+"""Diffusive DLCA: geometry, sticking and determinism on a small periodic box."""
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from taichi_dem.config import ConfigError, validate_config
+
+
+@pytest.fixture(scope="module")
+def dlca(backend):
+    from taichi_dem.generation.diffusive import DiffusionParams, diffuse
+
+    radius = np.random.default_rng(3).uniform(3.0, 6.0, 600)
+    params = DiffusionParams(volume_fraction=0.03, target_clusters=15, seed=4)
+    return diffuse(radius, params)[0], params
+
+
+def test_target_reached_and_particles_kept(dlca):
+    snap, params = dlca
+    assert snap.n == 600
+    assert 1 <= snap.aggregate.max() + 1 <= params.target_clusters
+
+
+def _periodic_pairs(snap, factor):
+    box = snap.box
+    p = snap.pos % box
+    pairs = cKDTree(p, boxsize=box).query_pairs(2 * snap.radius.max() * factor, output_type="ndarray")
+    d = p[pairs[:, 1]] - p[pairs[:, 0]]
+    d -= box * np.round(d / box)
+    ratio = np.linalg.norm(d, axis=1) / (snap.radius[pairs[:, 0]] + snap.radius[pairs[:, 1]])
+    return pairs, ratio
+
+
+def test_no_overlap_and_sticking(dlca):
+    snap, params = dlca
+    pairs, ratio = _periodic_pairs(snap, params.contact_factor)
+    assert ratio.min() >= 1.001  # moves stop at first contact
+    touching = pairs[ratio < params.contact_factor]
+    # every touching pair belongs to one aggregate: clusters stick on contact
+    assert np.all(snap.aggregate[touching[:, 0]] == snap.aggregate[touching[:, 1]])
+    assert {tuple(p) for p in np.sort(touching, axis=1)} == {tuple(p) for p in snap.bonds}
+
+
+def test_aggregates_are_connected(dlca):
+    snap, _ = dlca
+    g = coo_matrix((np.ones(snap.n_bonds), (snap.bonds[:, 0], snap.bonds[:, 1])), shape=(snap.n, snap.n))
+    n_comp, label = connected_components(g, directed=False)
+    assert n_comp == snap.aggregate.max() + 1
+    assert all(len(set(label[snap.aggregate == a])) == 1 for a in range(n_comp))
+
+
+def test_positions_are_contiguous_per_cluster(dlca):
+    snap, _ = dlca
+    d = np.linalg.norm(snap.pos[snap.bonds[:, 1]] - snap.pos[snap.bonds[:, 0]], axis=1)
+    assert d.max() < 1.02 * 2 * snap.radius.max()  # no bond jumps across the box
+
+
+def test_same_seed_same_result(backend, dlca):
+    from taichi_dem.generation.diffusive import diffuse
+
+    snap, params = dlca
+    again = diffuse(np.random.default_rng(3).uniform(3.0, 6.0, 600), params)[0]
+    np.testing.assert_array_equal(again.pos, snap.pos)
+    np.testing.assert_array_equal(again.aggregate, snap.aggregate)
+
+
+def test_config_checks():
+    with pytest.raises(ConfigError, match="below diffusive.particles"):
+        validate_config({"aggregates": {"method": "diffusive", "count": 50, "diffusive": {"particles": 40}}})
+    with pytest.raises(ConfigError, match="one component"):
+        validate_config({"aggregates": {"method": "diffusive", "count": 5, "components": 2}})
