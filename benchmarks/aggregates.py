@@ -5,8 +5,9 @@ film: ~16,000 aggregates, ~600,000 primary particles) and for fixed sizes N = 12
 Kernels are compiled on a small warm-up ensemble in the same grower first, so the times are
 growth times; the compile time is reported apart. Target: the thesis film's aggregates in
 <= 30 s on 2 CPU cores. Prints a table and writes benchmarks/results/aggregates.json.
-The diffusive DLCA method is not implemented yet (row marked n/a); pyfracval is timed when it
-is installed.
+The diffusive DLCA row (5000 monomers at volume fraction 0.02 down to 50 clusters; its time
+includes compiling, Df fitted over clusters of >= 20) is a different job, listed for scale;
+pyfracval is timed when it is installed.
 
 usage: python benchmarks/aggregates.py [--archs cpu gpu] [--thesis-count 16000]
 """
@@ -66,6 +67,19 @@ def worker(arch: str, thesis_count: int) -> list[dict]:
                      "compile_s": compile_s, "restarts": int(growth["restarts"].sum()), "df": df, "kf": kf,
                      "law_error_max": law_error,
                      "machine": machine()})
+    cfg = validate_config({"aggregates": {"method": "diffusive", "count": 50,
+                                          "diffusive": {"particles": 5000, "volume_fraction": 0.02}}}).aggregates
+    t0 = time.perf_counter()
+    snap, growth = make_aggregates(cfg, 1)
+    wall = time.perf_counter() - t0  # includes compiling (one DLCA run per process)
+    table = aggregate_table(snap)
+    big = table["n"] >= 20
+    df, kf = fit_fractal(table["n"][big], table["rg"][big] / table["a"][big]) if big.sum() > 2 else (np.nan,) * 2
+    rows.append({"case": "5000 monomers", "method": "diffusive", "arch": backend.arch, "precision": "f64",
+                 "threads": backend.threads, "aggregates": int(table["n"].size), "particles": snap.n,
+                 "seconds": wall, "aggregates_per_s": table["n"].size / wall, "particles_per_s": snap.n / wall,
+                 "compile_s": float("nan"), "restarts": 0, "df": df, "kf": kf, "law_error_max": float("nan"),
+                 "sweeps": growth["sweeps"], "machine": machine()})
     return rows
 
 
@@ -93,7 +107,6 @@ def main() -> None:
         print(f"{r['case']:>13} {r['method']:>9} {r['arch']:>5} {r['aggregates']:>10} {r['particles']:>9} "
               f"{r['seconds']:>7.2f} {r['aggregates_per_s']:>8.0f} {r['particles_per_s']:>11.0f} "
               f"{r['compile_s']:>9.2f} {r['restarts']:>8} {r['df']:>6.3f} {r['kf']:>6.3f} {r['law_error_max']:>8.1e}")
-    print(f"{'(all)':>13} {'diffusive':>9}   n/a  (not implemented yet)")
     if importlib.util.find_spec("pyfracval") is None:
         print(f"{'(all)':>13} {'pyfracval':>9}   n/a  (not installed)")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

@@ -71,3 +71,18 @@ def test_config_checks():
         validate_config({"aggregates": {"method": "diffusive", "count": 50, "diffusive": {"particles": 40}}})
     with pytest.raises(ConfigError, match="one component"):
         validate_config({"aggregates": {"method": "diffusive", "count": 5, "components": 2}})
+
+
+@pytest.mark.slow
+def test_fractal_dimension_of_large_clusters(backend):
+    """20,000 monomers (5 nm) at volume fraction 0.01 down to 100 clusters: the aggregates of
+    >= 100 particles have an ensemble Df in 1.70-1.90 (DLCA: ~1.78). About 90 s."""
+    from analysis.aggregates import aggregate_table, fit_fractal
+    from taichi_dem.generation.diffusive import DiffusionParams, diffuse
+
+    snap, _ = diffuse(np.full(20_000, 5.0), DiffusionParams(volume_fraction=0.01, target_clusters=100, seed=1))
+    t = aggregate_table(snap)
+    big = t["n"] >= 100
+    assert big.sum() >= 40
+    df, _ = fit_fractal(t["n"][big], t["rg"][big] / t["a"][big])
+    assert 1.70 <= df <= 1.90
