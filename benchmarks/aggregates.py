@@ -83,6 +83,36 @@ def worker(arch: str, thesis_count: int) -> list[dict]:
     return rows
 
 
+def pyfracval_rows(tries: int = 4) -> list[dict]:
+    """pyfracval (FracVAL in Python/numba, one aggregate per call) on N = 128 and 512, lognormal
+    radii r_g = 4.47 nm with sigma_g 1.0 and 1.45; the time per successful aggregate."""
+    import contextlib
+    import io
+    import logging
+    import tempfile
+
+    from pyfracval.main_runner import run_simulation
+
+    logging.disable(logging.CRITICAL)
+    out = tempfile.mkdtemp()
+    rows = []
+    for n in (128, 512):
+        for sigma in (1.0, 1.45):
+            t0 = time.perf_counter()
+            ok = 0
+            for k in range(tries):
+                with contextlib.redirect_stdout(io.StringIO()):
+                    ok += bool(run_simulation(k, dict(N=n, Df=1.8, kf=1.3, rp_g=4.47, rp_gstd=sigma, tol_ov=1e-4,
+                                                      n_subcl_percentage=0.1, ext_case=0), out, seed=k + 10)[0])
+            wall = time.perf_counter() - t0
+            rows.append({"case": f"N = {n}", "method": "pyfracval", "arch": "cpu", "precision": "f64", "threads": 1,
+                         "aggregates": ok, "particles": ok * n, "seconds": wall,
+                         "aggregates_per_s": ok / wall, "tries": tries, "successes": ok, "sigma_g": sigma,
+                         "machine": machine()})
+    logging.disable(logging.NOTSET)
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--archs", nargs="+", default=["cpu", "gpu"])
@@ -109,6 +139,12 @@ def main() -> None:
               f"{r['compile_s']:>9.2f} {r['restarts']:>8} {r['df']:>6.3f} {r['kf']:>6.3f} {r['law_error_max']:>8.1e}")
     if importlib.util.find_spec("pyfracval") is None:
         print(f"{'(all)':>13} {'pyfracval':>9}   n/a  (not installed)")
+    else:
+        for row in pyfracval_rows():
+            rows.append(row)
+            print(f"{row['case']:>13} {'pyfracval':>9} {'cpu':>5} {row['aggregates']:>10} {row['particles']:>9} "
+                  f"{row['seconds']:>7.2f} {row['aggregates_per_s']:>8.2f}   (1 thread; {row['successes']}/"
+                  f"{row['tries']} tries succeeded, lognormal sigma_g {row['sigma_g']})")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(rows, indent=2) + "\n")
     print(f"# written {RESULTS}")
