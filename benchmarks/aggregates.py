@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -24,9 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from neighbors import machine  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results" / "aggregates.json"
+from common import machine, run_worker, write_results  # noqa: E402
 
 
 def cases(thesis_count: int) -> list[tuple[str, dict]]:
@@ -40,7 +37,7 @@ def worker(arch: str, thesis_count: int) -> list[dict]:
     from taichi_dem.backend import init_backend
     from taichi_dem.config import validate_config
     from taichi_dem.generation.aggregates import make_aggregates, plan
-    from taichi_dem.generation.tunable import TunableGrower, _power_of_two, split_clusters
+    from taichi_dem.generation.tunable import TunableGrower, _power_of_two
 
     backend = init_backend(arch, "f64")
     rows = []
@@ -124,12 +121,7 @@ def main() -> None:
         return
     rows = []
     for arch in args.archs:
-        proc = subprocess.run([sys.executable, __file__, "--worker", arch, "--thesis-count", str(args.thesis_count)],
-                              capture_output=True, text=True)
-        if proc.returncode != 0:
-            print(f"# {arch}: skipped ({proc.stderr.strip().splitlines()[-1]})")
-            continue
-        rows.extend(json.loads(proc.stdout.strip().splitlines()[-1]))
+        rows += run_worker(__file__, [arch, "--thesis-count", str(args.thesis_count)], arch)
     print(f"# aggregate generation, seed 1; {machine()}")
     print(f"{'case':>13} {'method':>9} {'arch':>5} {'aggregates':>10} {'particles':>9} {'s':>7} {'agg/s':>8} "
           f"{'particles/s':>11} {'compile s':>9} {'restarts':>8} {'Df':>6} {'kf':>6} {'law err':>8}")
@@ -145,9 +137,7 @@ def main() -> None:
             print(f"{row['case']:>13} {'pyfracval':>9} {'cpu':>5} {row['aggregates']:>10} {row['particles']:>9} "
                   f"{row['seconds']:>7.2f} {row['aggregates_per_s']:>8.2f}   (1 thread; {row['successes']}/"
                   f"{row['tries']} tries succeeded, lognormal sigma_g {row['sigma_g']})")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(rows, indent=2) + "\n")
-    print(f"# written {RESULTS}")
+    write_results("aggregates", rows)
 
 
 if __name__ == "__main__":

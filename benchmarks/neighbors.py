@@ -18,16 +18,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-RESULTS = Path(__file__).resolve().parent / "results" / "neighbors.json"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import machine, run_worker, write_results  # noqa: E402
+
 SOLID_FRACTION = 0.35
 REACH, SKIN = 1.1, 0.5
 
@@ -40,18 +39,6 @@ def particle_set(n: int, seed: int = 1):
     width = 2000.0 * np.sqrt(n / 1e6)
     box = np.array([width, width, volume / width**2])
     return rng.uniform(0.0, 1.0, (n, 3)) * box, radius, box
-
-
-def machine() -> str:
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model}, {os.cpu_count()} cores"
 
 
 def worker(arch: str, precision: str, sizes: list[int], repeats: int) -> list[dict]:
@@ -114,13 +101,8 @@ def main() -> None:
     rows = []
     for arch in args.archs:
         for precision in args.precisions:
-            cmd = [sys.executable, __file__, "--worker", arch, precision, "--repeats", str(args.repeats),
-                   "--sizes", *map(str, sizes)]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                print(f"# {arch} {precision}: skipped ({proc.stderr.strip().splitlines()[-1]})")
-                continue
-            rows.extend(json.loads(proc.stdout.strip().splitlines()[-1]))
+            rows += run_worker(__file__, [arch, precision, "--repeats", str(args.repeats), "--sizes",
+                                          *map(str, sizes)], f"{arch} {precision}")
     reference = {n: ckdtree_seconds(n) for n in sizes}
     for row in rows:
         row["ckdtree_s"], ckd_pairs = reference[row["n"]]
@@ -133,9 +115,7 @@ def main() -> None:
         print(f"{r['n']:>9} {r['arch']:>6} {r['precision']:>4} {r['pairs']:>10} {r['rebuild_s']:>10.4f} "
               f"{r['rebuild_min_s']:>8.4f} {r['first_build_s']:>8.3f} {r['ckdtree_s']:>10.3f} "
               f"{r['pairs_minus_ckdtree']:>+10d}")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(rows, indent=2) + "\n")
-    print(f"# written {RESULTS}")
+    write_results("neighbors", rows)
 
 
 if __name__ == "__main__":

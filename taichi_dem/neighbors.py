@@ -86,7 +86,7 @@ def _cell_of(p, box, ncell, pz: ti.template()) -> ti.i32:
 
 
 @ti.func
-def _separation(pi, pj, box, pz: ti.template()):
+def separation(pi, pj, box, pz: ti.template()):
     """pj - pi with the minimum image in x and y (and z when pz)."""
     d = pj - pi
     for a in ti.static(range(3 if pz else 2)):
@@ -252,7 +252,7 @@ def _max_displacement_sq(pos: ti.template(), pos_at_build: ti.template(), n: ti.
                          box: ti.types.vector(3, ti.f64), pz: ti.template()) -> ti.f64:
     m = 0.0
     for i in range(n):
-        d = _separation(pos_at_build[i], pos[i], box, pz)
+        d = separation(pos_at_build[i], pos[i], box, pz)
         ti.atomic_max(m, ti.cast(d.dot(d), ti.f64))
     return m
 

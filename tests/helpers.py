@@ -14,3 +14,15 @@ def make_snapshot(n=20, m=5, seed=0):
                     cluster=rng.integers(-1, 9, n), bonds=bonds,
                     bond_intact=rng.uniform(size=m) > 0.3, bond_r=rng.uniform(1e-9, 2e-9, m), plate_z=9e-8,
                     meta={"stage": "test", "step": 12})
+
+
+def assert_aggregates_connected(snap: Snapshot) -> None:
+    """Every aggregate of `snap` is one connected component of its bond graph."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = coo_matrix((np.ones(snap.n_bonds), (snap.bonds[:, 0], snap.bonds[:, 1])), shape=(snap.n, snap.n))
+    n_comp, label = connected_components(g, directed=False)
+    assert n_comp == snap.aggregate.max() + 1
+    pairs = np.unique(np.stack([snap.aggregate, label], axis=1), axis=0)
+    assert len(pairs) == n_comp  # one component per aggregate

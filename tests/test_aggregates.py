@@ -1,12 +1,11 @@
 """Tunable PCA + CCA: the fractal law, geometry and mixing, checked on generated ensembles."""
 import numpy as np
 import pytest
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from analysis.aggregates import aggregate_table, coordination, fit_fractal
 from analysis.mixing import predicted_c_het
+from helpers import assert_aggregates_connected
 from taichi_dem.config import ConfigError, validate_config
 
 
@@ -62,10 +61,7 @@ def test_no_overlap_and_connected(thesis):
     touching = np.sort(pairs[d < cfg.contact_factor], axis=1)
     assert {tuple(p) for p in touching} == {tuple(p) for p in snap.bonds}
     # every aggregate is one connected contact graph
-    g = coo_matrix((np.ones(snap.n_bonds), (snap.bonds[:, 0], snap.bonds[:, 1])), shape=(snap.n, snap.n))
-    n_comp, label = connected_components(g, directed=False)
-    assert n_comp == snap.aggregate.max() + 1
-    assert all(len(set(label[snap.aggregate == a])) == 1 for a in range(n_comp))
+    assert_aggregates_connected(snap)
 
 
 def test_sizes_are_the_sampled_ones(thesis):

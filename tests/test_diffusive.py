@@ -1,10 +1,9 @@
 """Diffusive DLCA: geometry, sticking and determinism on a small periodic box."""
 import numpy as np
 import pytest
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from helpers import assert_aggregates_connected
 from taichi_dem.config import ConfigError, validate_config
 
 
@@ -45,10 +44,7 @@ def test_no_overlap_and_sticking(dlca):
 
 def test_aggregates_are_connected(dlca):
     snap, _ = dlca
-    g = coo_matrix((np.ones(snap.n_bonds), (snap.bonds[:, 0], snap.bonds[:, 1])), shape=(snap.n, snap.n))
-    n_comp, label = connected_components(g, directed=False)
-    assert n_comp == snap.aggregate.max() + 1
-    assert all(len(set(label[snap.aggregate == a])) == 1 for a in range(n_comp))
+    assert_aggregates_connected(snap)
 
 
 def test_positions_are_contiguous_per_cluster(dlca):

@@ -28,7 +28,7 @@ import taichi as ti
 from scipy.spatial import cKDTree
 
 from taichi_dem.generation.tunable import _uniform, _unit_vector
-from taichi_dem.neighbors import NeighborList
+from taichi_dem.neighbors import NeighborList, separation
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.state import ParticleState
 
@@ -124,9 +124,7 @@ class DiffusiveAggregator:
     @ti.func
     def _ray(self, xi, u, xj, sigma: ti.f64, box) -> ti.f64:
         """Distance along u at which a sphere from xi first comes within sigma of xj (inf: never)."""
-        d = xj - xi
-        for a in ti.static(range(3)):
-            d[a] -= box[a] * ti.round(d[a] / box[a])
+        d = separation(xi, xj, box, True)
         b = d.dot(u)
         c0 = d.dot(d) - sigma * sigma
         t = ti.math.inf
@@ -159,9 +157,7 @@ class DiffusiveAggregator:
     @ti.func
     def _touch(self, p: ti.i32, box) -> ti.i32:
         i, j = self.nlist.pairs[p][0], self.nlist.pairs[p][1]
-        d = self.state.pos[j] - self.state.pos[i]
-        for a in ti.static(range(3)):
-            d[a] -= box[a] * ti.round(d[a] / box[a])
+        d = separation(self.state.pos[i], self.state.pos[j], box, True)
         return self.label[i] != self.label[j] and \
             d.norm() < self.p.contact_factor * (self.state.radius[i] + self.state.radius[j])
 
@@ -197,7 +193,7 @@ class DiffusiveAggregator:
             if self.label[a] == a and self._mutual(a) and a < self.partner[a] and self.link[a] != NONE:
                 i, j = self.nlist.pairs[self.link[a]][0], self.nlist.pairs[self.link[a]][1]
                 d = self.state.pos[j] - self.state.pos[i]
-                image = ti.Vector([box[k] * ti.round(d[k] / box[k]) for k in ti.static(range(3))])
+                image = d - separation(self.state.pos[i], self.state.pos[j], box, True)
                 # j's cluster is b when i is in a, otherwise i's is: move b by -image or +image
                 self.shift[a] = -image if self.label[i] == a else image
 

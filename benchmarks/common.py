@@ -1,0 +1,44 @@
+"""Shared benchmark helpers: the machine line, per-backend worker processes, the JSON file."""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+def machine() -> str:
+    """CPU model and core count (each benchmark row carries it)."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores"
+
+
+def run_worker(script: str, args: list[str], label: str) -> list[dict]:
+    """Run `script --worker ARGS` in its own process (Taichi starts once per process) and return
+    the JSON rows it prints last; a backend that cannot start is reported and skipped."""
+    proc = subprocess.run([sys.executable, script, "--worker", *args], capture_output=True, text=True)
+    if proc.returncode != 0:
+        lines = proc.stderr.strip().splitlines() or ["no output"]
+        print(f"# {label}: skipped ({lines[-1]})")
+        return []
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def write_results(name: str, rows: list[dict]) -> Path:
+    """benchmarks/results/<name>.json"""
+    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    path = RESULTS_DIR / f"{name}.json"
+    path.write_text(json.dumps(rows, indent=2) + "\n")
+    print(f"# written {path}")
+    return path
