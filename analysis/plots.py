@@ -45,3 +45,24 @@ def histograms_against_targets(path: str | Path, panels: list[tuple[str, np.ndar
         ax.set_ylabel("probability density")
         ax.legend()
     return _save(fig, path)
+
+
+def film_side_view(path: str | Path, x: np.ndarray, z: np.ndarray, radius: np.ndarray, aggregate: np.ndarray,
+                   width: float, height: float) -> Path:
+    """The film seen from the side (x-z, nm), particles as discs coloured by aggregate, with
+    the film height."""
+    from matplotlib.collections import EllipseCollection
+
+    fig, ax = plt.subplots(figsize=(8, max(2.0, 8 * min(height * 1.2 / width, 3.0))))
+    discs = EllipseCollection(2 * radius, 2 * radius, 0.0, units="xy", offsets=np.column_stack([x % width, z]),
+                              offset_transform=ax.transData, array=(aggregate * 7919 % 97).astype(float),
+                              cmap="tab20", alpha=0.6)
+    ax.add_collection(discs)
+    ax.axhline(height, color="k", ls="--", lw=1, label=f"film height {height:.0f} nm")
+    ax.set_xlim(0, width)
+    ax.set_ylim(0, max(height * 1.2, float((z + radius).max())))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (nm)")
+    ax.set_ylabel("z (nm)")
+    ax.legend(loc="upper right")
+    return _save(fig, path)

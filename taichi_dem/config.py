@@ -23,7 +23,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-StageName = Literal["particles", "aggregates", "neighbors", "export"]
+StageName = Literal["particles", "aggregates", "film", "neighbors", "export"]
 Arch = Literal["cpu", "gpu", "cuda", "vulkan", "metal"]
 Precision = Literal["f64", "f32", "mixed"]
 
@@ -193,6 +193,16 @@ class AggregatesSection(Section):
         return 0.5 * (self.overlap_factor + self.contact_factor)
 
 
+class FilmSection(Section):
+    """Ballistic deposition of the aggregates of the previous stage into a film, periodic in x
+    and y. Film height: the `height_quantile` of the particle tops z + R; porosity by
+    `porosity_samples` random points between the substrate and that height."""
+
+    width: tuple[Annotated[Length, Field(gt=0)], Annotated[Length, Field(gt=0)]] = (2000e-9, 2000e-9)
+    height_quantile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.99
+    porosity_samples: Annotated[int, Field(ge=100, le=100_000_000)] = 200_000
+
+
 class NeighborsSection(Section):
     """Neighbour search: a pair is listed when r < R_i + R_j + reach + skin."""
 
@@ -215,6 +225,7 @@ class Config(Section):
     backend: BackendSection = BackendSection()
     particles: ParticlesSection = ParticlesSection()
     aggregates: AggregatesSection = AggregatesSection()
+    film: FilmSection = FilmSection()
     neighbors: NeighborsSection = NeighborsSection()
     export: ExportSection = ExportSection()
 

@@ -82,6 +82,65 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     return snap, results
 
 
+def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
+    """Ballistic deposition of the previous stage's aggregates (config section [film])."""
+    from analysis.aggregates import unwrapped_positions
+    from analysis.plots import film_side_view
+    from taichi_dem.generation.deposition import deposit_film, film_height, monte_carlo_porosity
+
+    snap = _need(snapshot, "film")
+    if (snap.aggregate < 0).any():
+        raise ValueError("stage 'film' deposits aggregates: list 'aggregates' before it in run.stages")
+    cfg, agg_cfg = ctx.config.film, ctx.config.aggregates
+    order = np.argsort(snap.aggregate, kind="stable")  # aggregate-major
+    rank = np.empty_like(order)
+    rank[order] = np.arange(snap.n)
+    pos = unwrapped_positions(snap)[order] * 1e9
+    radius = snap.radius[order] * 1e9
+    agg = snap.aggregate[order]
+    bounds = np.flatnonzero(np.diff(agg)) + 1
+    pieces = [(p - p.mean(axis=0), r) for p, r in zip(np.split(pos, bounds), np.split(radius, bounds))]
+    wx, wy = (w * 1e9 for w in cfg.width)
+    task = ctx.progress.add_task("aggregates deposited", total=len(pieces))
+    film_pos, film_r = deposit_film(pieces, wx, wy, agg_cfg.placement_factor, ctx.config.run.seed,
+                                    progress=lambda k: ctx.progress.update(task, completed=k))
+    height = film_height(film_pos, film_r, cfg.height_quantile)
+    porosity, porosity_error = monte_carlo_porosity(film_pos, film_r, (wx, wy), height, cfg.porosity_samples,
+                                                    ctx.config.run.seed)
+    box_z = float((film_pos[:, 2] + film_r).max()) + 2.0 * float(film_r.max())
+    film = Snapshot(pos=film_pos * 1e-9, radius=film_r * 1e-9, box=[wx * 1e-9, wy * 1e-9, box_z * 1e-9],
+                    component=snap.component[order], aggregate=agg, cluster=snap.cluster[order],
+                    bonds=np.sort(rank[snap.bonds], axis=1), bond_intact=snap.bond_intact, bond_r=snap.bond_r,
+                    meta={**snap.meta, "film_height_m": height * 1e-9})
+    contacts = _contacts(film, agg_cfg.contact_factor)
+    film_side_view(ctx.folder / "plots" / "film_side.png", film.pos[:, 0] * 1e9, film.pos[:, 2] * 1e9, film.radius * 1e9,
+                   film.aggregate, wx, height)
+    between = film.aggregate[contacts[:, 0]] != film.aggregate[contacts[:, 1]]
+    return film, {
+        "particles": film.n, "aggregates": len(pieces), "box_m": film.box.tolist(),
+        "film_height_m": height * 1e-9,
+        "film_height_definition": f"{cfg.height_quantile:g} quantile of the particle tops z + R",
+        "porosity": porosity, "porosity_error": porosity_error, "porosity_samples": cfg.porosity_samples,
+        "coordination": {"bonded": 2.0 * film.n_bonds / film.n, "non_bonded": 2.0 * float(between.sum()) / film.n},
+    }
+
+
+def _contacts(snap: Snapshot, factor: float) -> np.ndarray:
+    """Touching pairs (centre distance < factor x radius sum), by the neighbour list."""
+    from taichi_dem.neighbors import NeighborList
+    from taichi_dem.state import ParticleState
+
+    state = ParticleState.from_snapshot(snap)
+    r_max = float(snap.radius.max()) * 1e9
+    nlist = NeighborList.for_state(state, reach=2.0 * (factor - 1.0) * r_max, skin=0.0, pairs_per_particle=4.0)
+    nlist.build(state)
+    pairs = nlist.pairs_numpy().astype(np.int64)
+    d = snap.pos[pairs[:, 1]] - snap.pos[pairs[:, 0]]
+    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
+    touching = np.linalg.norm(d, axis=1) < factor * (snap.radius[pairs[:, 0]] + snap.radius[pairs[:, 1]])
+    return pairs[touching]
+
+
 def neighbors_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Neighbour list of the current state (config section [neighbors]); reports its size."""
     from taichi_dem.neighbors import NeighborList
@@ -117,6 +176,7 @@ def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, 
 STAGES: dict[str, StageFn] = {
     "particles": particles_stage,
     "aggregates": aggregates_stage,
+    "film": film_stage,
     "neighbors": neighbors_stage,
     "export": export_stage,
 }

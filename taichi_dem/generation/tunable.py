@@ -506,7 +506,7 @@ class TunableGrower:
             self.a_touching[a] = count
 
     @ti.kernel
-    def _fill_touching(self, factor: ti.f64):
+    def _fill_touching(self, factor: ti.f64, touching: ti.template()):
         for a in range(self.na[None]):
             lo = self.a_start[a]
             hi = lo + self.a_size[a]
@@ -514,7 +514,7 @@ class TunableGrower:
             for i in range(lo, hi):
                 for j in range(i + 1, hi):
                     if self._touches(i, j, factor):
-                        self.touching[k] = ti.Vector([i, j])
+                        touching[k] = ti.Vector([i, j])
                         k += 1
 
     def touching_pairs(self, factor: float) -> np.ndarray:
@@ -528,7 +528,7 @@ class TunableGrower:
                         self.touch_capacity)
             self._allocate_touching(2 * total)
         self.a_touch_start.from_numpy(_padded(np.concatenate([[0], np.cumsum(counts)[:-1]]), self.capacity[2]))
-        self._fill_touching(factor)
+        self._fill_touching(factor, self.touching)
         return self.touching.to_numpy()[:total].astype(np.int64)
 
     # --- driver

@@ -1,0 +1,239 @@
+"""Ballistic deposition of aggregates into a laterally periodic film (hit and stick).
+
+Each aggregate, randomly rotated, enters at a random (x, y) above the film and falls straight
+down until its first touch with the film or the substrate z = 0. For a falling particle q and a
+film particle j at lateral distance rho < s = placement_factor (R_q + R_j) the touch puts q's
+centre at z_j + sqrt(s^2 - rho^2) (exact, periodic in x and y); on the substrate q's centre is
+at R_q. The aggregate stops at the highest of these over all its particles: it touches the film
+(or the substrate) and overlaps nothing. It is then fixed.
+
+The film lives in a bucket grid of columns x layers whose cell edge is at least the largest
+radius sum, so a particle can only touch film particles in the 3 x 3 columns around it. Each
+falling particle scans those columns from the top layer down and stops as soon as no deeper
+layer can raise its touch height, so the cost per aggregate depends on the roughness of the
+film surface, not on the film's size. Buckets have a fixed capacity with an overflow flag; an
+overflow re-allocates the grid once (logged) and rebuilds it from the film, never dropping a
+particle. Kernel lengths are nm. The grid fields are passed to the kernels as arguments, so kernels
+follow a re-allocated grid (attributes of a data-oriented object are fixed at compile time).
+"""
+import logging
+import math
+
+import numpy as np
+import taichi as ti
+
+from taichi_dem.generation.tunable import _random_rotation, _uniform
+
+log = logging.getLogger(__name__)
+
+
+@ti.data_oriented
+class Depositor:
+    """Film particles and their bucket grid (nm)."""
+
+    def __init__(self, capacity: int, width_x: float, width_y: float, r_max: float,
+                 placement_factor: float = 1.0055, seed: int = 0, bucket: int = 32, layers: int = 64):
+        self.capacity, self.placement = int(capacity), float(placement_factor)
+        self.box = (float(width_x), float(width_y))
+        reach = 2.0 * r_max * self.placement
+        self.ncx, self.ncy = int(width_x // reach), int(width_y // reach)
+        if self.ncx < 3 or self.ncy < 3:
+            raise ValueError(f"film box {width_x:g} x {width_y:g} nm is narrower than three largest radius sums "
+                             f"({3 * reach:g} nm); widen film.box")
+        self.cell = (width_x / self.ncx, width_y / self.ncy, reach)
+        self.r_max = float(r_max)
+        self.seed = (seed ^ (seed >> 32)) & 0x7FFFFFFF
+        self.pos = ti.Vector.field(3, ti.f64, shape=self.capacity)
+        self.rad = ti.field(ti.f64, shape=self.capacity)
+        self.agg_pos = ti.Vector.field(3, ti.f64, shape=4096)
+        self.agg_rad = ti.field(ti.f64, shape=4096)
+        self.drop = ti.field(ti.f64, shape=())
+        self.overflow = ti.field(ti.i32, shape=())
+        self.col_top = ti.field(ti.i32, shape=(self.ncx, self.ncy))
+        self.n = 0
+        self.reallocations = 0
+        self._allocate(bucket, layers)
+
+    def _allocate(self, bucket: int, layers: int) -> None:
+        self.bucket, self.layers = int(bucket), int(layers)
+        self.count = ti.field(ti.i32, shape=(self.ncx, self.ncy, self.layers))
+        self.items = ti.field(ti.i32, shape=(self.ncx, self.ncy, self.layers, self.bucket))
+
+    @ti.func
+    def _column(self, x: ti.f64, y: ti.f64):
+        xw = x - self.box[0] * ti.floor(x / self.box[0])
+        yw = y - self.box[1] * ti.floor(y / self.box[1])
+        return ti.min(ti.cast(xw / self.cell[0], ti.i32), self.ncx - 1), \
+            ti.min(ti.cast(yw / self.cell[1], ti.i32), self.ncy - 1)
+
+    @ti.kernel
+    def _place_aggregate(self, m: ti.i32, k: ti.i32, x_at: ti.f64, y_at: ti.f64):
+        """Random rotation and lateral position of aggregate number k (particles about their
+        centre of mass; x_at, y_at >= 0 fix the position instead); z stays relative."""
+        s = ti.cast(self.seed, ti.u32)
+        rot = _random_rotation(_uniform(s, k, 0, 0, 0, 1), _uniform(s, k, 0, 0, 0, 2), _uniform(s, k, 0, 0, 0, 3))
+        x0 = _uniform(s, k, 0, 0, 0, 4) * self.box[0]
+        y0 = _uniform(s, k, 0, 0, 0, 5) * self.box[1]
+        if x_at >= 0.0:
+            x0, y0 = x_at, y_at
+            rot = ti.Matrix.identity(ti.f64, 3)
+        for q in range(m):
+            self.agg_pos[q] = rot @ self.agg_pos[q] + ti.Vector([x0, y0, 0.0])
+
+    @ti.kernel
+    def _fall(self, m: ti.i32, count: ti.template(), items: ti.template()):
+        """Highest offset that puts every particle of the aggregate at or above its touch height:
+        drop = max_q (h_q - z_q), h_q = max(R_q, max_j z_j + sqrt(s^2 - rho^2))."""
+        self.drop[None] = -ti.math.inf
+        for q in range(m):
+            p = self.agg_pos[q]
+            r = self.agg_rad[q]
+            h = r  # the substrate
+            cx, cy = self._column(p[0], p[1])
+            for ox, oy in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+                x = (cx + ox + self.ncx) % self.ncx
+                y = (cy + oy + self.ncy) % self.ncy
+                layer = self.col_top[x, y]
+                while layer >= 0:
+                    # a film particle in this layer sits below (layer + 1) * cell, so it can lift
+                    # q to at most that plus the largest contact distance
+                    if (layer + 1) * self.cell[2] + self.cell[2] <= h:
+                        break
+                    for b in range(count[x, y, layer]):
+                        j = items[x, y, layer, b]
+                        d = self.pos[j] - p
+                        d[0] -= self.box[0] * ti.round(d[0] / self.box[0])
+                        d[1] -= self.box[1] * ti.round(d[1] / self.box[1])
+                        s_ = self.placement * (r + self.rad[j])
+                        rho2 = d[0] * d[0] + d[1] * d[1]
+                        if rho2 < s_ * s_:
+                            h = ti.max(h, self.pos[j][2] + ti.sqrt(s_ * s_ - rho2))
+                    layer -= 1
+            ti.atomic_max(self.drop[None], h - p[2])
+
+    @ti.kernel
+    def _commit(self, m: ti.i32, start: ti.i32, count: ti.template(), items: ti.template()):
+        """Fix the aggregate at its touch height and file its particles into the grid."""
+        ti.loop_config(serialize=True)
+        for q in range(m):
+            i = start + q
+            p = self.agg_pos[q] + ti.Vector([0.0, 0.0, self.drop[None]])
+            self.pos[i] = p
+            self.rad[i] = self.agg_rad[q]
+            self._file(i, count, items)
+
+    @ti.func
+    def _file(self, i: ti.i32, count: ti.template(), items: ti.template()):
+        p = self.pos[i]
+        cx, cy = self._column(p[0], p[1])
+        cz = ti.cast(p[2] / self.cell[2], ti.i32)
+        if cz >= count.shape[2] or count[cx, cy, cz] >= items.shape[3]:
+            self.overflow[None] = 1
+        else:
+            items[cx, cy, cz, count[cx, cy, cz]] = i
+            count[cx, cy, cz] += 1
+            self.col_top[cx, cy] = ti.max(self.col_top[cx, cy], cz)
+
+    @ti.kernel
+    def _refile_all(self, n: ti.i32, count: ti.template(), items: ti.template()):
+        for x, y in self.col_top:
+            self.col_top[x, y] = -1
+        for x, y, z in count:
+            count[x, y, z] = 0
+        ti.loop_config(serialize=True)
+        for i in range(n):
+            self._file(i, count, items)
+
+    def _grow_grid(self) -> None:
+        """One re-allocation with room for the film as it is, then every particle re-filed."""
+        pos = self.pos.to_numpy()[: self.n]
+        layers_needed = int(pos[:, 2].max() // self.cell[2]) + 1 if self.n else 1
+        columns = (np.floor((pos[:, 0] % self.box[0]) / self.cell[0]).clip(0, self.ncx - 1) * self.ncy +
+                   np.floor((pos[:, 1] % self.box[1]) / self.cell[1]).clip(0, self.ncy - 1)).astype(np.int64)
+        per_cell = np.bincount(columns * (layers_needed + 1) + (pos[:, 2] // self.cell[2]).astype(np.int64),
+                               minlength=1).max(initial=1)
+        bucket = max(self.bucket, int(per_cell * 1.5) + 1)
+        layers = max(self.layers, 2 * layers_needed)
+        log.warning("deposition grid overflow (bucket %d, layers %d): re-allocating to bucket %d, layers %d",
+                    self.bucket, self.layers, bucket, layers)
+        self._allocate(bucket, layers)
+        self.reallocations += 1
+        self.overflow[None] = 0
+        self._refile_all(self.n, self.count, self.items)
+        if self.overflow[None]:
+            raise RuntimeError("deposition grid still overflows after re-allocation")
+
+    def reset(self) -> None:
+        self.n = 0
+        self.col_top.fill(-1)
+        self.count.fill(0)
+        self.overflow[None] = 0
+
+    def deposit(self, pos_nm: np.ndarray, radius_nm: np.ndarray, index: int,
+                at: tuple[float, float] | None = None) -> float:
+        """Drop one aggregate (positions about its centre of mass), number `index` of the run
+        (its rotation and lateral position derive from the seed and the index; `at` = (x, y)
+        drops it unrotated there instead); returns the height of its centre of mass (nm)."""
+        m = len(radius_nm)
+        if m > self.agg_rad.shape[0]:
+            raise ValueError(f"aggregate of {m} particles exceeds the depositor's 4096")
+        if self.n + m > self.capacity:
+            raise ValueError(f"film capacity {self.capacity} exceeded")
+        buf = np.zeros((self.agg_rad.shape[0], 3))
+        buf[:m] = pos_nm
+        self.agg_pos.from_numpy(buf)
+        rb = np.zeros(self.agg_rad.shape[0])
+        rb[:m] = radius_nm
+        self.agg_rad.from_numpy(rb)
+        self._place_aggregate(m, index, *(at if at is not None else (-1.0, -1.0)))
+        self._fall(m, self.count, self.items)
+        self._commit(m, self.n, self.count, self.items)
+        self.n += m
+        if self.overflow[None]:
+            self._grow_grid()
+        return float(self.drop[None])
+
+    def positions(self) -> np.ndarray:
+        return self.pos.to_numpy()[: self.n]
+
+
+def deposit_film(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float, width_y: float,
+                 placement_factor: float, seed: int, progress=None) -> tuple[np.ndarray, np.ndarray]:
+    """Deposit aggregates (each (positions about the centre of mass, radii), nm) in order;
+    returns film positions and radii (nm), aggregate-major."""
+    radius = np.concatenate([r for _, r in aggregates])
+    dep = Depositor(len(radius), width_x, width_y, float(radius.max()), placement_factor, seed)
+    dep.reset()
+    for k, (p, r) in enumerate(aggregates):
+        dep.deposit(p, r, k)
+        if progress is not None:
+            progress(k + 1)
+    return dep.positions(), radius
+
+
+def film_height(pos_nm: np.ndarray, radius_nm: np.ndarray, quantile: float = 0.99) -> float:
+    """Film height: the given quantile of the particle tops z + R (nm). With 0.99 the few
+    aggregates sticking out of the surface do not count."""
+    return float(np.quantile(pos_nm[:, 2] + radius_nm, quantile))
+
+
+def monte_carlo_porosity(pos_nm: np.ndarray, radius_nm: np.ndarray, box_xy: tuple[float, float], height: float,
+                         samples: int, seed: int) -> tuple[float, float]:
+    """Porosity of the slab [0, height] by random points: the fraction of points inside no
+    sphere, and its binomial standard error. Periodic k-d trees (set-up glue, vectorised)."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng([seed, 13])
+    pts = rng.uniform(0.0, 1.0, (samples, 3)) * [box_xy[0], box_xy[1], height]
+    r_max = float(radius_nm.max())
+    lo = min(0.0, float(pos_nm[:, 2].min())) - r_max
+    zbox = max(float(pos_nm[:, 2].max()), height) - lo + 3.0 * r_max  # larger than any reach: z never wraps
+    wrap = lambda p: np.column_stack([p[:, 0] % box_xy[0], p[:, 1] % box_xy[1], p[:, 2] - lo])  # noqa: E731
+    boxsize = [box_xy[0], box_xy[1], zbox]
+    near = cKDTree(wrap(pts), boxsize=boxsize).sparse_distance_matrix(
+        cKDTree(wrap(pos_nm), boxsize=boxsize), r_max, output_type="ndarray")
+    inside = np.zeros(samples, bool)
+    hit = near["v"] < radius_nm[near["j"]]
+    inside[near["i"][hit]] = True
+    phi = 1.0 - inside.mean()
+    return float(phi), float(math.sqrt(max(phi * (1 - phi), 1e-300) / samples))

@@ -1,0 +1,121 @@
+"""Ballistic deposition: exact touch heights, no overlap, every aggregate supported, porosity."""
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from taichi_dem.cli import main
+
+PLACE = 1.0055
+
+
+@pytest.fixture(scope="module")
+def depositor(backend):
+    from taichi_dem.generation.deposition import Depositor
+
+    return Depositor(64, 100.0, 100.0, 6.0, PLACE, seed=1)
+
+
+def test_sphere_lands_on_the_substrate(depositor):
+    depositor.reset()
+    depositor.deposit(np.zeros((1, 3)), np.array([5.0]), 0, at=(50.0, 50.0))
+    np.testing.assert_allclose(depositor.positions()[0], [50.0, 50.0, 5.0])
+
+
+def test_sphere_on_sphere_exact_touch_height(depositor):
+    depositor.reset()
+    depositor.deposit(np.zeros((1, 3)), np.array([5.0]), 0, at=(50.0, 50.0))
+    depositor.deposit(np.zeros((1, 3)), np.array([3.0]), 1, at=(54.0, 51.0))
+    s, rho2 = PLACE * 8.0, 4.0**2 + 1.0**2
+    assert depositor.positions()[1, 2] == pytest.approx(5.0 + np.sqrt(s * s - rho2), rel=1e-12)
+
+
+def test_touch_across_the_periodic_boundary(depositor):
+    depositor.reset()
+    depositor.deposit(np.zeros((1, 3)), np.array([5.0]), 0, at=(1.0, 50.0))
+    depositor.deposit(np.zeros((1, 3)), np.array([5.0]), 1, at=(97.0, 50.0))  # 4 nm away through x = 0
+    s = PLACE * 10.0
+    assert depositor.positions()[1, 2] == pytest.approx(5.0 + np.sqrt(s * s - 16.0), rel=1e-12)
+
+
+def test_miss_lands_on_the_substrate(depositor):
+    depositor.reset()
+    depositor.deposit(np.zeros((1, 3)), np.array([5.0]), 0, at=(20.0, 20.0))
+    depositor.deposit(np.zeros((1, 3)), np.array([5.0]), 1, at=(40.0, 20.0))  # 20 nm apart: no touch
+    assert depositor.positions()[1, 2] == pytest.approx(5.0)
+
+
+@pytest.fixture(scope="module")
+def film(backend, tmp_path_factory):
+    from pathlib import Path
+
+    from taichi_dem.snapshot import load_snapshot
+
+    out = tmp_path_factory.mktemp("film") / "run"
+    config = Path(__file__).parent.parent / "configs" / "film_small.toml"
+    assert main(["run", str(config), "--out", str(out), "--set", "run.stages=['aggregates', 'film']"]) == 0
+    import json
+
+    return load_snapshot(out / "state_film.npz"), json.loads((out / "results.json").read_text())["film"], out
+
+
+def _pairs(snap):
+    box = snap.box
+    p = np.column_stack([snap.pos[:, 0] % box[0], snap.pos[:, 1] % box[1], snap.pos[:, 2]])
+    tree = cKDTree(p, boxsize=[box[0], box[1], 10 * box[2]])
+    pairs = tree.query_pairs(2 * snap.radius.max() * 1.01, output_type="ndarray")
+    d = p[pairs[:, 1]] - p[pairs[:, 0]]
+    d[:, :2] -= box[:2] * np.round(d[:, :2] / box[:2])
+    return pairs, np.linalg.norm(d, axis=1) / (snap.radius[pairs[:, 0]] + snap.radius[pairs[:, 1]])
+
+
+def test_no_overlap_and_every_aggregate_supported(film):
+    snap, _, _ = film
+    pairs, ratio = _pairs(snap)
+    assert ratio.min() >= 1.001 * (1 - 1e-9)
+    assert (snap.pos[:, 2] - snap.radius).min() >= -1e-15  # nothing below the substrate
+    touching = pairs[ratio < 1.01]
+    a, b = snap.aggregate[touching[:, 0]], snap.aggregate[touching[:, 1]]
+    supported = set(np.maximum(a, b)[a != b].tolist())  # touches an earlier aggregate
+    on_substrate = set(snap.aggregate[np.abs(snap.pos[:, 2] - snap.radius) < 1e-12 * snap.radius].tolist())
+    assert supported | on_substrate == set(range(snap.aggregate.max() + 1))
+    assert 0 in on_substrate
+
+
+def test_bridges_stay_inside_aggregates(film):
+    snap, _, _ = film
+    assert snap.n_bonds > 0
+    assert np.all(snap.aggregate[snap.bonds[:, 0]] == snap.aggregate[snap.bonds[:, 1]])
+    d = snap.pos[snap.bonds[:, 1]] - snap.pos[snap.bonds[:, 0]]
+    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
+    assert np.all(np.linalg.norm(d, axis=1) < 1.01 * (snap.radius[snap.bonds[:, 0]] + snap.radius[snap.bonds[:, 1]]))
+
+
+def test_porosity_in_the_ballistic_range(film):
+    _, results, out = film
+    assert 0.90 <= results["porosity"] <= 0.99
+    assert 0 < results["porosity_error"] < 0.005
+    assert (out / "plots" / "film_side.png").is_file()
+    assert results["coordination"]["non_bonded"] > 0
+
+
+def test_monte_carlo_porosity_of_a_known_packing(backend):
+    from taichi_dem.generation.deposition import monte_carlo_porosity
+
+    # one sphere of radius 10 nm in a 40 x 40 x 40 slab: porosity 1 - (4/3 pi 1000) / 64000
+    phi, err = monte_carlo_porosity(np.array([[20.0, 20.0, 20.0]]), np.array([10.0]), (40.0, 40.0), 40.0,
+                                    400_000, seed=2)
+    assert phi == pytest.approx(1 - 4 / 3 * np.pi * 1000 / 64000, abs=4 * err)
+
+
+def test_same_seed_same_film(backend, tmp_path):
+    from pathlib import Path
+
+    from taichi_dem.snapshot import load_snapshot
+
+    config = Path(__file__).parent.parent / "configs" / "film_small.toml"
+    runs = []
+    for name in ("a", "b"):
+        assert main(["run", str(config), "--out", str(tmp_path / name), "--set", "aggregates.count=20",
+                     "--set", "run.stages=['aggregates', 'film']"]) == 0
+        runs.append(load_snapshot(tmp_path / name / "state_film.npz"))
+    np.testing.assert_array_equal(runs[0].pos, runs[1].pos)
