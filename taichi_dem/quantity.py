@@ -73,8 +73,8 @@ class QuantitySpec:
             return float(q)
         if q.dimensionality != registry().get_dimensionality(_PINT_DIM[self.dim]):
             raise self._error(value, f"its dimension is {q.dimensionality}")
-        return float(q.to_base_units().magnitude) if self.dim is not Dim.DIMENSIONLESS \
-            else float(q.to("").magnitude)
+        si = float(q.to_base_units().magnitude) if self.dim is not Dim.DIMENSIONLESS else float(q.to("").magnitude)
+        return float(f"{si:.15g}")  # drop the last-bit noise of the unit conversion ("2000 nm" == 2e-6)
 
     def format(self, value_si: float) -> str:
         """SI float -> unit string in the display unit, e.g. '0.5 nm'."""
