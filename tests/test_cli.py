@@ -169,9 +169,10 @@ def test_default_main_job(backend, tmp_path):
     out = tmp_path / "quickstart"
     assert main(["run", "--out", str(out), "--precision", PRECISION]) == 0
     manifest = json.loads((out / "manifest.json").read_text())
-    assert [s["name"] for s in manifest["stages"]] == ["aggregates", "neighbors", "export"]
+    assert [s["name"] for s in manifest["stages"]] == ["aggregates", "film", "neighbors", "export"]
     results = json.loads((out / "results.json").read_text())
-    assert results["aggregates"]["aggregates"] == 60 and results["neighbors"]["pairs"] > 0
+    assert results["aggregates"]["aggregates"] == 85 and results["neighbors"]["pairs"] > 0
+    assert 0.9 < results["film"]["porosity"] < 0.99
     assert (out / "vtk" / "series.pvd").is_file()
 
 
