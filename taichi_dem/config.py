@@ -195,10 +195,12 @@ class AggregatesSection(Section):
 
 class FilmSection(Section):
     """Ballistic deposition of the aggregates of the previous stage into a film, periodic in x
-    and y. Film height: the `height_quantile` of the particle tops z + R; porosity by
-    `porosity_samples` random points between the substrate and that height."""
+    and y: all of them (the particle count is set by aggregates.count), or until a particle top
+    reaches `max_height`. Film height: the `height_quantile` of the particle tops z + R;
+    porosity by `porosity_samples` random points between the substrate and that height."""
 
     width: tuple[Annotated[Length, Field(gt=0)], Annotated[Length, Field(gt=0)]] = (2000e-9, 2000e-9)
+    max_height: Annotated[Length, Field(gt=0)] | None = None
     height_quantile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.99
     porosity_samples: Annotated[int, Field(ge=100, le=100_000_000)] = 200_000
 

@@ -102,22 +102,28 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
     pieces = [(p - p.mean(axis=0), r) for p, r in zip(np.split(pos, bounds), np.split(radius, bounds))]
     wx, wy = (w * 1e9 for w in cfg.width)
     task = ctx.progress.add_task("aggregates deposited", total=len(pieces))
-    film_pos, film_r = deposit_film(pieces, wx, wy, agg_cfg.placement_factor, ctx.config.run.seed,
-                                    progress=lambda k: ctx.progress.update(task, completed=k))
+    film_pos, film_r, used = deposit_film(pieces, wx, wy, agg_cfg.placement_factor, ctx.config.run.seed,
+                                          progress=lambda k: ctx.progress.update(task, completed=k),
+                                          max_height=None if cfg.max_height is None else cfg.max_height * 1e9)
+    n = len(film_r)  # aggregates beyond max_height are left out, with their bridges
+    order, agg = order[:n], agg[:n]
+    keep = (rank[snap.bonds] < n).all(axis=1)
     height = film_height(film_pos, film_r, cfg.height_quantile)
     porosity, porosity_error = monte_carlo_porosity(film_pos, film_r, (wx, wy), height, cfg.porosity_samples,
                                                     ctx.config.run.seed)
     box_z = float((film_pos[:, 2] + film_r).max()) + 2.0 * float(film_r.max())
     film = Snapshot(pos=film_pos * 1e-9, radius=film_r * 1e-9, box=[wx * 1e-9, wy * 1e-9, box_z * 1e-9],
                     component=snap.component[order], aggregate=agg, cluster=snap.cluster[order],
-                    bonds=np.sort(rank[snap.bonds], axis=1), bond_intact=snap.bond_intact, bond_r=snap.bond_r,
+                    bonds=np.sort(rank[snap.bonds[keep]], axis=1), bond_intact=snap.bond_intact[keep],
+                    bond_r=snap.bond_r[keep],
                     meta={**snap.meta, "film_height_m": height * 1e-9})
     contacts = _contacts(film, agg_cfg.contact_factor)
     film_side_view(ctx.folder / "plots" / "film_side.png", film.pos[:, 0] * 1e9, film.pos[:, 2] * 1e9, film.radius * 1e9,
                    film.aggregate, wx, height)
     between = film.aggregate[contacts[:, 0]] != film.aggregate[contacts[:, 1]]
     return film, {
-        "particles": film.n, "aggregates": len(pieces), "box_m": film.box.tolist(),
+        "particles": film.n, "aggregates": used, "aggregates_left_out": len(pieces) - used,
+        "box_m": film.box.tolist(),
         "film_height_m": height * 1e-9,
         "film_height_definition": f"{cfg.height_quantile:g} quantile of the particle tops z + R",
         "porosity": porosity, "porosity_error": porosity_error, "porosity_samples": cfg.porosity_samples,

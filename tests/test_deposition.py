@@ -119,3 +119,22 @@ def test_same_seed_same_film(backend, tmp_path):
                      "--set", "run.stages=['aggregates', 'film']"]) == 0
         runs.append(load_snapshot(tmp_path / name / "state_film.npz"))
     np.testing.assert_array_equal(runs[0].pos, runs[1].pos)
+
+
+def test_max_height_stops_the_deposition(backend, tmp_path):
+    import json
+    from pathlib import Path
+
+    from taichi_dem.snapshot import load_snapshot
+
+    config = Path(__file__).parent.parent / "configs" / "film_small.toml"
+    out = tmp_path / "capped"
+    assert main(["run", str(config), "--out", str(out), "--set", "film.max_height=200 nm",
+                 "--set", "run.stages=['aggregates', 'film']"]) == 0
+    results = json.loads((out / "results.json").read_text())["film"]
+    snap = load_snapshot(out / "state_film.npz")
+    assert results["aggregates_left_out"] > 0 and results["aggregates"] + results["aggregates_left_out"] == 85
+    # the last aggregate crossed 200 nm, the earlier ones did not stop the run
+    assert (snap.pos[:, 2] + snap.radius).max() >= 200e-9
+    assert snap.aggregate.max() + 1 == results["aggregates"]
+    assert (snap.bonds < snap.n).all() and snap.n_bonds > 0

@@ -135,6 +135,14 @@ class Depositor:
             self.col_top[cx, cy] = ti.max(self.col_top[cx, cy], cz)
 
     @ti.kernel
+    def _top(self, m: ti.i32) -> ti.f64:
+        """Highest particle top z + R of the aggregate just fixed."""
+        top = -ti.math.inf
+        for q in range(m):
+            ti.atomic_max(top, self.agg_pos[q][2] + self.drop[None] + self.agg_rad[q])
+        return top
+
+    @ti.kernel
     def _refile_all(self, n: ti.i32, count: ti.template(), items: ti.template()):
         for x, y in self.col_top:
             self.col_top[x, y] = -1
@@ -173,7 +181,7 @@ class Depositor:
                 at: tuple[float, float] | None = None) -> float:
         """Drop one aggregate (positions about its centre of mass), number `index` of the run
         (its rotation and lateral position derive from the seed and the index; `at` = (x, y)
-        drops it unrotated there instead); returns the height of its centre of mass (nm)."""
+        drops it unrotated there instead); returns the height of its highest particle top (nm)."""
         m = len(radius_nm)
         if m > self.agg_rad.shape[0]:
             raise ValueError(f"aggregate of {m} particles exceeds the depositor's 4096")
@@ -191,24 +199,30 @@ class Depositor:
         self.n += m
         if self.overflow[None]:
             self._grow_grid()
-        return float(self.drop[None])
+        return float(self._top(m))
 
     def positions(self) -> np.ndarray:
         return self.pos.to_numpy()[: self.n]
 
 
 def deposit_film(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float, width_y: float,
-                 placement_factor: float, seed: int, progress=None) -> tuple[np.ndarray, np.ndarray]:
-    """Deposit aggregates (each (positions about the centre of mass, radii), nm) in order;
-    returns film positions and radii (nm), aggregate-major."""
+                 placement_factor: float, seed: int, progress=None,
+                 max_height: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Deposit aggregates (each (positions about the centre of mass, radii), nm) in order, or
+    until a particle top reaches `max_height` (nm); returns film positions and radii (nm),
+    aggregate-major, and the number of aggregates deposited."""
     radius = np.concatenate([r for _, r in aggregates])
     dep = Depositor(len(radius), width_x, width_y, float(radius.max()), placement_factor, seed)
     dep.reset()
+    used = 0
     for k, (p, r) in enumerate(aggregates):
-        dep.deposit(p, r, k)
+        top = dep.deposit(p, r, k)
+        used = k + 1
         if progress is not None:
-            progress(k + 1)
-    return dep.positions(), radius
+            progress(used)
+        if max_height is not None and top >= max_height:
+            break
+    return dep.positions(), radius[: dep.n], used
 
 
 def film_height(pos_nm: np.ndarray, radius_nm: np.ndarray, quantile: float = 0.99) -> float:
