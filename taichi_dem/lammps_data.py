@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from taichi_dem.files import write_text
+from taichi_dem.physics.sinter_bridge import BRIDGE_RATIO
 from taichi_dem.snapshot import Snapshot
 
 STYLES: dict[str, tuple[str, ...]] = {
@@ -61,7 +62,7 @@ def _units(units: str) -> tuple[float, float, float]:
 
 
 def read_data(path: str | Path, units: str = "si", atom_style: str | None = None,
-              bridge_ratio: float = 0.48) -> Snapshot:
+              bridge_ratio: float = BRIDGE_RATIO) -> Snapshot:
     """Read a LAMMPS/LIGGGHTS data file into an SI snapshot. `atom_style` defaults to the comment
     after `Atoms` (``Atoms # bpm/sphere``)."""
     length, mass, time = _units(units)

@@ -357,6 +357,17 @@ class NeighborList:
         return _max_displacement_sq(state.pos, self.pos_at_build, state.n, box, self.periodic_z) > \
             (0.5 * self.skin) ** 2
 
+    def touching(self, state: ParticleState, factor: float) -> np.ndarray:
+        """Listed pairs whose centre distance is below factor x (R_i + R_j): (M, 2), sorted.
+        The list must have been built with reach >= 2 (factor - 1) r_max."""
+        pairs = self.pairs_numpy().astype(np.int64)
+        pos = state.pos.to_numpy()[: self.n].astype(np.float64)
+        radius = state.radius.to_numpy()[: self.n].astype(np.float64)
+        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+        periodic = 3 if self.periodic_z else 2
+        d[:, :periodic] -= self.box[:periodic] * np.round(d[:, :periodic] / self.box[:periodic])
+        return pairs[np.linalg.norm(d, axis=1) < factor * (radius[pairs[:, 0]] + radius[pairs[:, 1]])]
+
     def pairs_numpy(self) -> np.ndarray:
         """The pair list as an (M, 2) int array sorted by (i, j)."""
         return self.pairs.to_numpy()[: self.n_pairs]

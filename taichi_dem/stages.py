@@ -140,11 +140,7 @@ def _contacts(snap: Snapshot, factor: float) -> np.ndarray:
     r_max = float(snap.radius.max()) * 1e9
     nlist = NeighborList.for_state(state, reach=2.0 * (factor - 1.0) * r_max, skin=0.0, pairs_per_particle=4.0)
     nlist.build(state)
-    pairs = nlist.pairs_numpy().astype(np.int64)
-    d = snap.pos[pairs[:, 1]] - snap.pos[pairs[:, 0]]
-    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
-    touching = np.linalg.norm(d, axis=1) < factor * (snap.radius[pairs[:, 0]] + snap.radius[pairs[:, 1]])
-    return pairs[touching]
+    return nlist.touching(state, factor)
 
 
 def neighbors_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:

@@ -12,10 +12,10 @@ from taichi_dem.config import AggregatesSection, CountLognormal, CountMonodisper
     RadiusMonodisperse
 from taichi_dem.generation.sizes import Distribution, Lognormal, Monodisperse, read_table
 from taichi_dem.generation.tunable import GrowthParams, grow_aggregates, split_clusters
+from taichi_dem.physics.sinter_bridge import bridge_radius
 from taichi_dem.snapshot import Snapshot
 
 NM = 1e-9
-BRIDGE_RATIO = 0.48  # sinter-bridge radius / smaller particle radius (DESIGN.md section 5)
 
 
 def radius_distribution(cfg) -> Distribution:
@@ -102,7 +102,7 @@ def make_aggregates(cfg: AggregatesSection, seed: int, progress=None, grower=Non
     pos, box = layout(pos, radius, sizes, gap_nm=4.0 * radius.max() * cfg.contact_factor)
     aggregate = np.repeat(np.arange(len(sizes)), sizes).astype(np.int32)
     cluster = np.repeat(np.arange(sum(len(c) for c in clusters)), np.concatenate(clusters)).astype(np.int32)
-    bond_r = BRIDGE_RATIO * np.minimum(radius[bonds[:, 0]], radius[bonds[:, 1]])
+    bond_r = bridge_radius(radius[bonds[:, 0]], radius[bonds[:, 1]])
     snap = Snapshot(pos=pos * NM, radius=radius * NM, box=box * NM, component=component,
                     aggregate=aggregate, cluster=cluster, bonds=bonds, bond_r=bond_r * NM,
                     meta={"generator": "tunable", "seed": seed})

@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 
 from taichi_dem.generation.tunable import _uniform, _unit_vector
 from taichi_dem.neighbors import NeighborList, separation
+from taichi_dem.physics.sinter_bridge import bridge_radius
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.state import ParticleState
 
@@ -257,15 +258,10 @@ def diffuse(radius_nm: np.ndarray, params: DiffusionParams, progress=None) -> tu
     label = agg.label.to_numpy()[: agg.n]
     _, aggregate = np.unique(label, return_inverse=True)
     agg.nlist.build(state)
-    pairs = agg.nlist.pairs_numpy().astype(np.int64)
-    pos = state.pos.to_numpy()[: agg.n].astype(np.float64)
-    d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
-    d -= box * np.round(d / box)
-    touching = (label[pairs[:, 0]] == label[pairs[:, 1]]) & \
-        (np.linalg.norm(d, axis=1) < params.contact_factor * (radius_nm[pairs[:, 0]] + radius_nm[pairs[:, 1]]))
-    bonds = pairs[touching]
+    bonds = agg.nlist.touching(state, params.contact_factor)
+    bonds = bonds[label[bonds[:, 0]] == label[bonds[:, 1]]]
     snap = state.to_snapshot()
     return Snapshot(pos=snap.pos, radius=snap.radius, box=snap.box, aggregate=aggregate.astype(np.int32),
-                    bonds=bonds, bond_r=0.48 * np.minimum(snap.radius[bonds[:, 0]], snap.radius[bonds[:, 1]]),
+                    bonds=bonds, bond_r=bridge_radius(snap.radius[bonds[:, 0]], snap.radius[bonds[:, 1]]),
                     meta={"generator": "diffusive", "seed": params.seed}), \
         {"sweeps": sweeps, "box_nm": box, "step_nm": step}
