@@ -138,3 +138,25 @@ def test_max_height_stops_the_deposition(backend, tmp_path):
     assert (snap.pos[:, 2] + snap.radius).max() >= 200e-9
     assert snap.aggregate.max() + 1 == results["aggregates"]
     assert (snap.bonds < snap.n).all() and snap.n_bonds > 0
+
+
+def test_grid_overflow_reallocates_without_changing_the_film(backend, caplog):
+    """A tiny bucket grid overflows and is regrown (logged); the film is the one a roomy grid
+    gives, particle for particle."""
+    import logging
+
+    from taichi_dem.generation.deposition import Depositor
+
+    rng = np.random.default_rng(4)
+    radii = rng.uniform(2.0, 5.0, 300)
+    films = []
+    for bucket, layers in ((2, 2), (64, 256)):
+        dep = Depositor(300, 60.0, 60.0, 5.0, PLACE, seed=9, bucket=bucket, layers=layers)
+        dep.reset()
+        with caplog.at_level(logging.WARNING, logger="taichi_dem.generation.deposition"):
+            for k, r in enumerate(radii):
+                dep.deposit(np.zeros((1, 3)), np.array([r]), k)
+        films.append((dep.positions(), dep.reallocations))
+    assert films[0][1] >= 1 and films[1][1] == 0
+    assert any("overflow" in rec.message for rec in caplog.records)
+    np.testing.assert_array_equal(films[0][0], films[1][0])

@@ -99,7 +99,7 @@ class Depositor:
                     # q to at most that plus the largest contact distance
                     if (layer + 1) * self.cell[2] + self.cell[2] <= h:
                         break
-                    for b in range(count[x, y, layer]):
+                    for b in range(ti.min(count[x, y, layer], items.shape[3])):
                         j = items[x, y, layer, b]
                         d = self.pos[j] - p
                         d[0] -= self.box[0] * ti.round(d[0] / self.box[0])
@@ -113,7 +113,8 @@ class Depositor:
 
     @ti.kernel
     def _commit(self, m: ti.i32, start: ti.i32, count: ti.template(), items: ti.template()):
-        """Fix the aggregate at its touch height and file its particles into the grid."""
+        """Fix the aggregate at its touch height and file its particles into the grid. One
+        aggregate is at most a few hundred particles: a serial loop beats a parallel launch."""
         ti.loop_config(serialize=True)
         for q in range(m):
             i = start + q
@@ -127,12 +128,17 @@ class Depositor:
         p = self.pos[i]
         cx, cy = self._column(p[0], p[1])
         cz = ti.cast(p[2] / self.cell[2], ti.i32)
-        if cz >= count.shape[2] or count[cx, cy, cz] >= items.shape[3]:
+        if cz >= count.shape[2]:
             self.overflow[None] = 1
         else:
-            items[cx, cy, cz, count[cx, cy, cz]] = i
-            count[cx, cy, cz] += 1
-            self.col_top[cx, cy] = ti.max(self.col_top[cx, cy], cz)
+            # parallel filing: the order inside a bucket varies between runs, but the touch
+            # height is a maximum over the bucket, so results do not
+            slot = ti.atomic_add(count[cx, cy, cz], 1)
+            if slot < items.shape[3]:
+                items[cx, cy, cz, slot] = i
+            else:
+                self.overflow[None] = 1  # count stays above capacity until the grid is regrown
+            ti.atomic_max(self.col_top[cx, cy], cz)
 
     @ti.kernel
     def _top(self, m: ti.i32) -> ti.f64:
@@ -148,7 +154,6 @@ class Depositor:
             self.col_top[x, y] = -1
         for x, y, z in count:
             count[x, y, z] = 0
-        ti.loop_config(serialize=True)
         for i in range(n):
             self._file(i, count, items)
 
