@@ -16,14 +16,14 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from taichi_dem.quantity import Length, QuantitySpec
+from taichi_dem.quantity import Damping, Density, Energy, Force, Length, Pressure, QuantitySpec, Rate, Stiffness, Time
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-StageName = Literal["particles", "aggregates", "film", "neighbors", "export"]
+StageName = Literal["particles", "aggregates", "film", "neighbors", "relax", "export"]
 Arch = Literal["cpu", "gpu", "cuda", "vulkan", "metal"]
 Precision = Literal["f64", "f32", "mixed"]
 
@@ -213,6 +213,64 @@ class NeighborsSection(Section):
     pairs_per_particle: Annotated[float, Field(gt=0, le=1000)] = 16.0  # initial pair-list capacity
 
 
+class ContactSection(Section):
+    """Non-bonded contact model of TiO2 nanoparticles (DESIGN.md section 5; Laube et al. 2018).
+
+    Radii: the nominal radius R includes the adsorbed water layer; the core radius is
+    R - water_shell, the DEM (contact) radius R + contact_shell. Each force term can be switched
+    off; a switched-off term is not compiled into the force kernel. The repulsion stiffness k_n
+    is calibrated per pair from the adhesion model (capillary + solvation) whatever the switches.
+    """
+
+    density: Annotated[Density, Field(gt=0)] = 4230.0  # of the DEM sphere (mass from d_DEM)
+    water_shell: Annotated[Length, Field(ge=0)] = 0.285e-9
+    contact_shell: Annotated[Length, Field(gt=0)] = 0.075e-9
+    relative_humidity: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.5
+    capillary: bool = True
+    solvation: bool = True
+    solvation_force: Force = -11.0e-9  # F_0 = solvation_force + solvation_force_slope x R_c
+    solvation_force_slope: Stiffness = -2.4
+    solvation_period: Annotated[Length, Field(gt=0)] = 0.21e-9
+    solvation_min_gap: Annotated[Length, Field(ge=0)] = 0.0525e-9
+    damping: bool = True
+    damping_coefficient: Annotated[Damping, Field(ge=0)] = 5e6  # gamma_n
+    tangential: bool = True
+    shear_strength: Annotated[Pressure, Field(gt=0)] = 0.65e9  # tau_s
+    slip_length: Annotated[Length, Field(gt=0)] = 0.5e-9  # lambda_t
+    rolling: bool = True
+    rolling_strength: Annotated[Pressure, Field(gt=0)] = 0.25e9  # tau_r
+    rolling_rate_threshold: Annotated[Rate, Field(gt=0)] | None = None  # None: from the time step
+    van_der_waals: bool = False
+    hamaker: Annotated[Energy, Field(gt=0)] = 1.5e-19
+    vdw_min_gap: Annotated[Length, Field(gt=0)] = 0.4e-9
+    vdw_cutoff: Annotated[Length, Field(gt=0)] = 2.0e-9  # core gap beyond which vdW is left out
+    table_gap_step: Annotated[Length, Field(gt=0, le=0.1e-9)] = 0.002e-9  # capillary table spacing
+    table_radius_nodes: Annotated[int, Field(ge=2, le=4096)] = 32
+
+
+class DemSection(Section):
+    """Time integration. `time_step = "auto"` takes safety x the period of the stiffest
+    oscillator on the lightest particle; a given time step above max_safety x that period is
+    refused unless `allow_unstable_time_step`."""
+
+    time_step: Annotated[Time, Field(gt=0)] | Literal["auto"] = "auto"
+    time_step_safety: Annotated[float, Field(gt=0.0, le=1.0)] = 0.05
+    max_safety: Annotated[float, Field(gt=0.0, le=1.0)] = 0.2
+    allow_unstable_time_step: bool = False
+    substrate: bool = True
+    max_overlap: Annotated[Length, Field(gt=0)] | None = None  # None: the cores touch
+
+
+class RelaxSection(Section):
+    """The `relax` scene: integrate with background (viscous) damping until the mean kinetic
+    energy per particle falls below `kinetic_energy`, checked every `record_every` steps."""
+
+    kinetic_energy: Annotated[Energy, Field(gt=0)] = 1e-22
+    background_damping: Annotated[Rate, Field(ge=0)] = 1e10
+    max_time: Annotated[Time, Field(gt=0)] = 10e-9
+    record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 200
+
+
 class ExportSection(Section):
     """What the export stage writes."""
 
@@ -229,6 +287,9 @@ class Config(Section):
     aggregates: AggregatesSection = AggregatesSection()
     film: FilmSection = FilmSection()
     neighbors: NeighborsSection = NeighborsSection()
+    contact: ContactSection = ContactSection()
+    dem: DemSection = DemSection()
+    relax: RelaxSection = RelaxSection()
     export: ExportSection = ExportSection()
 
 

@@ -240,6 +240,34 @@ def _order_pairs(n_pairs: ti.i32, n: ti.i32, scratch: ti.template(), row_start: 
 
 
 @ti.kernel
+def _count_columns(n_pairs: ti.i32, n: ti.i32, pairs: ti.template(), col_count: ti.template()):
+    for j in range(n):
+        col_count[j] = 0
+    for p in range(n_pairs):
+        ti.atomic_add(col_count[pairs[p][1]], 1)
+
+
+@ti.kernel
+def _fill_columns(n_pairs: ti.i32, n: ti.i32, pairs: ti.template(), col_start: ti.template(),
+                  col_fill: ti.template(), col_items: ti.template()):
+    """Pair indices grouped by their second particle j, each group in ascending pair order."""
+    for j in range(n):
+        col_fill[j] = 0
+    for p in range(n_pairs):
+        j = pairs[p][1]
+        col_items[col_start[j] + ti.atomic_add(col_fill[j], 1)] = p
+    for j in range(n):
+        lo, hi = col_start[j], col_start[j + 1]
+        for a in range(lo + 1, hi):
+            key = col_items[a]
+            b = a - 1
+            while b >= lo and col_items[b] > key:
+                col_items[b + 1] = col_items[b]
+                b -= 1
+            col_items[b + 1] = key
+
+
+@ti.kernel
 def _max_radius(radius: ti.template(), n: ti.i32) -> ti.f64:
     r = 0.0
     for i in range(n):
@@ -367,6 +395,18 @@ class NeighborList:
         periodic = 3 if self.periodic_z else 2
         d[:, :periodic] -= self.box[:periodic] * np.round(d[:, :periodic] / self.box[:periodic])
         return pairs[np.linalg.norm(d, axis=1) < factor * (radius[pairs[:, 0]] + radius[pairs[:, 1]])]
+
+    def build_columns(self) -> None:
+        """The transposed index of the last build: for particle j, the pairs (i, j) in which it is
+        the second particle, `col_items[col_start[j]:col_start[j + 1]]` in ascending pair order.
+        With the rows this lets a per-particle sum visit every pair in a fixed order."""
+        if getattr(self, "col_items", None) is None or self.col_items.shape[0] != self.pair_capacity:
+            self.col_count = self.row_fill  # counts and fill share the row scratch fields
+            self.col_start = ti.field(ti.i32, shape=self.capacity + 1)
+            self.col_items = ti.field(ti.i32, shape=self.pair_capacity)
+        _count_columns(self.n_pairs, self.n, self.pairs, self.col_count)
+        exclusive_scan(self.col_count, self.col_start, self.n, self.block_sum)
+        _fill_columns(self.n_pairs, self.n, self.pairs, self.col_start, self.row_count, self.col_items)
 
     def pairs_numpy(self) -> np.ndarray:
         """The pair list as an (M, 2) int array sorted by (i, j)."""

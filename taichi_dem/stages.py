@@ -2,6 +2,7 @@
 previous stage's snapshot and returns the new snapshot and its results (JSON-able)."""
 from __future__ import annotations
 
+import logging
 import time
 from typing import Any
 
@@ -10,6 +11,8 @@ import numpy as np
 from taichi_dem.pipeline import RunContext, StageFn
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel
+
+log = logging.getLogger("taichi_dem")
 
 
 def _need(snapshot: Snapshot | None, stage: str) -> Snapshot:
@@ -162,6 +165,23 @@ def neighbors_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsho
                   "reallocations": nlist.reallocations, "build_s": round(wall, 4)}
 
 
+def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
+    """DEM relaxation of the current state (config sections [relax], [dem], [contact]); writes
+    relax.csv (kinetic energy, largest overlap, substrate force against time)."""
+    from taichi_dem.files import write_csv
+    from taichi_dem.scenes.relax import relax
+
+    snap = _need(snapshot, "relax")
+    task = ctx.progress.add_task("relaxing (fraction of relax.max_time)", total=1.0)
+    out, results, records = relax(snap, ctx.config, progress=lambda f: ctx.progress.update(task, completed=f))
+    write_csv(ctx.folder / "relax.csv", records)
+    if not results["relaxed"]:
+        log.warning("relax: the kinetic energy %.3g J is still above the threshold %.3g J after relax.max_time; "
+                    "raise relax.max_time or relax.background_damping", results["kinetic_energy_J"],
+                    results["kinetic_energy_threshold_J"])
+    return out, results
+
+
 def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """VTK files for ParaView (and a LAMMPS data file when export.lammps)."""
     from analysis.vtk_io import export_vtk
@@ -180,5 +200,6 @@ STAGES: dict[str, StageFn] = {
     "aggregates": aggregates_stage,
     "film": film_stage,
     "neighbors": neighbors_stage,
+    "relax": relax_stage,
     "export": export_stage,
 }

@@ -14,6 +14,7 @@ from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
 
 FLAG_FROZEN = 1  # bit 0 of ParticleState.flags: the integrator leaves this particle in place
+FLAG_DRIVEN = 2  # bit 1: the particle moves with its own velocity and spin whatever the forces
 
 
 class CapacityError(ValueError):

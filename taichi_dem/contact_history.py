@@ -1,0 +1,71 @@
+"""Contact history: the tangential displacement of every listed pair, kept across neighbour-list
+rebuilds by matching pairs (i, j) (the list is sorted by (i, j), so the old entry of a pair is
+found by binary search in the old row of i). Pairs that are new start at zero. Kernel units (nm).
+"""
+import taichi as ti
+
+from taichi_dem.backend import active_backend
+from taichi_dem.neighbors import NeighborList
+
+
+@ti.kernel
+def _save(n_pairs: ti.i32, n: ti.i32, pairs: ti.template(), row_start: ti.template(), xi: ti.template(),
+          old_pairs: ti.template(), old_row_start: ti.template(), old_xi: ti.template()):
+    for p in range(n_pairs):
+        old_pairs[p] = pairs[p]
+        old_xi[p] = xi[p]
+    for i in range(n + 1):
+        old_row_start[i] = row_start[i]
+
+
+@ti.kernel
+def _remap(n_pairs: ti.i32, n_old: ti.i32, pairs: ti.template(), xi: ti.template(), old_pairs: ti.template(),
+           old_row_start: ti.template(), old_xi: ti.template()):
+    for p in range(n_pairs):
+        i, j = pairs[p][0], pairs[p][1]
+        value = ti.Vector([0.0, 0.0, 0.0])
+        if i < n_old:
+            lo, hi = old_row_start[i], old_row_start[i + 1]
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if old_pairs[mid][1] < j:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            if lo < old_row_start[i + 1]:
+                if old_pairs[lo][1] == j:
+                    value = old_xi[lo]
+        xi[p] = value
+
+
+class ContactHistory:
+    """`xi[p]`: tangential displacement (vec3, nm) of pair p of the current neighbour list."""
+
+    def __init__(self, nlist: NeighborList):
+        self.capacity = nlist.capacity
+        self.xi = self._pair_field(nlist.pair_capacity)
+        self.xi.fill(0)
+        self.old_xi = self._pair_field(nlist.pair_capacity)
+        self.old_pairs = ti.Vector.field(2, ti.i32, shape=nlist.pair_capacity)
+        self.old_row_start = ti.field(ti.i32, shape=nlist.capacity + 1)
+        self.n_old = 0
+
+    @staticmethod
+    def _pair_field(capacity: int):
+        return ti.Vector.field(3, active_backend().real, shape=capacity)
+
+    def save(self, nlist: NeighborList) -> None:
+        """Copy the history and the pairs of the current list before it is rebuilt."""
+        _save(nlist.n_pairs, nlist.n, nlist.pairs, nlist.row_start, self.xi, self.old_pairs, self.old_row_start,
+              self.old_xi)
+        self.n_old = nlist.n
+
+    def remap(self, nlist: NeighborList) -> None:
+        """History of the rebuilt list: saved values for pairs that were listed, zero for new ones.
+        Follows a re-allocation of the list's pair buffer (the saved copy is read first)."""
+        if self.xi.shape[0] != nlist.pair_capacity:
+            self.xi = self._pair_field(nlist.pair_capacity)
+        _remap(nlist.n_pairs, self.n_old, nlist.pairs, self.xi, self.old_pairs, self.old_row_start, self.old_xi)
+        if self.old_xi.shape[0] != nlist.pair_capacity:
+            self.old_xi = self._pair_field(nlist.pair_capacity)
+            self.old_pairs = ti.Vector.field(2, ti.i32, shape=nlist.pair_capacity)

@@ -1,0 +1,217 @@
+"""Force kernels: the non-bonded laws of `physics/nonbonded.py` composed for particle pairs and
+for the walls, with only the terms in the `terms` bit mask compiled in (`ti.static`).
+
+Pairs come from the half neighbour list (i < j, n from i to j). The pair kernel writes, per pair,
+the force on j (i gets minus it) and the torques on i and j into pair buffers; `gather` sums them
+per particle in list order, so the result does not depend on thread scheduling (no floating-point
+atomics), then adds the wall contacts. Model parameters and the capillary table axes come as
+0-d struct fields (`ContactModel.fields`), so a launch passes no per-call arguments for them.
+Units: kernel units (nm, ps, ag).
+"""
+import taichi as ti
+
+from taichi_dem.integrate import half_kick
+from taichi_dem.model import CAPILLARY, DAMPING, ROLLING, SOLVATION, TANGENTIAL, VDW
+from taichi_dem.neighbors import separation
+from taichi_dem.physics.adhesion import capillary
+from taichi_dem.physics.nonbonded import (calibrated_stiffness, contact_area, hertz_repulsion, normal_damping,
+                                          rolling_resistance, rotate_into_plane, sawtooth_tangential, solvation,
+                                          van_der_waals, wall_contact_area)
+from taichi_dem.physics.walls import PLATE, SUBSTRATE
+
+FRICTION = TANGENTIAL | ROLLING
+
+
+@ti.func
+def _size_class(core_radius, P: ti.template()) -> ti.i32:
+    d = 2.0 * core_radius
+    return ti.cast(d >= P.class_limit_0, ti.i32) + ti.cast(d >= P.class_limit_1, ti.i32) + \
+        ti.cast(d >= P.class_limit_2, ti.i32)
+
+
+@ti.func
+def pair_shape(r_i, r_j, P: ti.template()):
+    """(R* of the DEM radii, harmonic meniscus radius 2 r_1 r_2/(r_1 + r_2), harmonic core radius,
+    surface-tension class of the smaller core) of two nominal radii (nm)."""
+    d_i, d_j = r_i + P.contact_shell, r_j + P.contact_shell
+    c_i, c_j = r_i - P.water_shell, r_j - P.water_shell
+    w_i, w_j = c_i + P.water_layer, c_j + P.water_layer
+    return d_i * d_j / (d_i + d_j), 2.0 * w_i * w_j / (w_i + w_j), 2.0 * c_i * c_j / (c_i + c_j), \
+        _size_class(ti.min(c_i, c_j), P)
+
+
+@ti.func
+def wall_shape(r_i, P: ti.template()):
+    """pair_shape for a sphere of nominal radius r_i and a flat wall (the other radius infinite)."""
+    c_i = r_i - P.water_shell
+    return r_i + P.contact_shell, 2.0 * (c_i + P.water_layer), 2.0 * c_i, _size_class(c_i, P)
+
+
+@ti.func
+def normal_force(s, v_n, r_star, r_w, r_c, cls, table: ti.template(), G: ti.template(), P: ti.template(),
+                 terms: ti.template()):
+    """Normal force (> 0 repels) at nominal gap s (nm) and normal relative velocity v_n (nm/ps,
+    > 0 separating), and the DEM overlap delta. k_n is calibrated from capillary + solvation at
+    s = 0 whichever terms are on."""
+    f_adh_0 = capillary(table, G, 0.0, r_w, cls) + solvation(
+        2.0 * P.water_shell, r_c, P.solv_const, P.solv_slope, P.solv_period, P.solv_min_gap)
+    delta = P.delta_h - s
+    f = hertz_repulsion(calibrated_stiffness(f_adh_0, r_star, P.delta_h), r_star, delta)
+    if ti.static(terms & CAPILLARY):
+        f += capillary(table, G, s, r_w, cls)
+    if ti.static(terms & SOLVATION):
+        f += solvation(s + 2.0 * P.water_shell, r_c, P.solv_const, P.solv_slope, P.solv_period, P.solv_min_gap)
+    if ti.static(terms & VDW):
+        f += van_der_waals(P.hamaker, r_star, s + 2.0 * P.water_shell, P.vdw_min_gap, P.vdw_cutoff)
+    if ti.static(terms & DAMPING):
+        if delta > 0.0:
+            f += normal_damping(P.gamma_n, r_star, v_n)
+    return f, delta
+
+
+@ti.func
+def friction(xi, v_c, n, area, r_star, w_rel, inv_inertia, P: ti.template(), terms: ti.template()):
+    """Saw-tooth tangential force on the second body and rolling torque on the first, for a
+    contact of circle area `area` (nm^2). xi: tangential history (nm); v_c: velocity of the second
+    body's contact point relative to the first's; w_rel = omega_1 - omega_2; inv_inertia:
+    1/I_1 + 1/I_2. The rolling rate threshold is at least the rate that one step of the full
+    torque reverses (2 m_r dt inv_inertia), so the torque cannot chatter."""
+    f_t = ti.Vector([0.0, 0.0, 0.0])
+    m_roll = ti.Vector([0.0, 0.0, 0.0])
+    new_xi = ti.Vector([0.0, 0.0, 0.0])
+    if ti.static(terms & TANGENTIAL):
+        turned = rotate_into_plane(xi, n) + (v_c - v_c.dot(n) * n) * P.dt
+        f_t, new_xi = sawtooth_tangential(turned, P.tau_s * area, P.slip_length)
+    if ti.static(terms & ROLLING):
+        m_r = P.tau_r * area * r_star
+        m_roll = rolling_resistance(w_rel, n, m_r, ti.max(P.rate_min, 2.0 * m_r * P.dt * inv_inertia))
+    return f_t, new_xi, m_roll
+
+
+@ti.kernel
+def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: ti.template(),
+                omega: ti.template(), radius: ti.template(), inertia: ti.template(), box: ti.types.vector(3, ti.f64),
+                xi: ti.template(), f_pair: ti.template(), tq_i: ti.template(), tq_j: ti.template(),
+                max_overlap: ti.template(), table: ti.template(), grid: ti.template(), params: ti.template(), terms: ti.template()):
+    """Per pair p = (i, j): force on j into f_pair[p], torques on i and j into tq_i, tq_j; the
+    tangential history xi[p] advanced; the largest DEM overlap into max_overlap[None]."""
+    for p in range(n_pairs):
+        P, G = params[None], grid[None]
+        i, j = pairs[p][0], pairs[p][1]
+        d = separation(pos[i], pos[j], box, False)
+        r = d.norm()
+        s = r - radius[i] - radius[j]
+        force = ti.Vector([0.0, 0.0, 0.0])
+        t_i = ti.Vector([0.0, 0.0, 0.0])
+        t_j = ti.Vector([0.0, 0.0, 0.0])
+        new_xi = ti.Vector([0.0, 0.0, 0.0])
+        if s < P.reach:
+            n = d / r
+            r_star, r_w, r_c, cls = pair_shape(radius[i], radius[j], P)
+            v_rel = vel[j] - vel[i]
+            f_n, delta = normal_force(s, v_rel.dot(n), r_star, r_w, r_c, cls, table, G, P, terms)
+            force = f_n * n
+            ti.atomic_max(max_overlap[None], delta)
+            if ti.static(terms & FRICTION):
+                if delta > 0.0:
+                    d_i, d_j = radius[i] + P.contact_shell, radius[j] + P.contact_shell
+                    a_i = (r * r + d_i * d_i - d_j * d_j) / (2.0 * r)  # centre i to the contact plane
+                    a_j = r - a_i
+                    v_c = v_rel - (a_i * omega[i] + a_j * omega[j]).cross(n)
+                    f_t, xi_t, m_roll = friction(xi[p], v_c, n, contact_area(d_i, d_j, r), r_star,
+                                                 omega[i] - omega[j], 1.0 / inertia[i] + 1.0 / inertia[j], P, terms)
+                    force += f_t
+                    new_xi = xi_t
+                    t_i = -a_i * n.cross(f_t) + m_roll
+                    t_j = -a_j * n.cross(f_t) - m_roll
+        xi[p] = new_xi
+        f_pair[p] = force
+        tq_i[p] = t_i
+        tq_j[p] = t_j
+
+
+@ti.func
+def wall_force(h, n, v_wall, v_i, w_i, r_i, inv_inertia, xi, table: ti.template(), G: ti.template(),
+               P: ti.template(), terms: ti.template()):
+    """A sphere of nominal radius r_i at distance h (nm) from a flat wall, n the unit normal from
+    the sphere towards the wall: (force on the sphere, torque on it, new history, DEM overlap)."""
+    force = ti.Vector([0.0, 0.0, 0.0])
+    torque = ti.Vector([0.0, 0.0, 0.0])
+    new_xi = ti.Vector([0.0, 0.0, 0.0])
+    s = h - r_i
+    delta = -1.0
+    if s < P.reach:
+        r_star, r_w, r_c, cls = wall_shape(r_i, P)
+        v_rel = v_wall - v_i
+        f_n, delta = normal_force(s, v_rel.dot(n), r_star, r_w, r_c, cls, table, G, P, terms)
+        on_wall = f_n * n
+        if ti.static(terms & FRICTION):
+            if delta > 0.0:
+                v_c = v_rel - (h * w_i).cross(n)
+                f_t, xi_t, m_roll = friction(xi, v_c, n, wall_contact_area(r_i + P.contact_shell, h), r_star,
+                                             w_i, inv_inertia, P, terms)
+                on_wall += f_t
+                new_xi = xi_t
+                torque = -h * n.cross(f_t) + m_roll
+        force = -on_wall
+    return force, torque, new_xi, delta
+
+
+@ti.kernel
+def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
+           f_pair: ti.template(), tq_i: ti.template(), tq_j: ti.template(), pos: ti.template(),
+           vel: ti.template(), omega: ti.template(), radius: ti.template(), inertia: ti.template(),
+           force: ti.template(), torque: ti.template(), xi_wall: ti.template(), sub_fz: ti.template(),
+           plate_fz: ti.template(),
+           plate_z: ti.f64, plate_v: ti.f64, max_overlap: ti.template(), table: ti.template(), grid: ti.template(),
+           params: ti.template(), terms: ti.template(), walls: ti.template(), mass: ti.template(),
+           flags: ti.template(), dt: ti.f64, decay: ti.f64):
+    """Force and torque per particle: its pair contributions in list order, then the substrate
+    (z = 0) and the plate (z = plate_z, moving at plate_v) when `walls` has them; sub_fz[i] and
+    plate_fz[i] get the z force of particle i on the substrate and on the plate. Ends with the
+    second half kick of the velocity-Verlet step (`integrate.half_kick`), which saves a launch."""
+    for i in range(n):
+        P, G = params[None], grid[None]
+        f = ti.Vector([0.0, 0.0, 0.0])
+        t = ti.Vector([0.0, 0.0, 0.0])
+        for p in range(row_start[i], row_start[i + 1]):
+            f -= f_pair[p]
+            t += tq_i[p]
+        for k in range(col_start[i], col_start[i + 1]):
+            p = col_items[k]
+            f += f_pair[p]
+            t += tq_j[p]
+        if ti.static(walls & SUBSTRATE):
+            fw, tw, xw, dw = wall_force(pos[i][2], ti.Vector([0.0, 0.0, -1.0]), ti.Vector([0.0, 0.0, 0.0]), vel[i],
+                                        omega[i], radius[i], 1.0 / inertia[i], xi_wall[i, 0], table, G, P, terms)
+            f += fw
+            t += tw
+            xi_wall[i, 0] = xw
+            sub_fz[i] = -fw[2]
+            ti.atomic_max(max_overlap[None], dw)
+        if ti.static(walls & PLATE):
+            fw, tw, xw, dw = wall_force(plate_z - pos[i][2], ti.Vector([0.0, 0.0, 1.0]),
+                                        ti.Vector([0.0, 0.0, plate_v]), vel[i], omega[i], radius[i],
+                                        1.0 / inertia[i], xi_wall[i, 1], table, G, P, terms)
+            f += fw
+            t += tw
+            xi_wall[i, 1] = xw
+            plate_fz[i] = -fw[2]
+            ti.atomic_max(max_overlap[None], dw)
+        force[i] = f
+        torque[i] = t
+        half_kick(i, vel, omega, force, torque, mass, inertia, flags, dt, decay)
+
+
+@ti.kernel
+def normal_force_samples(r_i: ti.types.ndarray(), r_j: ti.types.ndarray(), s: ti.types.ndarray(),
+                         out: ti.types.ndarray(), table: ti.template(), grid: ti.template(), params: ti.template(), terms: ti.template()):
+    """out[k] = normal force (> 0 repels) of a resting pair of nominal radii r_i[k], r_j[k] (r_j <= 0:
+    a wall) at nominal gap s[k]: the laws the pair kernel uses, for time-step control and tests."""
+    for k in range(out.shape[0]):
+        P, G = params[None], grid[None]
+        r_star, r_w, r_c, cls = wall_shape(r_i[k], P)
+        if r_j[k] > 0.0:
+            r_star, r_w, r_c, cls = pair_shape(r_i[k], r_j[k], P)
+        f, delta = normal_force(s[k], 0.0, r_star, r_w, r_c, cls, table, G, P, terms)
+        out[k] = f

@@ -1,0 +1,124 @@
+"""Time integration: velocity Verlet for translation and rotation of spheres, optional viscous
+background damping, deterministic diagnostics, and time-step control (DESIGN.md section 5).
+
+One step (the force kernels live in `taichi_dem.forces`):
+
+    v += dt/2 F/m,  w += dt/2 T/I      (first half kick, with the forces of the last step)
+    x += dt v                          (drift)
+    F, T = forces(x, v, w)
+    v += dt/2 F/m,  w += dt/2 T/I      (second half kick, at the end of `forces.gather`)
+
+Background damping multiplies v and w by exp(-zeta dt/2) in each half kick (unconditionally
+stable). Frozen particles do not move; driven particles move with their own v and w whatever
+the forces. Sums (kinetic energy, wall forces) run over fixed blocks in a fixed order, so they
+do not depend on thread scheduling. Kernel units (nm, ps, ag).
+"""
+import math
+
+import numpy as np
+import taichi as ti
+
+from taichi_dem.state import FLAG_DRIVEN, FLAG_FROZEN
+
+SUM_BLOCKS = 256
+
+
+class UnstableTimeStepError(ValueError):
+    """The requested time step is above the stable limit."""
+
+
+@ti.func
+def half_kick(i, vel: ti.template(), omega: ti.template(), force: ti.template(), torque: ti.template(),
+              mass: ti.template(), inertia: ti.template(), flags: ti.template(), dt, decay):
+    """v += dt/2 F/m, w += dt/2 T/I for particle i (velocities first decayed by `decay`), unless
+    it is frozen or driven."""
+    if flags[i] & (FLAG_FROZEN | FLAG_DRIVEN) == 0:
+        vel[i] = vel[i] * decay + 0.5 * dt * force[i] / mass[i]
+        omega[i] = omega[i] * decay + 0.5 * dt * torque[i] / inertia[i]
+
+
+@ti.kernel
+def kick_drift(n: ti.i32, pos: ti.template(), vel: ti.template(), omega: ti.template(), force: ti.template(),
+               torque: ti.template(), mass: ti.template(), inertia: ti.template(), flags: ti.template(),
+               dt: ti.f64, decay: ti.f64, pos_at_build: ti.template()) -> ti.f64:
+    """First half kick and drift; returns the largest squared displacement (nm^2) since the
+    neighbour list was built (periodic images are not folded: positions are never wrapped)."""
+    moved = 0.0
+    for i in range(n):
+        half_kick(i, vel, omega, force, torque, mass, inertia, flags, dt, decay)
+        if flags[i] & FLAG_FROZEN == 0:
+            pos[i] += dt * vel[i]
+        d = pos[i] - pos_at_build[i]
+        ti.atomic_max(moved, ti.cast(d.dot(d), ti.f64))
+    return moved
+
+
+@ti.kernel
+def blocked_sum(src: ti.template(), n: ti.i32, blocks: ti.template()) -> ti.f64:
+    """sum(src[:n]) in a fixed order: one partial sum per entry of `blocks` (in parallel), then
+    a serial total over the blocks."""
+    nb = blocks.shape[0]
+    size = (n + nb - 1) // nb
+    for b in range(nb):
+        s = 0.0
+        for k in range(b * size, ti.min((b + 1) * size, n)):
+            s += ti.cast(src[k], ti.f64)
+        blocks[b] = s
+    total = 0.0
+    ti.loop_config(serialize=True)
+    for b in range(nb):
+        total += blocks[b]
+    return total
+
+
+@ti.kernel
+def kinetic_energies(n: ti.i32, vel: ti.template(), omega: ti.template(), mass: ti.template(),
+                     inertia: ti.template(), out: ti.template()):
+    """out[i] = translational + rotational kinetic energy of particle i (ag nm^2/ps^2)."""
+    for i in range(n):
+        out[i] = 0.5 * mass[i] * vel[i].dot(vel[i]) + 0.5 * inertia[i] * omega[i].dot(omega[i])
+
+
+@ti.kernel
+def first_unhealthy(n: ti.i32, pos: ti.template(), vel: ti.template(), z_low: ti.f64,
+                    z_high: ti.f64) -> ti.types.vector(2, ti.i32):
+    """(lowest index with a NaN or infinite position or velocity, lowest index outside
+    z_low <= z <= z_high); n where there is none."""
+    bad = ti.Vector([n, n])
+    for i in range(n):
+        finite = 1
+        for a in ti.static(range(3)):
+            if not (ti.abs(pos[i][a]) < 1e30 and ti.abs(vel[i][a]) < 1e30):
+                finite = 0
+        if finite == 0:
+            ti.atomic_min(bad[0], i)
+        elif pos[i][2] < z_low or pos[i][2] > z_high:
+            ti.atomic_min(bad[1], i)
+    return bad
+
+
+def critical_period(k_max: float, m_min: float) -> float:
+    """Period 2 pi sqrt(m_min / k_max) (ps) of the stiffest oscillator on the lightest particle."""
+    return 2.0 * math.pi * math.sqrt(m_min / k_max)
+
+
+def choose_time_step(period: float, time_step: float | None, safety: float, max_safety: float,
+                     allow_unstable: bool) -> float:
+    """dt = safety x period when time_step is None; a given time_step (ps) above max_safety x
+    period is refused unless allow_unstable."""
+    if time_step is None:
+        return safety * period
+    if time_step > max_safety * period and not allow_unstable:
+        raise UnstableTimeStepError(
+            f"dem.time_step = {time_step * 1e-12:.4g} s is above the stable limit {max_safety:g} x the "
+            f"period of the stiffest oscillator {period * 1e-12:.4g} s = {max_safety * period * 1e-12:.4g} s; "
+            f"use dem.time_step = \"auto\" (safety {safety:g}) or at most {max_safety * period:.4g} ps, "
+            "or set dem.allow_unstable_time_step = true")
+    return float(time_step)
+
+
+def stiffness_from_samples(gaps: np.ndarray, forces: np.ndarray, use: np.ndarray) -> float:
+    """Largest |dF/ds| of force samples (rows: pairs, columns: gaps), by finite differences over
+    the intervals where `use` (rows, columns - 1) is true."""
+    slope = np.abs(np.diff(forces, axis=1)) / np.diff(gaps)[None, :]
+    return float(slope[use].max())

@@ -1,0 +1,124 @@
+"""Static parameters of the DEM: the contact model of a run, in kernel units, with the switches
+that decide which terms the force kernels compile (DESIGN.md section 5).
+
+`ContactModel.from_config` converts the `[contact]` section once; kernels receive
+`ContactModel.fields(dt)` (0-d Taichi struct fields of scalars) and the capillary table, and the `terms`
+bit mask as a compile-time constant.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+from taichi_dem.config import ContactSection
+from taichi_dem.physics.adhesion import CLASS_LIMITS_NM, CapillaryTable
+from taichi_dem.units import Dim, to_kernel
+
+CAPILLARY, SOLVATION, VDW, DAMPING, TANGENTIAL, ROLLING = 1, 2, 4, 8, 16, 32
+TERM_NAMES = {"capillary": CAPILLARY, "solvation": SOLVATION, "van_der_waals": VDW, "damping": DAMPING,
+              "tangential": TANGENTIAL, "rolling": ROLLING}
+
+ParamsT = ti.types.struct(
+    water_shell=ti.f64, contact_shell=ti.f64, delta_h=ti.f64, water_layer=ti.f64,
+    class_limit_0=ti.f64, class_limit_1=ti.f64, class_limit_2=ti.f64,
+    solv_const=ti.f64, solv_slope=ti.f64, solv_period=ti.f64, solv_min_gap=ti.f64,
+    gamma_n=ti.f64, tau_s=ti.f64, slip_length=ti.f64, tau_r=ti.f64, rate_min=ti.f64,
+    hamaker=ti.f64, vdw_min_gap=ti.f64, vdw_cutoff=ti.f64, reach=ti.f64, dt=ti.f64)
+GridT = ti.types.struct(s_lo=ti.f64, ds=ti.f64, ns=ti.i32, r_lo=ti.f64, dr=ti.f64, nr=ti.i32)
+
+
+@dataclass(frozen=True)
+class ContactModel:
+    """The non-bonded model of one run. Lengths nm, forces ag nm/ps^2, stresses ag/(nm ps^2)."""
+
+    terms: int
+    density: float  # ag/nm^3, of the DEM sphere
+    water_shell: float
+    contact_shell: float
+    solv_const: float
+    solv_slope: float  # force per nm
+    solv_period: float
+    solv_min_gap: float
+    gamma_n: float  # ag/(nm^2 ps)
+    tau_s: float
+    slip_length: float
+    tau_r: float
+    rate_min: float  # 1/ps; 0: the rolling threshold comes from the time step alone
+    hamaker: float
+    vdw_min_gap: float
+    vdw_cutoff: float
+    table: CapillaryTable
+
+    @classmethod
+    def from_config(cls, cfg: ContactSection, radii_nm: np.ndarray, walls: bool = True) -> "ContactModel":
+        """The model for the nominal radii present (nm): the capillary table spans their range."""
+        terms = sum(bit for name, bit in TERM_NAMES.items() if getattr(cfg, name))
+        length = lambda v: to_kernel(v, Dim.LENGTH)  # noqa: E731
+        water_shell = length(cfg.water_shell)
+        table = CapillaryTable(radii_nm, cfg.relative_humidity, water_shell, length(cfg.table_gap_step),
+                               cfg.table_radius_nodes, walls)
+        return cls(terms=terms, density=to_kernel(cfg.density, Dim.DENSITY), water_shell=water_shell,
+                   contact_shell=length(cfg.contact_shell), solv_const=to_kernel(cfg.solvation_force, Dim.FORCE),
+                   solv_slope=to_kernel(cfg.solvation_force_slope, Dim.STIFFNESS),
+                   solv_period=length(cfg.solvation_period), solv_min_gap=length(cfg.solvation_min_gap),
+                   gamma_n=to_kernel(cfg.damping_coefficient, Dim.DAMPING),
+                   tau_s=to_kernel(cfg.shear_strength, Dim.PRESSURE), slip_length=length(cfg.slip_length),
+                   tau_r=to_kernel(cfg.rolling_strength, Dim.PRESSURE),
+                   rate_min=0.0 if cfg.rolling_rate_threshold is None else
+                   to_kernel(cfg.rolling_rate_threshold, Dim.ANGULAR_VELOCITY),
+                   hamaker=to_kernel(cfg.hamaker, Dim.ENERGY), vdw_min_gap=length(cfg.vdw_min_gap),
+                   vdw_cutoff=length(cfg.vdw_cutoff), table=table)
+
+    @property
+    def delta_h(self) -> float:
+        """DEM overlap at the nominal centre distance (nm)."""
+        return 2.0 * self.contact_shell
+
+    @property
+    def reach(self) -> float:
+        """Interaction range beyond the nominal contact (nm): the longest capillary bridge and,
+        with van der Waals, its cutoff (core gap) in nominal-gap terms."""
+        reach = self.table.grid.range
+        if self.terms & VDW:
+            reach = max(reach, self.vdw_cutoff - 2.0 * self.water_shell)
+        return reach
+
+    @property
+    def max_overlap(self) -> float:
+        """DEM overlap at which the cores touch (nm): beyond it a contact has run away."""
+        return self.delta_h + 2.0 * self.water_shell
+
+    def mass(self, radius_nm):
+        """Mass (ag) of particles of nominal radius R: density x the DEM sphere of R + contact_shell."""
+        return self.density * 4.0 / 3.0 * np.pi * (np.asarray(radius_nm) + self.contact_shell) ** 3
+
+    def inertia(self, radius_nm):
+        """Moment of inertia (ag nm^2) of the solid DEM sphere."""
+        return 0.4 * self.mass(radius_nm) * (np.asarray(radius_nm) + self.contact_shell) ** 2
+
+    def params(self, dt: float):
+        """Kernel parameter struct for time step dt (ps)."""
+        return ParamsT(
+            water_shell=self.water_shell, contact_shell=self.contact_shell, delta_h=self.delta_h,
+            water_layer=self.table.water, class_limit_0=CLASS_LIMITS_NM[0], class_limit_1=CLASS_LIMITS_NM[1],
+            class_limit_2=CLASS_LIMITS_NM[2], solv_const=self.solv_const, solv_slope=self.solv_slope,
+            solv_period=self.solv_period, solv_min_gap=self.solv_min_gap, gamma_n=self.gamma_n,
+            tau_s=self.tau_s, slip_length=self.slip_length, tau_r=self.tau_r, rate_min=self.rate_min,
+            hamaker=self.hamaker, vdw_min_gap=self.vdw_min_gap, vdw_cutoff=self.vdw_cutoff,
+            reach=self.reach, dt=float(dt))
+
+    def grid(self):
+        """Kernel struct of the capillary table axes."""
+        g = self.table.grid
+        return GridT(s_lo=g.s_lo, ds=g.ds, ns=g.ns, r_lo=g.r_lo, dr=g.dr, nr=g.nr)
+
+    def fields(self, dt: float):
+        """(params, grid): 0-d struct fields holding `params(dt)` and `grid()`, as the kernels take them."""
+        params, grid = ParamsT.field(shape=()), GridT.field(shape=())
+        params[None] = self.params(dt)
+        grid[None] = self.grid()
+        return params, grid
+
+    def enabled(self) -> list[str]:
+        """Names of the switched-on terms (repulsion is always on)."""
+        return ["repulsion"] + [name for name, bit in TERM_NAMES.items() if self.terms & bit]
