@@ -4,6 +4,7 @@ found by binary search in the old row of i). Pairs that are new start at zero. K
 """
 import taichi as ti
 
+from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
 from taichi_dem.neighbors import NeighborList
 
@@ -43,16 +44,15 @@ class ContactHistory:
 
     def __init__(self, nlist: NeighborList):
         self.capacity = nlist.capacity
-        self.xi = self._pair_field(nlist.pair_capacity)
+        self.xi = self._pair_field("xi", nlist.pair_capacity)
         self.xi.fill(0)
-        self.old_xi = self._pair_field(nlist.pair_capacity)
-        self.old_pairs = ti.Vector.field(2, ti.i32, shape=nlist.pair_capacity)
-        self.old_row_start = ti.field(ti.i32, shape=nlist.capacity + 1)
+        self.old_xi = self._pair_field("old_xi", nlist.pair_capacity)
+        self.old_pairs = fieldpool.field(self, "history.old_pairs", ti.i32, nlist.pair_capacity, 2)
+        self.old_row_start = fieldpool.field(self, "history.old_row_start", ti.i32, nlist.capacity + 1)
         self.n_old = 0
 
-    @staticmethod
-    def _pair_field(capacity: int):
-        return ti.Vector.field(3, active_backend().real, shape=capacity)
+    def _pair_field(self, role: str, capacity: int):
+        return fieldpool.field(self, f"history.{role}", active_backend().real, capacity, 3)
 
     def save(self, nlist: NeighborList) -> None:
         """Copy the history and the pairs of the current list before it is rebuilt."""
@@ -64,8 +64,8 @@ class ContactHistory:
         """History of the rebuilt list: saved values for pairs that were listed, zero for new ones.
         Follows a re-allocation of the list's pair buffer (the saved copy is read first)."""
         if self.xi.shape[0] != nlist.pair_capacity:
-            self.xi = self._pair_field(nlist.pair_capacity)
+            self.xi = self._pair_field("xi", nlist.pair_capacity)
         _remap(nlist.n_pairs, self.n_old, nlist.pairs, self.xi, self.old_pairs, self.old_row_start, self.old_xi)
         if self.old_xi.shape[0] != nlist.pair_capacity:
-            self.old_xi = self._pair_field(nlist.pair_capacity)
-            self.old_pairs = ti.Vector.field(2, ti.i32, shape=nlist.pair_capacity)
+            self.old_xi = self._pair_field("old_xi", nlist.pair_capacity)
+            self.old_pairs = fieldpool.field(self, "history.old_pairs", ti.i32, nlist.pair_capacity, 2)

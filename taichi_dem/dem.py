@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import taichi as ti
 
+from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
 from taichi_dem.config import DemSection
 from taichi_dem.contact_history import ContactHistory
@@ -90,7 +91,7 @@ def _normal_forces(model: ContactModel, r_i: np.ndarray, r_j: np.ndarray, gaps: 
     rj = np.repeat(r_j, len(gaps)).astype(np.float64)
     s = np.tile(gaps, len(r_i)).astype(np.float64)
     out = np.zeros_like(s)
-    params, grid = model.fields(1.0)
+    params, grid = model.fields(out, 1.0)
     normal_force_samples(ri, rj, s, out, model.table.values, grid, params, terms)
     return out.reshape(len(r_i), len(gaps))
 
@@ -121,15 +122,17 @@ class Simulation:
         self.max_overlap = model.max_overlap if max_overlap is None else float(max_overlap)
         self.walls = (SUBSTRATE if substrate else 0) | (PLATE if plate is not None else 0)
         c, fr = state.capacity, backend.force_real
-        self.force = ti.Vector.field(3, fr, shape=c)
-        self.torque = ti.Vector.field(3, fr, shape=c)
-        self.sub_fz = ti.field(fr, shape=c)
-        self.plate_fz = ti.field(fr, shape=c)
-        self.scratch = ti.field(ti.f64, shape=c)
-        self.xi_wall = ti.Vector.field(3, backend.real, shape=(c, 2))
-        self.blocks = ti.field(ti.f64, shape=SUM_BLOCKS)
-        self.overlap = ti.field(ti.f64, shape=())
-        self.params, self.grid = model.fields(self.dt)
+        self.force = fieldpool.field(self, "dem.force", fr, c, 3)
+        self.torque = fieldpool.field(self, "dem.torque", fr, c, 3)
+        self.sub_fz = fieldpool.field(self, "dem.sub_fz", fr, c)
+        self.plate_fz = fieldpool.field(self, "dem.plate_fz", fr, c)
+        self.scratch = fieldpool.field(self, "dem.scratch", ti.f64, c)
+        self.xi_wall = fieldpool.field(self, "dem.xi_wall", backend.real, (c, 2), 3)
+        self.blocks = fieldpool.field(self, "dem.blocks", ti.f64, SUM_BLOCKS)
+        self.overlap = fieldpool.field(self, "dem.overlap", ti.f64, ())
+        for f in (self.sub_fz, self.plate_fz, self.xi_wall):
+            f.fill(0)
+        self.params, self.grid = model.fields(self, self.dt)
         self.nlist = NeighborList.for_state(state, reach=model.reach, skin=self.skin,
                                             pairs_per_particle=pairs_per_particle)
         self.history = ContactHistory(self.nlist)
@@ -137,7 +140,7 @@ class Simulation:
         self.steps, self.time, self.rebuilds = 0, 0.0, 0
         self.overlap[None] = -1.0
         self.last_overlap = -1.0
-        self._rebuild()
+        self.rebuild()
         self._forces(kick=False)
 
     # --- stepping -------------------------------------------------------------------------
@@ -154,13 +157,14 @@ class Simulation:
                                self.dt, decay, self.nlist.pos_at_build)
             if not moved <= limit:  # also when NaN
                 self.check()
-                self._rebuild()
+                self.rebuild()
             self._forces(decay)
             self.steps += 1
             self.time += self.dt
         self.check()
 
-    def _rebuild(self) -> None:
+    def rebuild(self) -> None:
+        """Rebuild the neighbour list (and its column index), carrying the contact history over."""
         self.history.save(self.nlist)
         self.nlist.build(self.state)
         self.nlist.build_columns()
@@ -168,9 +172,9 @@ class Simulation:
         if self.pair_capacity != self.nlist.pair_capacity:
             fr = active_backend().force_real
             self.pair_capacity = self.nlist.pair_capacity
-            self.f_pair = ti.Vector.field(3, fr, shape=self.pair_capacity)
-            self.tq_i = ti.Vector.field(3, fr, shape=self.pair_capacity)
-            self.tq_j = ti.Vector.field(3, fr, shape=self.pair_capacity)
+            self.f_pair = fieldpool.field(self, "dem.f_pair", fr, self.pair_capacity, 3)
+            self.tq_i = fieldpool.field(self, "dem.tq_i", fr, self.pair_capacity, 3)
+            self.tq_j = fieldpool.field(self, "dem.tq_j", fr, self.pair_capacity, 3)
         self.rebuilds += 1
 
     def _forces(self, decay: float = 1.0, kick: bool = True) -> None:

@@ -134,7 +134,10 @@ def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: 
 def wall_force(h, n, v_wall, v_i, w_i, r_i, inv_inertia, xi, table: ti.template(), G: ti.template(),
                P: ti.template(), terms: ti.template()):
     """A sphere of nominal radius r_i at distance h (nm) from a flat wall, n the unit normal from
-    the sphere towards the wall: (force on the sphere, torque on it, new history, DEM overlap)."""
+    the sphere towards the wall: (force on the sphere, torque on it, new history, DEM overlap).
+    The wall is a sphere of infinite radius with the particles' shells: its DEM surface lies
+    contact_shell off the wall, so the DEM overlap is delta_h - (h - r_i) as for a pair, and a
+    sphere rests at h = r_i."""
     force = ti.Vector([0.0, 0.0, 0.0])
     torque = ti.Vector([0.0, 0.0, 0.0])
     new_xi = ti.Vector([0.0, 0.0, 0.0])
@@ -147,12 +150,13 @@ def wall_force(h, n, v_wall, v_i, w_i, r_i, inv_inertia, xi, table: ti.template(
         on_wall = f_n * n
         if ti.static(terms & FRICTION):
             if delta > 0.0:
-                v_c = v_rel - (h * w_i).cross(n)
-                f_t, xi_t, m_roll = friction(xi, v_c, n, wall_contact_area(r_i + P.contact_shell, h), r_star,
+                lever = h - P.contact_shell  # the wall's DEM surface lies contact_shell above it
+                v_c = v_rel - (lever * w_i).cross(n)
+                f_t, xi_t, m_roll = friction(xi, v_c, n, wall_contact_area(r_i + P.contact_shell, lever), r_star,
                                              w_i, inv_inertia, P, terms)
                 on_wall += f_t
                 new_xi = xi_t
-                torque = -h * n.cross(f_t) + m_roll
+                torque = -lever * n.cross(f_t) + m_roll
         force = -on_wall
     return force, torque, new_xi, delta
 

@@ -5,6 +5,7 @@ that decide which terms the force kernels compile (DESIGN.md section 5).
 `ContactModel.fields(dt)` (0-d Taichi struct fields of scalars) and the capillary table, and the `terms`
 bit mask as a compile-time constant.
 """
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,9 +113,10 @@ class ContactModel:
         g = self.table.grid
         return GridT(s_lo=g.s_lo, ds=g.ds, ns=g.ns, r_lo=g.r_lo, dr=g.dr, nr=g.nr)
 
-    def fields(self, dt: float):
-        """(params, grid): 0-d struct fields holding `params(dt)` and `grid()`, as the kernels take them."""
-        params, grid = ParamsT.field(shape=()), GridT.field(shape=())
+    def fields(self, owner: object, dt: float):
+        """(params, grid): 0-d struct fields holding `params(dt)` and `grid()`, as the kernels take
+        them, pooled for `owner` (`fieldpool`)."""
+        params, grid = _struct_field(owner, "model.params", ParamsT), _struct_field(owner, "model.grid", GridT)
         params[None] = self.params(dt)
         grid[None] = self.grid()
         return params, grid
@@ -122,3 +124,14 @@ class ContactModel:
     def enabled(self) -> list[str]:
         """Names of the switched-on terms (repulsion is always on)."""
         return ["repulsion"] + [name for name, bit in TERM_NAMES.items() if self.terms & bit]
+
+
+_STRUCT_POOL: dict[str, list] = {}
+
+
+def _struct_field(owner: object, role: str, struct_type):
+    """A pooled 0-d field of a struct type (as `fieldpool.field` for scalars and vectors)."""
+    free = _STRUCT_POOL.setdefault(role, [])
+    f = free.pop() if free else struct_type.field(shape=())
+    weakref.finalize(owner, free.append, f)
+    return f

@@ -27,6 +27,7 @@ import math
 import numpy as np
 import taichi as ti
 
+from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
 from taichi_dem.state import ParticleState
 
@@ -310,22 +311,16 @@ class NeighborList:
                     f"2 (2 r_max + reach + skin) = {2 * cutoff:g} nm; widen the box or use smaller particles")
         self.ncell = np.maximum(1, np.floor(self.box / cutoff).astype(np.int32))
         self.n_cells = int(np.prod(self.ncell))
-        c = self.capacity
-        self.cell_of = ti.field(ti.i32, shape=c)
-        self.cell_count = ti.field(ti.i32, shape=self.n_cells)
-        self.cell_start = ti.field(ti.i32, shape=self.n_cells + 1)
-        self.cell_fill = ti.field(ti.i32, shape=self.n_cells)
-        self.cell_items = ti.field(ti.i32, shape=c)
-        self.sorted_pr = ti.Vector.field(4, real, shape=c)
-        self.row_count = ti.field(ti.i32, shape=c)
-        self.row_start = ti.field(ti.i32, shape=c + 1)
-        self.row_fill = ti.field(ti.i32, shape=c)
-        self.pos_at_build = ti.Vector.field(3, real, shape=c)
-        self.block_sum = ti.field(ti.i32, shape=SCAN_BLOCKS)
-        self.n_found = ti.field(ti.i32, shape=())
+        c, cells = self.capacity, fieldpool.rounded(self.n_cells + 1)  # pooled shapes (fieldpool)
+        for name, size in (("cell_of", c), ("cell_count", cells), ("cell_start", cells), ("cell_fill", cells),
+                           ("cell_items", c), ("row_count", c), ("row_start", c + 1), ("row_fill", c),
+                           ("block_sum", SCAN_BLOCKS), ("n_found", ())):
+            setattr(self, name, fieldpool.field(self, f"nlist.{name}", ti.i32, size))
+        self.sorted_pr = fieldpool.field(self, "nlist.sorted_pr", real, c, 4)
+        self.pos_at_build = fieldpool.field(self, "nlist.pos_at_build", real, c, 3)
         self.reallocations = 0
         self.overflow = False
-        self._allocate_pairs(max(1, math.ceil(pairs_per_particle * c)))
+        self._allocate_pairs(fieldpool.rounded(math.ceil(pairs_per_particle * c)))
         self.n = 0
         self.n_pairs = 0
 
@@ -338,8 +333,8 @@ class NeighborList:
 
     def _allocate_pairs(self, capacity: int) -> None:
         self.pair_capacity = int(capacity)
-        self.scratch = ti.Vector.field(2, ti.i32, shape=self.pair_capacity)
-        self.pairs = ti.Vector.field(2, ti.i32, shape=self.pair_capacity)
+        self.scratch = fieldpool.field(self, "nlist.scratch", ti.i32, self.pair_capacity, 2)
+        self.pairs = fieldpool.field(self, "nlist.pairs", ti.i32, self.pair_capacity, 2)
 
     def build(self, state: ParticleState) -> int:
         """Rebuild the list for the live particles of `state`; returns the number of pairs."""
@@ -359,7 +354,7 @@ class NeighborList:
         found = self._find(n, box, ncell)
         self.overflow = found > self.pair_capacity
         if self.overflow:
-            new = math.ceil(found * GROWTH)
+            new = fieldpool.rounded(math.ceil(found * GROWTH))
             log.warning("neighbour pair list overflow: %d pairs do not fit the capacity %d; "
                         "re-allocating to %d (raise neighbors.pairs_per_particle to avoid this)",
                         found, self.pair_capacity, new)
@@ -401,11 +396,11 @@ class NeighborList:
         the second particle, `col_items[col_start[j]:col_start[j + 1]]` in ascending pair order.
         With the rows this lets a per-particle sum visit every pair in a fixed order."""
         if getattr(self, "col_items", None) is None or self.col_items.shape[0] != self.pair_capacity:
-            self.col_count = self.row_fill  # counts and fill share the row scratch fields
-            self.col_start = ti.field(ti.i32, shape=self.capacity + 1)
-            self.col_items = ti.field(ti.i32, shape=self.pair_capacity)
-        _count_columns(self.n_pairs, self.n, self.pairs, self.col_count)
-        exclusive_scan(self.col_count, self.col_start, self.n, self.block_sum)
+            self.col_start = fieldpool.field(self, "nlist.col_start", ti.i32, self.capacity + 1)
+            self.col_items = fieldpool.field(self, "nlist.col_items", ti.i32, self.pair_capacity)
+        # the row scratch fields (free after a build) hold the column counts and fill levels
+        _count_columns(self.n_pairs, self.n, self.pairs, self.row_fill)
+        exclusive_scan(self.row_fill, self.col_start, self.n, self.block_sum)
         _fill_columns(self.n_pairs, self.n, self.pairs, self.col_start, self.row_count, self.col_items)
 
     def pairs_numpy(self) -> np.ndarray:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import taichi as ti
 
+from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
@@ -44,16 +45,12 @@ class ParticleState:
         self.n = 0
         self.box = np.ones(3)
         self.plate_z = float("nan")
-        self.pos = ti.Vector.field(3, real, shape=capacity)
-        self.vel = ti.Vector.field(3, real, shape=capacity)
-        self.omega = ti.Vector.field(3, real, shape=capacity)
-        self.radius = ti.field(real, shape=capacity)
-        self.mass = ti.field(real, shape=capacity)
-        self.inertia = ti.field(real, shape=capacity)
-        self.component = ti.field(ti.i32, shape=capacity)
-        self.aggregate = ti.field(ti.i32, shape=capacity)
-        self.cluster = ti.field(ti.i32, shape=capacity)
-        self.flags = ti.field(ti.i32, shape=capacity)
+        for name in ("pos", "vel", "omega"):
+            setattr(self, name, fieldpool.field(self, f"state.{name}", real, capacity, 3))
+        for name in ("radius", "mass", "inertia"):
+            setattr(self, name, fieldpool.field(self, f"state.{name}", real, capacity))
+        for name in ("component", "aggregate", "cluster", "flags"):
+            setattr(self, name, fieldpool.field(self, f"state.{name}", ti.i32, capacity))
 
     @classmethod
     def from_snapshot(cls, snap: Snapshot, capacity: int | None = None, density: float = 4230.0,

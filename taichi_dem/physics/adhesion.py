@@ -27,6 +27,7 @@ from importlib import resources
 import numpy as np
 import taichi as ti
 
+from taichi_dem import fieldpool
 from taichi_dem.units import Dim, to_kernel
 
 MOLAR_VOLUME = 1.8047731e-5  # m^3/mol, water
@@ -158,8 +159,10 @@ class CapillaryTable:
         reach = float(gaps[nonzero[-1] + 1]) if len(nonzero) else 0.0
         self.grid = CapillaryGrid(s_lo, gap_step_nm, ns, r_lo, float(radius[1] - radius[0]), radius_nodes, reach)
         self.values_np = to_kernel(values * 1e-9, Dim.FORCE)
-        self.values = ti.field(ti.f64, shape=self.values_np.shape)
-        self.values.from_numpy(self.values_np)
+        padded = np.zeros((*values.shape[:2], fieldpool.rounded(ns)))  # a pooled shape (fieldpool)
+        padded[:, :, :ns] = self.values_np
+        self.values = fieldpool.field(self, "capillary.values", ti.f64, padded.shape)
+        self.values.from_numpy(padded)
 
     def _rupture_gap(self, radius: float, offset: float) -> float:
         """Largest nominal gap s (nm) with a meniscus for the largest radius, over the classes,

@@ -108,4 +108,4 @@ def rolling_resistance(omega_rel, n, m_r, rate_threshold):
     rate_threshold (1/ps) so it cannot chatter at rest. Torque units; the second body gets minus it."""
     w = omega_rel - omega_rel.dot(n) * n
     rate = w.norm()
-    return -m_r * w / ti.max(rate, rate_threshold)
+    return -m_r * w / ti.max(rate, rate_threshold, 1e-30)

@@ -1,0 +1,32 @@
+"""Reuse of Taichi fields between objects of the same kind.
+
+Taichi compiles a kernel once per combination of the fields passed as template arguments, so a
+new simulation with freshly allocated fields pays the whole compilation again (about 10 s for
+the DEM step). Objects take their fields from this pool by role and shape instead: when an
+object is garbage-collected its fields return to the pool, and the next object of the same kind
+and capacity gets the same fields, so the compiled kernels are reused. Two live objects never
+share a field. A reused field holds its previous contents: owners initialise what they read.
+"""
+import weakref
+from collections import defaultdict
+
+import taichi as ti
+
+_free: dict[tuple, list] = defaultdict(list)
+
+
+def field(owner: object, role: str, dtype, shape, n: int | None = None):
+    """A scalar (n None) or n-vector field of `dtype` and `shape` for `owner`, reused from the pool
+    when one with this role is free; it returns to the pool when `owner` is collected."""
+    shape = tuple(shape) if isinstance(shape, (tuple, list)) else (int(shape),)
+    key = (role, str(dtype), shape, n)
+    free = _free[key]
+    f = free.pop() if free else (ti.field(dtype, shape=shape) if n is None else ti.Vector.field(n, dtype, shape=shape))
+    weakref.finalize(owner, free.append, f)
+    return f
+
+
+def rounded(size: int) -> int:
+    """The power of two at or above `size` (at least 1): capacities that vary a little between
+    objects map to one pooled shape."""
+    return 1 << max(int(size) - 1, 0).bit_length()

@@ -1,0 +1,203 @@
+"""Physical oracles of the non-bonded DEM (kernel units: nm, ps, ag; 1 nm/ps = 1000 m/s)."""
+import math
+
+import numpy as np
+import pytest
+from scipy.special import beta as beta_fn
+
+from dem_helpers import ELASTIC, make_sim, normal_forces, positions
+from taichi_dem.state import FLAG_DRIVEN, FLAG_FROZEN
+
+C = 50.0  # centre of the test box (nm)
+
+
+def test_pair_settles_at_nominal_distance(backend):
+    """Released at a 0.3 nm gap, equal and unequal pairs come to rest at R_i + R_j within 0.005 nm."""
+    for r1, r2 in ((2.5, 2.5), (1.5, 6.0)):
+        sim, _ = make_sim([[C, C, C], [C + r1 + r2 + 0.3, C, C]], [r1, r2])
+        sim.run(6000)
+        p = positions(sim)
+        assert abs(np.linalg.norm(p[1] - p[0]) - (r1 + r2)) < 0.005
+        assert sim.kinetic_energy() < 1e-12
+
+
+def test_sphere_settles_on_substrate(backend):
+    sim, _ = make_sim([[C, C, 3.2]], [3.0], substrate=True)
+    sim.run(6000)
+    assert abs(positions(sim)[0, 2] - 3.0) < 0.005
+
+
+def test_quasi_static_pull_off_equals_table(backend):
+    """Pulling one of a resting pair away at 0.2 m/s: the largest attraction is the minimum of the
+    tabulated pair force within 2 %."""
+    v = 2e-4
+    sim, _ = make_sim([[C, C, C], [C + 5.0, C, C]], [2.5, 2.5], vel=[[0, 0, 0], [v, 0, 0]],
+                      flags=[FLAG_FROZEN, FLAG_DRIVEN], damping=False)
+    pull = []
+    for _ in range(int(0.4 / (v * sim.dt))):
+        sim.run(1)
+        pull.append(float(sim.force[1][0]))
+    gaps = np.linspace(-0.1, 1.2, 26001)
+    table = normal_forces(sim.model, 2.5, 2.5, gaps, sim.model.terms)[0]
+    assert -min(pull) == pytest.approx(-table.min(), rel=0.02)
+    assert -table.min() * 1e3 > 1.5  # nN: a real pull-off, not a vanishing force
+
+
+def test_hertz_collision_conserves_energy_and_lasts_the_hertz_time(backend):
+    """Elastic head-on collision: kinetic energy back to 1e-6 and contact time within 1 % of
+    t_c = 2 delta_max / v ∫0^1 (1 - x^2.5)^-1/2 dx, delta_max = (5 m* v^2 / (4 K))^0.4."""
+    v0 = 1e-3  # each particle, nm/ps (1 m/s)
+    gap = 0.15 + 0.002  # nominal gap: DEM spheres 0.002 nm apart
+    probe, _ = make_sim([[C, C, C], [C + 5 + gap, C, C]], [2.5, 2.5], **ELASTIC)
+    k = normal_forces(probe.model, 2.5, 2.5, [0.15 - 0.1], 0)[0, 0] / 0.1**1.5  # F = K delta^1.5
+    m_star = 0.5 * float(probe.state.mass[0])
+    v = 2 * v0
+    delta_max = (5 * m_star * v**2 / (4 * k)) ** 0.4
+    t_c = 2 * delta_max / v * beta_fn(0.4, 0.5) / 2.5
+    dt = t_c / 2000
+    sim, _ = make_sim([[C, C, C], [C + 5 + gap, C, C]], [2.5, 2.5], vel=[[v0, 0, 0], [-v0, 0, 0]], dt=dt, **ELASTIC)
+    e0 = sim.kinetic_energy()
+    in_contact = 0
+    for _ in range(3000):
+        sim.run(1)
+        p = positions(sim)
+        in_contact += np.linalg.norm(p[1] - p[0]) < 5.15
+    assert in_contact * dt == pytest.approx(t_c, rel=0.01)
+    assert sim.kinetic_energy() == pytest.approx(e0, rel=1e-6)
+    vel = sim.state.vel.to_numpy()[:2]
+    assert vel[0, 0] == pytest.approx(-v0, rel=1e-5) and vel[1, 0] == pytest.approx(v0, rel=1e-5)
+
+
+def test_sliding_gives_a_sawtooth_of_the_slip_length(backend):
+    """One particle spinning against a fixed one at constant normal distance: the tangential force
+    is a saw-tooth, peak tau_s A_c, period lambda_t = 0.5 nm of slip."""
+    w = 0.002  # 1/ps; contact-point slip speed a w = 5e-3 nm/ps
+    sim, _ = make_sim([[C, C, C], [C + 5.0, C, C]], [2.5, 2.5], omega=[[0, 0, 0], [0, w, 0]],
+                      flags=[FLAG_FROZEN, FLAG_DRIVEN], rolling=False)
+    force = []
+    for _ in range(1000):
+        sim.run(1)
+        force.append(float(sim.force[1][2]))
+    f = np.abs(np.array(force))
+    r_dem = 2.575
+    area = math.pi * (r_dem**2 - 2.5**2)
+    peak = sim.model.tau_s * area
+    assert f.max() == pytest.approx(peak, rel=0.005)
+    resets = np.flatnonzero(f[1:] < 0.1 * f[:-1]) + 1
+    assert len(resets) >= 3
+    slip_per_step = 2.5 * w * sim.dt
+    period = np.diff(resets) * slip_per_step
+    assert period == pytest.approx(0.5, abs=2 * slip_per_step)
+    ramp = f[resets[0] + 1: resets[1] - 1]
+    assert np.all(np.diff(ramp) > 0)  # a spring between the slips
+
+
+def test_rolling_torque_opposes_the_rolling_rate(backend):
+    """Rolling a driven particle on a fixed one: torque tau_r A_c R* against its spin."""
+    w = 0.01
+    sim, _ = make_sim([[C, C, C], [C + 5.0, C, C]], [2.5, 2.5], omega=[[0, 0, 0], [0, w, 0]],
+                      flags=[FLAG_FROZEN, FLAG_DRIVEN], tangential=False)
+    sim.run(1)
+    r_dem = 2.575
+    area = math.pi * (r_dem**2 - 2.5**2)
+    expected = sim.model.tau_r * area * r_dem / 2
+    torque = sim.torque.to_numpy()[1]
+    assert torque[1] == pytest.approx(-expected, rel=1e-3)
+    assert abs(torque[0]) + abs(torque[2]) < 1e-9 * expected
+
+
+def test_rolling_comes_to_rest_without_chatter(backend):
+    sim, _ = make_sim([[C, C, C], [C + 5.0, C, C]], [2.5, 2.5], omega=[[0, 0, 0], [0, 0.003, 0]],
+                      flags=[FLAG_FROZEN, 0], tangential=False)
+    spin = []
+    for _ in range(40):
+        sim.run(25)
+        spin.append(float(sim.state.omega[1][1]))
+    assert min(spin) >= 0.0  # never turns the other way
+    assert abs(spin[-1]) < 1e-6 * 0.003 and abs(spin[-2]) < 1e-6 * 0.003
+
+
+def _lattice(n=4, spacing=5.05, seed=0):
+    rng = np.random.default_rng(seed)
+    g = np.arange(n) * spacing + 1.0
+    pos = np.stack(np.meshgrid(g, g, g + 30.0, indexing="ij"), -1).reshape(-1, 3)
+    pos += rng.uniform(-0.05, 0.05, pos.shape)
+    radii = rng.uniform(2.3, 2.7, len(pos))
+    vel = rng.normal(0, 2e-3, pos.shape)
+    omega = rng.normal(0, 1e-3, pos.shape)
+    return pos, radii, vel, omega, (n * spacing, n * spacing, 100.0)
+
+
+def test_newtons_third_law_and_momentum_in_a_periodic_box(backend):
+    pos, radii, vel, omega, box = _lattice()
+    sim, _ = make_sim(pos, radii, box, vel=vel, omega=omega)
+    mass = sim.state.mass.to_numpy()[: len(pos)]
+    p0 = (mass[:, None] * sim.state.vel.to_numpy()[: len(pos)]).sum(0)
+    sim.run(300)
+    f = sim.force.to_numpy()[: len(pos)]
+    assert np.abs(f.sum(0)).max() < 1e-12 * np.abs(f).sum()
+    assert np.abs(f).max() > 0
+    p1 = (mass[:, None] * sim.state.vel.to_numpy()[: len(pos)]).sum(0)
+    assert np.abs(p1 - p0).max() < 1e-12 * (mass[:, None] * np.abs(vel)).sum()
+
+
+def test_same_input_same_result(backend):
+    pos, radii, vel, omega, box = _lattice(seed=1)
+    runs = []
+    for _ in range(2):
+        sim, _ = make_sim(pos, radii, box, vel=vel, omega=omega)
+        sim.run(200)
+        runs.append((positions(sim), sim.state.omega.to_numpy()))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+
+
+def test_history_survives_a_rebuild(backend):
+    """The tangential displacement of a sliding contact is the same before and after a neighbour
+    rebuild (matched by the particle pair, not the list slot)."""
+    sim, _ = make_sim([[C, C, C], [C + 5.0, C, C], [C - 20, C, C], [C - 15.0, C, C]], [2.5] * 4,
+                      omega=[[0, 0, 0], [0, 0.001, 0], [0, 0, 0], [0, 0.001, 0]],
+                      flags=[FLAG_FROZEN, FLAG_DRIVEN, FLAG_FROZEN, FLAG_DRIVEN])
+    sim.run(50)
+    before = sim.history.xi.to_numpy()[: sim.nlist.n_pairs]
+    pairs_before = sim.nlist.pairs_numpy()
+    sim.rebuild()
+    after = sim.history.xi.to_numpy()[: sim.nlist.n_pairs]
+    assert np.array_equal(pairs_before, sim.nlist.pairs_numpy())
+    assert np.array_equal(before, after) and np.abs(after).max() > 0
+
+
+def test_time_step_above_the_limit_is_refused(backend):
+    from taichi_dem.config import ContactSection, DemSection
+    from taichi_dem.dem import time_step_for
+    from taichi_dem.integrate import UnstableTimeStepError
+    from taichi_dem.model import ContactModel
+
+    model = ContactModel.from_config(ContactSection(), np.array([2.5]))
+    auto = time_step_for(model, np.array([2.5]), DemSection())
+    assert auto.safety == pytest.approx(0.05)
+    assert 1.0 < auto.period < 20.0  # ps: contact oscillator of a 5 nm pair
+    too_big = 0.3 * auto.period * 1e-12
+    with pytest.raises(UnstableTimeStepError, match="dem.time_step"):
+        time_step_for(model, np.array([2.5]), DemSection(time_step=too_big))
+    forced = time_step_for(model, np.array([2.5]), DemSection(time_step=too_big, allow_unstable_time_step=True))
+    assert forced.dt == pytest.approx(0.3 * auto.period)
+
+
+def test_nan_stops_the_run_naming_the_particle(backend):
+    from taichi_dem.dem import InstabilityError
+
+    pos, radii, vel, omega, box = _lattice()
+    sim, _ = make_sim(pos, radii, box, vel=vel, omega=omega)
+    v = sim.state.vel.to_numpy()
+    v[5, 0] = np.nan
+    sim.state.vel.from_numpy(v)
+    with pytest.raises(InstabilityError, match="particle 5 .*NaN"):
+        sim.run(10)
+
+
+def test_run_away_overlap_stops_the_run(backend):
+    from taichi_dem.dem import InstabilityError
+
+    sim, _ = make_sim([[C, C, C], [C + 5.0, C, C]], [2.5, 2.5], vel=[[0.5, 0, 0], [-0.5, 0, 0]], **ELASTIC)
+    with pytest.raises(InstabilityError, match="overlap"):
+        sim.run(200)
