@@ -102,7 +102,9 @@ def init_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0,
         return _active
     kwargs = dict(arch=getattr(ti, name), default_fp=ti.f32 if precision == "f32" else ti.f64,
                   default_ip=ti.i32, offline_cache=offline_cache, offline_cache_file_path=cache,
-                  random_seed=0, debug=debug, log_level=ti.WARN)
+                  random_seed=0, debug=debug,
+                  # reduced precision narrows f64 intermediates on purpose; Taichi would warn at every one
+                  log_level=ti.WARN if precision == "f64" else ti.ERROR)
     if name == "cpu":
         kwargs["cpu_max_num_threads"] = n_threads
     ti.init(**kwargs)

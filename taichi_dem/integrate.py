@@ -43,7 +43,7 @@ def kick_drift(n: ti.i32, pos: ti.template(), vel: ti.template(), omega: ti.temp
                dt: ti.f64, decay: ti.f64, pos_at_build: ti.template()) -> ti.f64:
     """First half kick and drift; returns the largest squared displacement (nm^2) since the
     neighbour list was built (periodic images are not folded: positions are never wrapped)."""
-    moved = 0.0
+    moved = ti.cast(0.0, ti.f64)
     for i in range(n):
         half_kick(i, vel, omega, force, torque, mass, inertia, flags, dt, decay)
         if flags[i] & FLAG_FROZEN == 0:
@@ -60,11 +60,11 @@ def blocked_sum(src: ti.template(), n: ti.i32, blocks: ti.template()) -> ti.f64:
     nb = blocks.shape[0]
     size = (n + nb - 1) // nb
     for b in range(nb):
-        s = 0.0
+        s = ti.cast(0.0, ti.f64)
         for k in range(b * size, ti.min((b + 1) * size, n)):
             s += ti.cast(src[k], ti.f64)
         blocks[b] = s
-    total = 0.0
+    total = ti.cast(0.0, ti.f64)
     ti.loop_config(serialize=True)
     for b in range(nb):
         total += blocks[b]

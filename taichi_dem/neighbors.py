@@ -270,7 +270,7 @@ def _fill_columns(n_pairs: ti.i32, n: ti.i32, pairs: ti.template(), col_start: t
 
 @ti.kernel
 def _max_radius(radius: ti.template(), n: ti.i32) -> ti.f64:
-    r = 0.0
+    r = ti.cast(0.0, ti.f64)
     for i in range(n):
         ti.atomic_max(r, ti.cast(radius[i], ti.f64))
     return r
@@ -279,7 +279,7 @@ def _max_radius(radius: ti.template(), n: ti.i32) -> ti.f64:
 @ti.kernel
 def _max_displacement_sq(pos: ti.template(), pos_at_build: ti.template(), n: ti.i32,
                          box: ti.types.vector(3, ti.f64), pz: ti.template()) -> ti.f64:
-    m = 0.0
+    m = ti.cast(0.0, ti.f64)
     for i in range(n):
         d = separation(pos_at_build[i], pos[i], box, pz)
         ti.atomic_max(m, ti.cast(d.dot(d), ti.f64))
@@ -311,7 +311,9 @@ class NeighborList:
                     f"2 (2 r_max + reach + skin) = {2 * cutoff:g} nm; widen the box or use smaller particles")
         self.ncell = np.maximum(1, np.floor(self.box / cutoff).astype(np.int32))
         self.n_cells = int(np.prod(self.ncell))
-        c, cells = self.capacity, fieldpool.rounded(self.n_cells + 1)  # pooled shapes (fieldpool)
+        # pooled shapes (fieldpool): the cell arrays are sized by the larger of cells and particles,
+        # so lists of one capacity share them whatever the box
+        c, cells = self.capacity, fieldpool.rounded(max(self.n_cells, self.capacity) + 1)
         for name, size in (("cell_of", c), ("cell_count", cells), ("cell_start", cells), ("cell_fill", cells),
                            ("cell_items", c), ("row_count", c), ("row_start", c + 1), ("row_fill", c),
                            ("block_sum", SCAN_BLOCKS), ("n_found", ())):

@@ -160,3 +160,13 @@ def test_grid_overflow_reallocates_without_changing_the_film(backend, caplog):
     assert films[0][1] >= 1 and films[1][1] == 0
     assert any("overflow" in rec.message for rec in caplog.records)
     np.testing.assert_array_equal(films[0][0], films[1][0])
+
+
+def test_aggregate_wider_than_the_box_is_refused():
+    """A 12-sphere chain 60 nm long cannot sit in a 50 nm periodic box: it would overlap its own image."""
+    from taichi_dem.generation.deposition import FilmWidthError, deposit_film
+
+    chain = np.zeros((12, 3))
+    chain[:, 0] = np.arange(12) * 5.0
+    with pytest.raises(FilmWidthError, match=r"film.width = \[50 nm, 50 nm\]: aggregate 0 spans 60.0 nm"):
+        deposit_film([(chain - chain.mean(0), np.full(12, 2.5))], 50.0, 50.0, 1.0055, 0)

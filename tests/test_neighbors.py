@@ -8,6 +8,7 @@ from scipy.spatial import cKDTree
 from taichi_dem.snapshot import Snapshot
 
 REACH, SKIN = 1.1, 0.5
+POOLED_CAPACITY = 4096
 
 
 def reference_pairs(pos, radius, box, margin):
@@ -31,7 +32,8 @@ def build(pos, radius, box, pairs_per_particle=16.0, capacity=None):
     from taichi_dem.state import ParticleState
 
     snap = Snapshot(pos=np.asarray(pos) * 1e-9, radius=np.asarray(radius) * 1e-9, box=np.asarray(box) * 1e-9)
-    state = ParticleState.from_snapshot(snap, capacity=capacity)
+    # one capacity for the small sets, so the pooled fields (and compiled kernels) are reused
+    state = ParticleState.from_snapshot(snap, capacity=capacity or max(POOLED_CAPACITY, snap.n))
     nlist = NeighborList.for_state(state, REACH, SKIN, pairs_per_particle)
     nlist.build(state)
     return nlist, state

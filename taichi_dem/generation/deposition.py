@@ -216,6 +216,7 @@ def deposit_film(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float
     """Deposit aggregates (each (positions about the centre of mass, radii), nm) in order, or
     until a particle top reaches `max_height` (nm); returns film positions and radii (nm),
     aggregate-major, and the number of aggregates deposited."""
+    _check_fits(aggregates, width_x, width_y)
     radius = np.concatenate([r for _, r in aggregates])
     dep = Depositor(len(radius), width_x, width_y, float(radius.max()), placement_factor, seed)
     dep.reset()
@@ -228,6 +229,23 @@ def deposit_film(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float
         if max_height is not None and top >= max_height:
             break
     return dep.positions(), radius[: dep.n], used
+
+
+class FilmWidthError(ValueError):
+    """An aggregate is wider than the periodic film box."""
+
+
+def _check_fits(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float, width_y: float) -> None:
+    """Every aggregate must fit in the box laterally; a wider one would overlap its own periodic image."""
+    spans = np.array([np.ptp(p[:, :2], axis=0) + 2.0 * r.max() for p, r in aggregates])
+    too_wide = np.flatnonzero((spans[:, 0] > width_x) | (spans[:, 1] > width_y))
+    if len(too_wide):
+        k = int(too_wide[0])
+        raise FilmWidthError(
+            f"film.width = [{width_x:g} nm, {width_y:g} nm]: aggregate {k} spans {spans[k, 0]:.1f} nm x "
+            f"{spans[k, 1]:.1f} nm and would overlap its own periodic image ({len(too_wide)} aggregates are too "
+            f"wide); widen film.width to at least {spans[:, 0].max():.0f} nm x {spans[:, 1].max():.0f} nm or "
+            "grow smaller aggregates")
 
 
 def film_height(pos_nm: np.ndarray, radius_nm: np.ndarray, quantile: float = 0.99) -> float:
