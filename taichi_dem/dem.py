@@ -17,7 +17,7 @@ from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
 from taichi_dem.config import DemSection
 from taichi_dem.contact_history import ContactHistory
-from taichi_dem.forces import gather, normal_force_samples, pair_forces
+from taichi_dem.forces import gather, normal_force_samples, pair_forces, pair_stiffnesses, wall_stiffnesses
 from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, critical_period, first_unhealthy,
                                   kick_drift, kinetic_energies, stiffness_from_samples)
 from taichi_dem.model import CAPILLARY, TANGENTIAL, ContactModel
@@ -128,11 +128,13 @@ class Simulation:
         self.plate_fz = fieldpool.field(self, "dem.plate_fz", fr, c)
         self.scratch = fieldpool.field(self, "dem.scratch", ti.f64, c)
         self.xi_wall = fieldpool.field(self, "dem.xi_wall", backend.real, (c, 2), 3)
+        self.k_wall = fieldpool.field(self, "dem.k_wall", fr, c)
         self.blocks = fieldpool.field(self, "dem.blocks", ti.f64, SUM_BLOCKS)
         self.overlap = fieldpool.field(self, "dem.overlap", ti.f64, ())
         for f in (self.sub_fz, self.plate_fz, self.xi_wall):
             f.fill(0)
         self.params, self.grid = model.fields(self, self.dt)
+        wall_stiffnesses(state.n, state.radius, self.k_wall, model.table.values, self.grid, self.params)
         self.nlist = NeighborList.for_state(state, reach=model.reach, skin=self.skin,
                                             pairs_per_particle=pairs_per_particle)
         self.history = ContactHistory(self.nlist)
@@ -144,8 +146,9 @@ class Simulation:
         self._forces(kick=False)
 
     # --- stepping -------------------------------------------------------------------------
-    def run(self, steps: int) -> None:
-        """Advance `steps` time steps, then check the state."""
+    def run(self, steps: int, check: bool = True) -> None:
+        """Advance `steps` time steps; the state is checked at every neighbour rebuild and, when
+        `check`, at the end (callers stepping one step at a time may leave that to the rebuilds)."""
         s = self.state
         decay = math.exp(-0.5 * self.background_damping * self.dt)
         limit = (0.5 * self.skin) ** 2
@@ -161,7 +164,8 @@ class Simulation:
             self._forces(decay)
             self.steps += 1
             self.time += self.dt
-        self.check()
+        if check:
+            self.check()
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list (and its column index), carrying the contact history over."""
@@ -175,6 +179,9 @@ class Simulation:
             self.f_pair = fieldpool.field(self, "dem.f_pair", fr, self.pair_capacity, 3)
             self.tq_i = fieldpool.field(self, "dem.tq_i", fr, self.pair_capacity, 3)
             self.tq_j = fieldpool.field(self, "dem.tq_j", fr, self.pair_capacity, 3)
+            self.k_n = fieldpool.field(self, "dem.k_n", fr, self.pair_capacity)
+        pair_stiffnesses(self.nlist.n_pairs, self.nlist.pairs, self.state.radius, self.k_n, self.model.table.values,
+                         self.grid, self.params)
         self.rebuilds += 1
 
     def _forces(self, decay: float = 1.0, kick: bool = True) -> None:
@@ -182,10 +189,11 @@ class Simulation:
         s, nl, m = self.state, self.nlist, self.model
         box = tuple(float(b) for b in nl.box)
         pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, box, self.history.xi,
-                    self.f_pair, self.tq_i, self.tq_j, self.overlap, m.table.values, self.grid, self.params, m.terms)
+                    self.k_n, self.f_pair, self.tq_i, self.tq_j, self.overlap, m.table.values, self.grid, self.params, m.terms)
         plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
         gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.f_pair, self.tq_i, self.tq_j, s.pos, s.vel,
-               s.omega, s.radius, s.inertia, self.force, self.torque, self.xi_wall, self.sub_fz, self.plate_fz,
+               s.omega, s.radius, s.inertia, self.force, self.torque, self.xi_wall, self.k_wall, self.sub_fz,
+               self.plate_fz,
                plate_z, plate_v, self.overlap, m.table.values, self.grid, self.params, m.terms, self.walls,
                s.mass, s.flags, self.dt if kick else 0.0, decay)
 

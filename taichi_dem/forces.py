@@ -48,15 +48,20 @@ def wall_shape(r_i, P: ti.template()):
 
 
 @ti.func
-def normal_force(s, v_n, r_star, r_w, r_c, cls, table: ti.template(), G: ti.template(), P: ti.template(),
-                 terms: ti.template()):
-    """Normal force (> 0 repels) at nominal gap s (nm) and normal relative velocity v_n (nm/ps,
-    > 0 separating), and the DEM overlap delta. k_n is calibrated from capillary + solvation at
-    s = 0 whichever terms are on."""
+def repulsion_stiffness(r_star, r_w, r_c, cls, table: ti.template(), G: ti.template(), P: ti.template()):
+    """k_n of a pair, calibrated from capillary + solvation at s = 0 whichever terms are on."""
     f_adh_0 = capillary(table, G, 0.0, r_w, cls) + solvation(
         2.0 * P.water_shell, r_c, P.solv_const, P.solv_slope, P.solv_period, P.solv_min_gap)
+    return calibrated_stiffness(f_adh_0, r_star, P.delta_h)
+
+
+@ti.func
+def normal_force(s, v_n, k_n, r_star, r_w, r_c, cls, table: ti.template(), G: ti.template(), P: ti.template(),
+                 terms: ti.template()):
+    """Normal force (> 0 repels) at nominal gap s (nm) and normal relative velocity v_n (nm/ps,
+    > 0 separating), and the DEM overlap delta; k_n from `repulsion_stiffness`."""
     delta = P.delta_h - s
-    f = hertz_repulsion(calibrated_stiffness(f_adh_0, r_star, P.delta_h), r_star, delta)
+    f = hertz_repulsion(k_n, r_star, delta)
     if ti.static(terms & CAPILLARY):
         f += capillary(table, G, s, r_w, cls)
     if ti.static(terms & SOLVATION):
@@ -67,6 +72,14 @@ def normal_force(s, v_n, r_star, r_w, r_c, cls, table: ti.template(), G: ti.temp
         if delta > 0.0:
             f += normal_damping(P.gamma_n, r_star, v_n)
     return f, delta
+
+
+@ti.func
+def _record_overlap(max_overlap: ti.template(), delta):
+    """max_overlap[None] = max(max_overlap[None], delta); the plain read first spares the atomic
+    (and the contention of every thread on one address) for the many contacts below the maximum."""
+    if delta > max_overlap[None]:
+        ti.atomic_max(max_overlap[None], delta)
 
 
 @ti.func
@@ -91,10 +104,12 @@ def friction(xi, v_c, n, area, r_star, w_rel, inv_inertia, P: ti.template(), ter
 @ti.kernel
 def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: ti.template(),
                 omega: ti.template(), radius: ti.template(), inertia: ti.template(), box: ti.types.vector(3, ti.f64),
-                xi: ti.template(), f_pair: ti.template(), tq_i: ti.template(), tq_j: ti.template(),
-                max_overlap: ti.template(), table: ti.template(), grid: ti.template(), params: ti.template(), terms: ti.template()):
+                xi: ti.template(), k_n: ti.template(), f_pair: ti.template(), tq_i: ti.template(),
+                tq_j: ti.template(), max_overlap: ti.template(), table: ti.template(), grid: ti.template(),
+                params: ti.template(), terms: ti.template()):
     """Per pair p = (i, j): force on j into f_pair[p], torques on i and j into tq_i, tq_j; the
-    tangential history xi[p] advanced; the largest DEM overlap into max_overlap[None]."""
+    tangential history xi[p] advanced; the largest DEM overlap into max_overlap[None]. k_n[p]
+    from `pair_stiffnesses` (at each neighbour rebuild)."""
     for p in range(n_pairs):
         P, G = params[None], grid[None]
         i, j = pairs[p][0], pairs[p][1]
@@ -109,9 +124,9 @@ def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: 
             n = d / r
             r_star, r_w, r_c, cls = pair_shape(radius[i], radius[j], P)
             v_rel = vel[j] - vel[i]
-            f_n, delta = normal_force(s, v_rel.dot(n), r_star, r_w, r_c, cls, table, G, P, terms)
+            f_n, delta = normal_force(s, v_rel.dot(n), k_n[p], r_star, r_w, r_c, cls, table, G, P, terms)
             force = f_n * n
-            ti.atomic_max(max_overlap[None], delta)
+            _record_overlap(max_overlap, delta)
             if ti.static(terms & FRICTION):
                 if delta > 0.0:
                     d_i, d_j = radius[i] + P.contact_shell, radius[j] + P.contact_shell
@@ -131,7 +146,7 @@ def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: 
 
 
 @ti.func
-def wall_force(h, n, v_wall, v_i, w_i, r_i, inv_inertia, xi, table: ti.template(), G: ti.template(),
+def wall_force(h, n, v_wall, v_i, w_i, r_i, inv_inertia, xi, k_n, table: ti.template(), G: ti.template(),
                P: ti.template(), terms: ti.template()):
     """A sphere of nominal radius r_i at distance h (nm) from a flat wall, n the unit normal from
     the sphere towards the wall: (force on the sphere, torque on it, new history, DEM overlap).
@@ -146,7 +161,7 @@ def wall_force(h, n, v_wall, v_i, w_i, r_i, inv_inertia, xi, table: ti.template(
     if s < P.reach:
         r_star, r_w, r_c, cls = wall_shape(r_i, P)
         v_rel = v_wall - v_i
-        f_n, delta = normal_force(s, v_rel.dot(n), r_star, r_w, r_c, cls, table, G, P, terms)
+        f_n, delta = normal_force(s, v_rel.dot(n), k_n, r_star, r_w, r_c, cls, table, G, P, terms)
         on_wall = f_n * n
         if ti.static(terms & FRICTION):
             if delta > 0.0:
@@ -165,7 +180,8 @@ def wall_force(h, n, v_wall, v_i, w_i, r_i, inv_inertia, xi, table: ti.template(
 def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
            f_pair: ti.template(), tq_i: ti.template(), tq_j: ti.template(), pos: ti.template(),
            vel: ti.template(), omega: ti.template(), radius: ti.template(), inertia: ti.template(),
-           force: ti.template(), torque: ti.template(), xi_wall: ti.template(), sub_fz: ti.template(),
+           force: ti.template(), torque: ti.template(), xi_wall: ti.template(), k_wall: ti.template(),
+           sub_fz: ti.template(),
            plate_fz: ti.template(),
            plate_z: ti.f64, plate_v: ti.f64, max_overlap: ti.template(), table: ti.template(), grid: ti.template(),
            params: ti.template(), terms: ti.template(), walls: ti.template(), mass: ti.template(),
@@ -187,21 +203,22 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
             t += tq_j[p]
         if ti.static(walls & SUBSTRATE):
             fw, tw, xw, dw = wall_force(pos[i][2], ti.Vector([0.0, 0.0, -1.0]), ti.Vector([0.0, 0.0, 0.0]), vel[i],
-                                        omega[i], radius[i], 1.0 / inertia[i], xi_wall[i, 0], table, G, P, terms)
+                                        omega[i], radius[i], 1.0 / inertia[i], xi_wall[i, 0], k_wall[i], table, G, P,
+                                        terms)
             f += fw
             t += tw
             xi_wall[i, 0] = xw
             sub_fz[i] = -fw[2]
-            ti.atomic_max(max_overlap[None], dw)
+            _record_overlap(max_overlap, dw)
         if ti.static(walls & PLATE):
             fw, tw, xw, dw = wall_force(plate_z - pos[i][2], ti.Vector([0.0, 0.0, 1.0]),
                                         ti.Vector([0.0, 0.0, plate_v]), vel[i], omega[i], radius[i],
-                                        1.0 / inertia[i], xi_wall[i, 1], table, G, P, terms)
+                                        1.0 / inertia[i], xi_wall[i, 1], k_wall[i], table, G, P, terms)
             f += fw
             t += tw
             xi_wall[i, 1] = xw
             plate_fz[i] = -fw[2]
-            ti.atomic_max(max_overlap[None], dw)
+            _record_overlap(max_overlap, dw)
         force[i] = f
         torque[i] = t
         half_kick(i, vel, omega, force, torque, mass, inertia, flags, dt, decay)
@@ -217,5 +234,26 @@ def normal_force_samples(r_i: ti.types.ndarray(), r_j: ti.types.ndarray(), s: ti
         r_star, r_w, r_c, cls = wall_shape(r_i[k], P)
         if r_j[k] > 0.0:
             r_star, r_w, r_c, cls = pair_shape(r_i[k], r_j[k], P)
-        f, delta = normal_force(s[k], 0.0, r_star, r_w, r_c, cls, table, G, P, terms)
+        k_n = repulsion_stiffness(r_star, r_w, r_c, cls, table, G, P)
+        f, delta = normal_force(s[k], 0.0, k_n, r_star, r_w, r_c, cls, table, G, P, terms)
         out[k] = f
+
+
+@ti.kernel
+def pair_stiffnesses(n_pairs: ti.i32, pairs: ti.template(), radius: ti.template(), k_n: ti.template(),
+                     table: ti.template(), grid: ti.template(), params: ti.template()):
+    """k_n[p] of every listed pair (it depends on the radii only, so it is computed per rebuild)."""
+    for p in range(n_pairs):
+        P, G = params[None], grid[None]
+        r_star, r_w, r_c, cls = pair_shape(radius[pairs[p][0]], radius[pairs[p][1]], P)
+        k_n[p] = repulsion_stiffness(r_star, r_w, r_c, cls, table, G, P)
+
+
+@ti.kernel
+def wall_stiffnesses(n: ti.i32, radius: ti.template(), k_wall: ti.template(), table: ti.template(),
+                     grid: ti.template(), params: ti.template()):
+    """k_wall[i]: k_n of particle i against a wall."""
+    for i in range(n):
+        P, G = params[None], grid[None]
+        r_star, r_w, r_c, cls = wall_shape(radius[i], P)
+        k_wall[i] = repulsion_stiffness(r_star, r_w, r_c, cls, table, G, P)

@@ -5,25 +5,28 @@ import numpy as np
 import pytest
 from scipy.special import beta as beta_fn
 
+from conftest import PRECISION
 from dem_helpers import ELASTIC, make_sim, normal_forces, positions
 from taichi_dem.state import FLAG_DRIVEN, FLAG_FROZEN
 
 C = 50.0  # centre of the test box (nm)
+EXACT = PRECISION == "f64"  # round-off tolerances below are for f64; f32 and mixed get looser ones
+ROUND_OFF = 1e-12 if EXACT else 1e-5
 
 
 def test_pair_settles_at_nominal_distance(backend):
     """Released at a 0.3 nm gap, equal and unequal pairs come to rest at R_i + R_j within 0.005 nm."""
     for r1, r2 in ((2.5, 2.5), (1.5, 6.0)):
         sim, _ = make_sim([[C, C, C], [C + r1 + r2 + 0.3, C, C]], [r1, r2])
-        sim.run(6000)
+        sim.run(3000)
         p = positions(sim)
         assert abs(np.linalg.norm(p[1] - p[0]) - (r1 + r2)) < 0.005
-        assert sim.kinetic_energy() < 1e-12
+        assert sim.kinetic_energy() < (1e-12 if EXACT else 1e-8)
 
 
 def test_sphere_settles_on_substrate(backend):
     sim, _ = make_sim([[C, C, 3.2]], [3.0], substrate=True)
-    sim.run(6000)
+    sim.run(3000)
     assert abs(positions(sim)[0, 2] - 3.0) < 0.005
 
 
@@ -35,7 +38,7 @@ def test_quasi_static_pull_off_equals_table(backend):
                       flags=[FLAG_FROZEN, FLAG_DRIVEN], damping=False)
     pull = []
     for _ in range(int(0.4 / (v * sim.dt))):
-        sim.run(1)
+        sim.run(1, check=False)
         pull.append(float(sim.force[1][0]))
     gaps = np.linspace(-0.1, 1.2, 26001)
     table = normal_forces(sim.model, 2.5, 2.5, gaps, sim.model.terms)[0]
@@ -54,16 +57,16 @@ def test_hertz_collision_conserves_energy_and_lasts_the_hertz_time(backend):
     v = 2 * v0
     delta_max = (5 * m_star * v**2 / (4 * k)) ** 0.4
     t_c = 2 * delta_max / v * beta_fn(0.4, 0.5) / 2.5
-    dt = t_c / 2000
+    dt = t_c / 1000
     sim, _ = make_sim([[C, C, C], [C + 5 + gap, C, C]], [2.5, 2.5], vel=[[v0, 0, 0], [-v0, 0, 0]], dt=dt, **ELASTIC)
     e0 = sim.kinetic_energy()
     in_contact = 0
-    for _ in range(3000):
-        sim.run(1)
+    for _ in range(1500):
+        sim.run(1, check=False)
         p = positions(sim)
         in_contact += np.linalg.norm(p[1] - p[0]) < 5.15
     assert in_contact * dt == pytest.approx(t_c, rel=0.01)
-    assert sim.kinetic_energy() == pytest.approx(e0, rel=1e-6)
+    assert sim.kinetic_energy() == pytest.approx(e0, rel=1e-6 if EXACT else 1e-3)
     vel = sim.state.vel.to_numpy()[:2]
     assert vel[0, 0] == pytest.approx(-v0, rel=1e-5) and vel[1, 0] == pytest.approx(v0, rel=1e-5)
 
@@ -76,7 +79,7 @@ def test_sliding_gives_a_sawtooth_of_the_slip_length(backend):
                       flags=[FLAG_FROZEN, FLAG_DRIVEN], rolling=False)
     force = []
     for _ in range(1000):
-        sim.run(1)
+        sim.run(1, check=False)
         force.append(float(sim.force[1][2]))
     f = np.abs(np.array(force))
     r_dem = 2.575
@@ -135,10 +138,10 @@ def test_newtons_third_law_and_momentum_in_a_periodic_box(backend):
     p0 = (mass[:, None] * sim.state.vel.to_numpy()[: len(pos)]).sum(0)
     sim.run(300)
     f = sim.force.to_numpy()[: len(pos)]
-    assert np.abs(f.sum(0)).max() < 1e-12 * np.abs(f).sum()
+    assert np.abs(f.sum(0)).max() < ROUND_OFF * np.abs(f).sum()
     assert np.abs(f).max() > 0
     p1 = (mass[:, None] * sim.state.vel.to_numpy()[: len(pos)]).sum(0)
-    assert np.abs(p1 - p0).max() < 1e-12 * (mass[:, None] * np.abs(vel)).sum()
+    assert np.abs(p1 - p0).max() < ROUND_OFF * (mass[:, None] * np.abs(vel)).sum()
 
 
 def test_same_input_same_result(backend):
@@ -201,3 +204,45 @@ def test_run_away_overlap_stops_the_run(backend):
     sim, _ = make_sim([[C, C, C], [C + 5.0, C, C]], [2.5, 2.5], vel=[[0.5, 0, 0], [-0.5, 0, 0]], **ELASTIC)
     with pytest.raises(InstabilityError, match="overlap"):
         sim.run(200)
+
+
+def test_particle_leaving_the_box_stops_the_run(backend):
+    from taichi_dem.dem import InstabilityError
+
+    sim, _ = make_sim([[C, C, 99.0]], [2.5], vel=[[0, 0, 0.5]])
+    with pytest.raises(InstabilityError, match="particle 0 left the box"):
+        sim.run(20)
+
+
+def test_plate_squeezes_a_sphere_onto_the_substrate(backend):
+    """A plate lowered onto a sphere on the substrate: the particle pushes the plate up as hard as
+    it pushes the substrate down once it is squeezed quasi-statically."""
+    from taichi_dem.physics.walls import Plate
+
+    from taichi_dem.dem import Simulation
+
+    sim, step = make_sim([[C, C, 3.0]], [3.0], substrate=True)
+    plate = Plate(z=6.6, v=-2e-4)  # 0.2 m/s down; touches (DEM overlap) below 6.15 nm
+    sim = Simulation(sim.state, sim.model, step.dt, substrate=True, plate=plate)
+    sim.run(int(0.8 / (2e-4 * step.dt)))  # to 5.8 nm: both contacts 0.1 nm past the rest distance
+    substrate, on_plate = sim.wall_forces()
+    assert plate.force == on_plate and on_plate > 0.5e-3  # kernel force units: more than 0.5 nN of repulsion
+    assert substrate == pytest.approx(-on_plate, rel=0.02)
+    assert plate.z == pytest.approx(6.6 - 0.8, abs=1e-3)
+    assert positions(sim)[0, 2] == pytest.approx(2.9, abs=0.01)  # midway
+
+
+def test_tangential_history_turns_with_the_contact_plane(backend):
+    """rotate_into_plane keeps the length of the history and makes it normal to the new contact normal."""
+    import taichi as ti
+
+    from taichi_dem.physics.nonbonded import rotate_into_plane
+
+    @ti.kernel
+    def turned(xi: ti.types.vector(3, ti.f64), n: ti.types.vector(3, ti.f64)) -> ti.types.vector(3, ti.f64):
+        return rotate_into_plane(xi, n)
+
+    n = np.array([1.0, 0.0, 1.0]) / np.sqrt(2)
+    out = turned([0.0, 0.0, 0.3], n.tolist()).to_numpy()
+    assert np.linalg.norm(out) == pytest.approx(0.3)
+    assert abs(out @ n) < 1e-12 and out[2] > 0

@@ -1,0 +1,217 @@
+"""DEM throughput: particle-steps per second of the non-bonded model on a 20,000-particle film
+(`../shared/peers/make_film.py 400 50 60`, radii scaled to a 4.5 nm mean), for f64, f32 and
+mixed, the full model and with each term switched off in turn (the cost of each term), with a
+profile of the full model (force kernels, integration, neighbour rebuilds, Python between
+launches). LAMMPS (`lammps_bpm_bench.py`: bpm/rotational bonds + granular pair + walls, one core)
+runs on the same film in the same script as the reference. Target: >= 3x LAMMPS on 2 CPU cores
+with the full non-bonded model. Prints a table and writes benchmarks/results/dem.json.
+
+usage: python benchmarks/dem.py [--archs cpu gpu] [--precisions f64 f32 mixed] [--steps 400]
+                                [--peers DIR] [--lammps-python PYTHON]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import RESULTS_DIR, machine, run_worker, write_results  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+SCALE_NM = 4.5  # make_film radii have mean 1
+VARIANTS = ["full", "-capillary", "-solvation", "-damping", "-tangential", "-rolling", "+van_der_waals"]
+
+
+def make_film(peers: Path) -> Path:
+    """The reference film (cached next to the results)."""
+    path = RESULTS_DIR / "film20k.npz"
+    if not path.exists():
+        RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+        subprocess.run([sys.executable, str(peers / "make_film.py"), "400", "50", "60", str(path)], check=True)
+    return path
+
+
+def lammps(python: str, peers: Path, film: Path, steps: int) -> dict | None:
+    """atom-steps/s of the LAMMPS reference, or None (with the reason printed) when it cannot run."""
+    proc = subprocess.run([python, str(peers / "lammps_bpm_bench.py"), str(film), str(steps)],
+                          capture_output=True, text=True)
+    found = re.search(r"atom_steps_per_s=([0-9.e+]+)", proc.stdout)
+    if proc.returncode != 0 or not found:
+        print(f"# LAMMPS: not run ({(proc.stderr.strip().splitlines() or ['no output'])[-1]}); "
+              "install it with `pip install lammps mpich` and pass --lammps-python")
+        return None
+    return {"code": "LAMMPS " + proc.stdout.split()[1], "model": "bpm/rotational + granular hertz/material, walls",
+            "threads": 1, "steps": steps, "particle_steps_per_s": float(found.group(1)), "machine": machine()}
+
+
+def _timed(fn, repeat: int, rounds: int = 7) -> float:
+    """Seconds per call of fn: the best of `rounds` rounds of `repeat` calls (these shared machines
+    are noisy; the minimum is the reproducible figure)."""
+    import taichi as ti
+
+    fn()
+    ti.sync()
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        ti.sync()
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return best
+
+
+def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
+    from taichi_dem import forces, integrate
+    from taichi_dem.backend import init_backend
+    from taichi_dem.config import ContactSection, DemSection
+    from taichi_dem.dem import Simulation, dem_state, time_step_for
+    from taichi_dem.model import ContactModel
+    from taichi_dem.snapshot import Snapshot
+
+    backend = init_backend(arch, precision)
+    film = np.load(film_path)
+    snap = Snapshot(pos=film["pos"] * SCALE_NM * 1e-9, radius=film["radius"] * SCALE_NM * 1e-9,
+                    box=film["box"] * SCALE_NM * 1e-9)
+    radii = snap.radius * 1e9
+    rows = []
+    for variant in VARIANTS:
+        switch = {} if variant == "full" else {variant[1:]: variant[0] == "+"}
+        model = ContactModel.from_config(ContactSection(**switch), radii)
+        step = time_step_for(model, radii, DemSection())
+        t0 = time.perf_counter()
+        sim = Simulation(dem_state(snap, model), model, step.dt)
+        sim.run(10)  # compiles everything a step uses
+        setup = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        sim.run(steps)
+        wall = time.perf_counter() - t0
+        row = {"arch": backend.arch, "precision": precision, "threads": backend.threads, "variant": variant,
+               "terms": model.enabled(), "particles": snap.n, "steps": steps, "pairs": sim.nlist.n_pairs,
+               "rebuilds": sim.rebuilds, "dt_s": step.dt * 1e-12, "setup_s": setup, "wall_s": wall,
+               "particle_steps_per_s": snap.n * steps / wall, "machine": machine()}
+        if variant == "full":
+            row["profile_ms_per_step"] = _profile(sim, wall / steps, forces, integrate)
+            full_sim = sim
+        rows.append(row)
+    for row, ms in zip(rows, _force_kernel_ms(full_sim, forces)):
+        row["force_kernels_ms"] = ms
+    return rows
+
+
+def _force_kernel_ms(sim, forces) -> list[float]:
+    """ms per step of the force kernels (pairs, gather with walls) of each variant's terms on one
+    configuration, timed round-robin (best of several rounds): the work of each term, whatever
+    the dynamics of the variants did."""
+    from taichi_dem.model import TERM_NAMES
+
+    s, nl, m = sim.state, sim.nlist, sim.model
+    box = tuple(float(b) for b in nl.box)
+    masks = []
+    for variant in VARIANTS:
+        bit = TERM_NAMES.get(variant[1:], 0)
+        masks.append(m.terms if variant == "full" else (m.terms & ~bit if variant[0] == "-" else m.terms | bit))
+
+    def launch(terms):
+        forces.pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, box, sim.history.xi,
+                           sim.k_n, sim.f_pair, sim.tq_i, sim.tq_j, sim.overlap, m.table.values, sim.grid,
+                           sim.params, terms)
+        forces.gather(s.n, nl.row_start, nl.col_start, nl.col_items, sim.f_pair, sim.tq_i, sim.tq_j, s.pos, s.vel,
+                      s.omega, s.radius, s.inertia, sim.force, sim.torque, sim.xi_wall, sim.k_wall, sim.sub_fz,
+                      sim.plate_fz, 0.0, 0.0, sim.overlap, m.table.values, sim.grid, sim.params, terms, sim.walls,
+                      s.mass, s.flags, 0.0, 1.0)
+
+    best = [float("inf")] * len(masks)
+    for _ in range(7):
+        for k, terms in enumerate(masks):
+            best[k] = min(best[k], _timed(lambda: launch(terms), 10, 1))
+    return [1e3 * b for b in best]
+
+
+def _kernel_timings(sim, forces, integrate) -> dict:
+    """Seconds per launch of the step's kernels on the current configuration."""
+    s, nl, m = sim.state, sim.nlist, sim.model
+    box = tuple(float(b) for b in nl.box)
+    pair = _timed(lambda: forces.pair_forces(
+        nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, box, sim.history.xi, sim.k_n, sim.f_pair,
+        sim.tq_i, sim.tq_j, sim.overlap, m.table.values, sim.grid, sim.params, m.terms), 20)
+    gather = _timed(lambda: forces.gather(
+        s.n, nl.row_start, nl.col_start, nl.col_items, sim.f_pair, sim.tq_i, sim.tq_j, s.pos, s.vel, s.omega,
+        s.radius, s.inertia, sim.force, sim.torque, sim.xi_wall, sim.k_wall, sim.sub_fz, sim.plate_fz, 0.0, 0.0,
+        sim.overlap, m.table.values, sim.grid, sim.params, m.terms, sim.walls, s.mass, s.flags, 0.0, 1.0), 20)
+    drift = _timed(lambda: integrate.kick_drift(s.n, s.pos, s.vel, s.omega, sim.force, sim.torque, s.mass,
+                                                s.inertia, s.flags, 0.0, 1.0, nl.pos_at_build), 20)
+    return {"pair_forces": pair, "gather_and_kick": gather, "kick_drift": drift}
+
+
+def _profile(sim, step_s: float, forces, integrate) -> dict:
+    """Milliseconds per step in each part of the full-model step, measured kernel by kernel."""
+    steps_before, rebuilds_before = sim.steps, sim.rebuilds
+    parts = {k: 1e3 * v for k, v in _kernel_timings(sim, forces, integrate).items()}
+    rebuild = _timed(sim.rebuild, 5, 3)
+    per_step_rebuilds = (rebuilds_before - 1) / max(steps_before, 1)
+    parts["neighbor_rebuild"] = 1e3 * rebuild * per_step_rebuilds
+    parts["python_and_launch_overhead"] = 1e3 * step_s - sum(parts.values())
+    parts["rebuild_ms_each"] = 1e3 * rebuild
+    parts["steps_per_rebuild"] = 1.0 / max(per_step_rebuilds, 1e-12)
+    return parts
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--archs", nargs="+", default=["cpu", "gpu"])
+    parser.add_argument("--precisions", nargs="+", default=["f64", "f32", "mixed"])
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--peers", type=Path, default=ROOT.parent / "shared" / "peers")
+    parser.add_argument("--lammps-python", default=sys.executable)
+    parser.add_argument("--worker", nargs=4, metavar=("ARCH", "PRECISION", "FILM", "STEPS"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        arch, precision, film, steps = args.worker
+        print(json.dumps(worker(arch, precision, film, int(steps))))
+        return
+    film = make_film(args.peers)
+    reference = lammps(args.lammps_python, args.peers, film, args.steps)
+    rows = []
+    for arch in args.archs:
+        for precision in args.precisions:
+            rows += run_worker(__file__, [arch, precision, str(film), str(args.steps)], f"{arch} {precision}")
+    _print(rows, reference)
+    write_results("dem", rows + ([reference] if reference else []))
+
+
+def _print(rows: list[dict], reference: dict | None) -> None:
+    lam = reference["particle_steps_per_s"] if reference else float("nan")
+    print(f"# non-bonded DEM, 20,000-particle film (make_film 400 50 60, mean radius {SCALE_NM} nm); {machine()}")
+    if reference:
+        print(f"# reference: {reference['code']} ({reference['model']}), 1 core: {lam:.3e} particle-steps/s")
+    print(f"{'arch':>6} {'precision':>9} {'variant':>15} {'particle-steps/s':>16} {'x LAMMPS':>9} "
+          f"{'force ms':>8} {'cost of term':>12} {'rebuilds':>8} {'setup s':>8}")
+    for r in rows:
+        full = next(x for x in rows if x["arch"] == r["arch"] and x["precision"] == r["precision"]
+                    and x["variant"] == "full")
+        # share of the full model's step time a term's force work costs (switched off) or adds
+        # (switched on), from the force kernels on one configuration (the dynamics differ per variant)
+        step_ms = 1e3 * full["wall_s"] / full["steps"]
+        cost = "" if r["variant"] == "full" else \
+            f"{(full['force_kernels_ms'] - r['force_kernels_ms']) / step_ms * (1 if r['variant'][0] == '-' else -1):+.1%}"
+        print(f"{r['arch']:>6} {r['precision']:>9} {r['variant']:>15} {r['particle_steps_per_s']:>16.3e} "
+              f"{r['particle_steps_per_s'] / lam:>9.2f} {r['force_kernels_ms']:>8.3f} {cost:>12} {r['rebuilds']:>8} "
+              f"{r['setup_s']:>8.1f}")
+    for r in rows:
+        if "profile_ms_per_step" in r:
+            p = r["profile_ms_per_step"]
+            print(f"# profile {r['arch']} {r['precision']} (ms/step): " + ", ".join(
+                f"{k} {v:.3f}" for k, v in p.items() if k not in ("rebuild_ms_each", "steps_per_rebuild")) +
+                f"; a rebuild takes {p['rebuild_ms_each']:.2f} ms, every {p['steps_per_rebuild']:.0f} steps")
+
+
+if __name__ == "__main__":
+    main()
