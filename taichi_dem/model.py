@@ -7,6 +7,7 @@ bit mask as a compile-time constant.
 """
 import weakref
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import taichi as ti
@@ -56,8 +57,9 @@ class ContactModel:
         terms = sum(bit for name, bit in TERM_NAMES.items() if getattr(cfg, name))
         length = lambda v: to_kernel(v, Dim.LENGTH)  # noqa: E731
         water_shell = length(cfg.water_shell)
-        table = CapillaryTable(radii_nm, cfg.relative_humidity, water_shell, length(cfg.table_gap_step),
-                               cfg.table_radius_nodes, walls)
+        radii_nm = np.asarray(radii_nm, float)
+        table = _capillary_table(float(radii_nm.min()), float(radii_nm.max()), cfg.relative_humidity, water_shell,
+                                 length(cfg.table_gap_step), cfg.table_radius_nodes, walls)
         return cls(terms=terms, density=to_kernel(cfg.density, Dim.DENSITY), water_shell=water_shell,
                    contact_shell=length(cfg.contact_shell), solv_const=to_kernel(cfg.solvation_force, Dim.FORCE),
                    solv_slope=to_kernel(cfg.solvation_force_slope, Dim.STIFFNESS),
@@ -124,6 +126,14 @@ class ContactModel:
     def enabled(self) -> list[str]:
         """Names of the switched-on terms (repulsion is always on)."""
         return ["repulsion"] + [name for name, bit in TERM_NAMES.items() if self.terms & bit]
+
+
+@lru_cache(maxsize=8)
+def _capillary_table(r_min: float, r_max: float, rh: float, water_shell: float, gap_step: float, nodes: int,
+                     walls: bool) -> CapillaryTable:
+    """The table spans the smallest to the largest radius only, so models of the same size range
+    share one (building it takes about a second)."""
+    return CapillaryTable(np.array([r_min, r_max]), rh, water_shell, gap_step, nodes, walls)
 
 
 _STRUCT_POOL: dict[str, list] = {}
