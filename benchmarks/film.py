@@ -27,7 +27,8 @@ def worker(arch: str, count: int, blocks: int) -> list[dict]:
     from taichi_dem.backend import init_backend
     from taichi_dem.config import validate_config
     from taichi_dem.generation.aggregates import make_aggregates
-    from taichi_dem.generation.deposition import Depositor, film_height
+    from analysis.porosity import film_height
+    from taichi_dem.generation.deposition import Depositor
 
     backend = init_backend(arch, "f64")
     cfg = validate_config({"aggregates": {"count": count}}).aggregates

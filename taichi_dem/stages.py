@@ -89,7 +89,8 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
     """Ballistic deposition of the previous stage's aggregates (config section [film])."""
     from analysis.aggregates import unwrapped_positions
     from analysis.plots import film_side_view
-    from taichi_dem.generation.deposition import deposit_film, film_height, monte_carlo_porosity
+    from analysis.porosity import film_height
+    from taichi_dem.generation.deposition import deposit_film, monte_carlo_porosity
 
     snap = _need(snapshot, "film")
     if (snap.aggregate < 0).any():

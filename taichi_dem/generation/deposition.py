@@ -248,12 +248,6 @@ def _check_fits(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float,
             "grow smaller aggregates")
 
 
-def film_height(pos_nm: np.ndarray, radius_nm: np.ndarray, quantile: float = 0.99) -> float:
-    """Film height: the given quantile of the particle tops z + R (nm). With 0.99 the few
-    aggregates sticking out of the surface do not count."""
-    return float(np.quantile(pos_nm[:, 2] + radius_nm, quantile))
-
-
 def monte_carlo_porosity(pos_nm: np.ndarray, radius_nm: np.ndarray, box_xy: tuple[float, float], height: float,
                          samples: int, seed: int) -> tuple[float, float]:
     """Porosity of the slab [0, height] by random points: the fraction of points inside no
