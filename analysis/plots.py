@@ -66,3 +66,16 @@ def film_side_view(path: str | Path, x: np.ndarray, z: np.ndarray, radius: np.nd
     ax.set_ylabel("z (nm)")
     ax.legend(loc="upper right")
     return _save(fig, path)
+
+
+def porosity_profile(path: str | Path, z: np.ndarray, profile: np.ndarray, porosity: float, height: float) -> Path:
+    """Porosity per z-slice against height (nm), with the mean porosity and the film height."""
+    fig, ax = plt.subplots(figsize=(4, 5))
+    ax.plot(profile, z, "k-", lw=1)
+    ax.axvline(porosity, color="r", ls="--", lw=1, label=f"porosity {porosity:.4f}")
+    ax.axhline(height, color="b", ls=":", lw=1, label=f"film height {height:.0f} nm")
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("porosity of the slice")
+    ax.set_ylabel("z (nm)")
+    ax.legend(loc="lower left")
+    return _save(fig, path)

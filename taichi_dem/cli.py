@@ -5,6 +5,7 @@ Exit codes: 0 success, 1 runtime failure, 2 invalid config or usage.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import runpy
 import sys
@@ -47,6 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("config", help="TOML config")
     _add_config_options(val)
 
+    ana = sub.add_parser("analyze", help="porosity and coordination of a state (or a run's last state)")
+    ana.add_argument("state", help="state .npz or run folder")
+    ana.add_argument("--out", type=Path, help="folder for the results (default: RUN/analysis or STATE_analysis)")
+    ana.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    _add_backend_options(ana)
+    _add_config_options(ana)
+
     exp = sub.add_parser("export", help="write a state (or a run's last state) as VTK or LAMMPS data")
     exp.add_argument("state", help="state .npz or run folder")
     exp.add_argument("--vtk", type=Path, metavar="DIR", help="folder for .vtp/.pvd files")
@@ -74,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from taichi_dem.config import ConfigError  # the other errors are ValueError or RuntimeError
 
-    handlers = {"run": cmd_run, "validate": cmd_validate, "export": cmd_export, "import": cmd_import,
+    handlers = {"run": cmd_run, "validate": cmd_validate, "analyze": cmd_analyze, "export": cmd_export,
+                "import": cmd_import,
                 "info": cmd_info, "bench": cmd_bench}
     try:
         return handlers[args.command](args)
@@ -111,6 +120,38 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from taichi_dem.config import config_to_toml, load_config
 
     print(config_to_toml(load_config(args.config, args.overrides)), end="")
+    return 0
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """Analyse a state with the [analysis] section of the run's config (a run folder) or of the
+    defaults (a state file), with --set overrides."""
+    import shutil
+
+    from analysis.report import analyze
+    from taichi_dem.backend import init_backend
+    from taichi_dem.config import config_to_dict, validate_config
+    from taichi_dem.files import write_json
+    from taichi_dem.pipeline import RunFolderError, latest_state
+    from taichi_dem.snapshot import load_snapshot
+
+    source = Path(args.state)
+    state = latest_state(source)
+    manifest = source / "manifest.json"
+    raw = json.loads(manifest.read_text())["config"] if source.is_dir() and manifest.exists() else {}
+    cfg = validate_config(raw, str(source), args.overrides)
+    out = args.out or (source / "analysis" if source.is_dir() else state.with_name(f"{state.stem}_analysis"))
+    if out.exists() and any(out.iterdir()):
+        if not args.overwrite:
+            raise RunFolderError(f"{out} exists and is not empty; pass --overwrite to replace it or --out DIR")
+        shutil.rmtree(out)
+    b = cfg.backend
+    init_backend(args.arch or b.arch, args.precision or b.precision, args.threads if args.threads is not None
+                 else b.threads, b.offline_cache, b.cache_dir)
+    results = analyze(load_snapshot(state), cfg.analysis, out)
+    write_json(out / "results.json", {"state": str(state), "analysis": config_to_dict(cfg.analysis), **results})
+    print(f"{out}: porosity {results['porosity']['porosity']:.4f}, mean coordination "
+          f"{results['coordination']['mean']['total']:.3f}")
     return 0
 
 

@@ -23,7 +23,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-StageName = Literal["particles", "aggregates", "film", "neighbors", "relax", "export"]
+StageName = Literal["particles", "aggregates", "film", "neighbors", "relax", "analysis", "export"]
 Arch = Literal["cpu", "gpu", "cuda", "vulkan", "metal"]
 Precision = Literal["f64", "f32", "mixed"]
 
@@ -271,6 +271,19 @@ class RelaxSection(Section):
     record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 200
 
 
+class AnalysisSection(Section):
+    """Film analysis (DESIGN.md section 6): grid porosity between the substrate and the film
+    height (the `height_quantile` of the particle tops) minus `top_skin`, on a grid of spacing
+    `grid_spacing` filled in chunks of at most `max_chunk_points` points; contacts by the
+    `contact_factor` rule on nominal radii."""
+
+    grid_spacing: Annotated[Length, Field(gt=0)] = 1e-9
+    top_skin: Annotated[Length, Field(ge=0)] = 0.0
+    height_quantile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.99
+    max_chunk_points: Annotated[int, Field(ge=1000, le=4_000_000_000)] = 64_000_000
+    contact_factor: Annotated[float, Field(gt=1.0, le=1.5)] = 1.01
+
+
 class ExportSection(Section):
     """What the export stage writes."""
 
@@ -290,6 +303,7 @@ class Config(Section):
     contact: ContactSection = ContactSection()
     dem: DemSection = DemSection()
     relax: RelaxSection = RelaxSection()
+    analysis: AnalysisSection = AnalysisSection()
     export: ExportSection = ExportSection()
 
 
@@ -312,13 +326,13 @@ def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] 
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, [f"not valid TOML: {exc}"]) from None
+    return validate_config(raw, source, overrides)
+
+
+def validate_config(raw: dict[str, Any], source: str = "<dict>", overrides: typing.Sequence[str] = ()) -> Config:
+    """Validate a raw mapping (with `section.key=value` overrides applied) into a frozen Config."""
     for item in overrides:
         _apply_override(raw, item, source)
-    return validate_config(raw, source)
-
-
-def validate_config(raw: dict[str, Any], source: str = "<dict>") -> Config:
-    """Validate a raw mapping into a frozen Config."""
     try:
         return Config.model_validate(raw)
     except ValidationError as exc:

@@ -183,6 +183,14 @@ def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, d
     return out, results
 
 
+def analysis_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
+    """Porosity and coordination of the current state (config section [analysis])."""
+    from analysis.report import analyze
+
+    snap = _need(snapshot, "analysis")
+    return snap, analyze(snap, ctx.config.analysis, ctx.folder)
+
+
 def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """VTK files for ParaView (and a LAMMPS data file when export.lammps)."""
     from analysis.vtk_io import export_vtk
@@ -202,5 +210,6 @@ STAGES: dict[str, StageFn] = {
     "film": film_stage,
     "neighbors": neighbors_stage,
     "relax": relax_stage,
+    "analysis": analysis_stage,
     "export": export_stage,
 }

@@ -169,11 +169,18 @@ def test_default_main_job(backend, tmp_path):
     out = tmp_path / "quickstart"
     assert main(["run", "--out", str(out), "--precision", PRECISION]) == 0
     manifest = json.loads((out / "manifest.json").read_text())
-    assert [s["name"] for s in manifest["stages"]] == ["aggregates", "film", "neighbors", "export"]
+    assert [s["name"] for s in manifest["stages"]] == ["aggregates", "film", "neighbors", "analysis", "export"]
     results = json.loads((out / "results.json").read_text())
     assert results["aggregates"]["aggregates"] == 85 and results["neighbors"]["pairs"] > 0
     assert 0.9 < results["film"]["porosity"] < 0.99
-    assert (out / "vtk" / "series.pvd").is_file()
+    # the grid porosity (1 nm) and the film stage's Monte-Carlo estimate measure the same slab
+    grid = results["analysis"]["porosity"]
+    assert grid["film_height_m"] == pytest.approx(results["film"]["film_height_m"])
+    assert abs(grid["porosity"] - results["film"]["porosity"]) < 5 * results["film"]["porosity_error"] + 1e-3
+    assert results["analysis"]["coordination"]["mean"]["bonded"] == pytest.approx(
+        results["film"]["coordination"]["bonded"], abs=0.05)
+    for name in ("vtk/series.pvd", "porosity_profile.csv", "coordination.csv", "plots/porosity_profile.png"):
+        assert (out / name).is_file(), name
 
 
 def test_diffusive_method_run(backend, tmp_path):

@@ -31,3 +31,5 @@ def test_relax_small_film_comes_to_rest(backend, tmp_path):
     assert 0 < moved.max() < 20e-9  # the film settles, it does not fly apart
     assert (after.pos[:, 2] > 0).all()
     assert after.meta["step"] == result["steps"]
+    analysed = json.loads((out / "results.json").read_text())["analysis"]
+    assert 0.9 < analysed["porosity"]["porosity"] < 1.0 and analysed["particles"] == after.n

@@ -1,0 +1,35 @@
+"""`taichi-dem analyze` on a state file and on a run folder."""
+import json
+
+import numpy as np
+import pytest
+
+from taichi_dem.cli import main
+from taichi_dem.snapshot import Snapshot, save_snapshot
+
+
+def layer_state(path):
+    """One layer of 16 touching spheres (r = 2 nm) on the substrate of a 16 nm box: solid
+    fraction pi/6 up to their tops; every sphere touches 4 (periodic), none bonded."""
+    r = 2.0
+    g = np.arange(4) * 2 * r + r
+    pos = np.stack(np.meshgrid(g, g, [r], indexing="ij"), -1).reshape(-1, 3)
+    return save_snapshot(Snapshot(pos=pos * 1e-9, radius=np.full(16, r) * 1e-9, box=[16e-9, 16e-9, 10e-9],
+                                  component=np.arange(16) % 2), path)
+
+
+def test_analyze_a_state_file(backend, tmp_path):
+    state = layer_state(tmp_path / "layer.npz")
+    args = ["analyze", str(state), "--set", "analysis.grid_spacing='0.1975 nm'", "--set", "analysis.height_quantile=1.0"]
+    assert main(args) == 0
+    out = tmp_path / "layer_analysis"
+    results = json.loads((out / "results.json").read_text())
+    assert 1 - results["porosity"]["porosity"] == pytest.approx(np.pi / 6, rel=0.005)
+    mean = results["coordination"]["mean"]
+    assert mean["total"] == 4 and mean["non_bonded"] == 4 and mean["bonded"] == 0
+    assert mean["heterogeneous"] == 2 and mean["homogeneous"] == 2  # checkerboard rows: A B A B
+    assert results["analysis"]["grid_spacing"] == "0.1975 nm"
+    assert (out / "porosity_profile.csv").is_file() and (out / "plots" / "porosity_profile.png").is_file()
+    assert main(args) == 1  # an existing results folder is not replaced silently
+    assert main([*args, "--overwrite"]) == 0
+    assert main(["analyze", str(state), "--set", "analysis.grid_spacin=1"]) == 2
