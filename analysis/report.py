@@ -1,11 +1,13 @@
 """The analysis of one state as a run stage or `taichi-dem analyze` writes it: porosity (value,
-z-profile, film height) and coordination numbers by kind, as a results dict, CSV files and a
-plot in a folder (DESIGN.md section 6)."""
+z-profile, film height), coordination numbers by kind and the resistance of the particle network
+(in-plane and through-plane), as a results dict, CSV files and a plot in a folder (DESIGN.md
+section 6)."""
 from pathlib import Path
 
 import numpy as np
 
 from analysis.contacts import KINDS, coordination, histogram
+from analysis.network import Electrical, film_resistance
 from analysis.plots import porosity_profile
 from analysis.porosity import film_porosity
 from taichi_dem.config import AnalysisSection
@@ -25,7 +27,13 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path) -> dict:
     top = int(max(c.max(initial=0) for c in counts.values()))
     write_csv(folder / "coordination.csv", {"coordination": np.arange(top + 1),
                                             **{k: np.bincount(counts[k], minlength=top + 1) for k in KINDS}})
-    return {"porosity": {**por.to_dict(), "height_quantile": cfg.height_quantile, "top_skin_m": cfg.top_skin,
+    res = cfg.resistance
+    electrical = Electrical(res.resistivity_a, res.resistivity_b, res.tunnel_resistance, 1.0 / res.tunnel_decay_length,
+                            res.tunnel_range, cfg.contact_factor)
+    resistance = {d: film_resistance(snap, electrical, d, res.rtol, cfg.height_quantile, res.sensor_length,
+                                     res.sensor_gap) for d in res.directions} if res.enabled else {}
+    return {"resistance": resistance,
+            "porosity": {**por.to_dict(), "height_quantile": cfg.height_quantile, "top_skin_m": cfg.top_skin,
                          "definition": "grid points inside no sphere over all grid points, full periodic box "
                                        "laterally, substrate to film height minus the top skin"},
             "coordination": {**coord, "histogram_total": histogram(counts["total"])},

@@ -271,6 +271,24 @@ class RelaxSection(Section):
     record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 200
 
 
+class ResistanceSection(Section):
+    """Resistor network of the film (analysis.network): resistivities in ohm m per component,
+    tunnelling R_0 exp(2 s / decay_length) across gaps s up to tunnel_range (0: none), electrodes
+    in-plane (x = 0 and x = L_x) and through-plane (substrate and plate or film top), a sensor of
+    electrode length and gap for the in-plane case, the relative residual of the AMG solve."""
+
+    enabled: bool = True
+    directions: tuple[Literal["in_plane", "through_plane"], ...] = ("in_plane", "through_plane")
+    resistivity_a: Annotated[float, Field(gt=0)] = 1.0
+    resistivity_b: Annotated[float, Field(gt=0)] = 1.0
+    tunnel_resistance: Annotated[float, Field(gt=0)] = 1e4
+    tunnel_decay_length: Annotated[Length, Field(gt=0)] = 1e-9
+    tunnel_range: Annotated[Length, Field(ge=0)] = 0.0
+    sensor_length: Annotated[Length, Field(gt=0)] = 1e-3
+    sensor_gap: Annotated[Length, Field(gt=0)] = 1e-4
+    rtol: Annotated[float, Field(gt=0, lt=1e-3)] = 1e-10
+
+
 class AnalysisSection(Section):
     """Film analysis (DESIGN.md section 6): grid porosity between the substrate and the film
     height (the `height_quantile` of the particle tops) minus `top_skin`, on a grid of spacing
@@ -282,6 +300,7 @@ class AnalysisSection(Section):
     height_quantile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.99
     max_chunk_points: Annotated[int, Field(ge=1000, le=4_000_000_000)] = 64_000_000
     contact_factor: Annotated[float, Field(gt=1.0, le=1.5)] = 1.01
+    resistance: ResistanceSection = ResistanceSection()
 
 
 class ExportSection(Section):

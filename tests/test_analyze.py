@@ -29,6 +29,16 @@ def test_analyze_a_state_file(backend, tmp_path):
     assert mean["total"] == 4 and mean["non_bonded"] == 4 and mean["bonded"] == 0
     assert mean["heterogeneous"] == 2 and mean["homogeneous"] == 2  # checkerboard rows: A B A B
     assert results["analysis"]["grid_spacing"] == "0.1975 nm"
+    # resistances (rho = 1 ohm m): through-plane 16 spheres in parallel, each two halves
+    # rho / (pi r); in-plane 4 rows in parallel, each 8 halves and 3 contact constrictions
+    # rho / (2 a), a = r sqrt(1.01^2 - 1) (the circle of the 1.01 x spheres)
+    r = 2e-9
+    half, constriction = 1 / (np.pi * r), 1 / (2 * r * np.sqrt(1.01**2 - 1))
+    res = results["resistance"]
+    assert res["through_plane"]["resistance_ohm"] == pytest.approx(2 * half / 16, rel=1e-8)
+    assert res["in_plane"]["resistance_ohm"] == pytest.approx((8 * half + 3 * constriction) / 4, rel=1e-8)
+    assert res["in_plane"]["sheet_resistance_ohm"] == pytest.approx(res["in_plane"]["resistance_ohm"])
+    assert res["in_plane"]["current_balance"] < 1e-8
     assert (out / "porosity_profile.csv").is_file() and (out / "plots" / "porosity_profile.png").is_file()
     assert main(args) == 1  # an existing results folder is not replaced silently
     assert main([*args, "--overwrite"]) == 0

@@ -1,0 +1,101 @@
+"""Resistor-network oracles for analysis.network."""
+import numpy as np
+import pytest
+
+from analysis.network import Electrical, film_resistance, solve
+from taichi_dem.snapshot import Snapshot
+
+
+def lattice(n):
+    """Edges of an n x n x n cubic lattice of unit resistors; node (i, j, k) = (i n + j) n + k."""
+    idx = np.arange(n**3).reshape(n, n, n)
+    edges = [np.column_stack([np.delete(idx, -1, axis=a).ravel(), np.delete(idx, 0, axis=a).ravel()]) for a in range(3)]
+    return idx, np.concatenate(edges)
+
+
+def test_cubic_lattice_between_opposite_faces():
+    n = 20
+    idx, edges = lattice(n)
+    sol = solve(n**3, edges, np.ones(len(edges)), idx[0].ravel(), idx[-1].ravel(), rtol=1e-13)
+    assert sol.conductance == pytest.approx(n**2 / (n - 1), rel=1e-10)
+    assert sol.current_out == pytest.approx(sol.current_in, rel=1e-10)
+
+
+def random_connected_graph(n, extra, rng):
+    tree = np.column_stack([np.arange(1, n), rng.integers(0, np.arange(1, n))])
+    more = rng.integers(0, n, (extra, 2))
+    more = more[more[:, 0] != more[:, 1]]
+    return np.concatenate([tree, more])
+
+
+def test_fosters_theorem_on_a_random_graph():
+    """sum over edges of g_e R_eff(e) = nodes - 1."""
+    rng = np.random.default_rng(3)
+    n = 40
+    edges = random_connected_graph(n, 50, rng)
+    g = 10 ** rng.uniform(-2, 2, len(edges))
+    total = sum(g_e / solve(n, edges, g, [a], [b], rtol=1e-13).conductance for (a, b), g_e in zip(edges, g))
+    assert total == pytest.approx(n - 1, rel=1e-8)
+
+
+def test_floating_clusters_and_twelve_decades_of_conductance():
+    rng = np.random.default_rng(5)
+    n = 600
+    edges = random_connected_graph(n, 900, rng)
+    floating = np.array([[n, n + 1], [n + 1, n + 2], [n + 3, n + 4]])  # two clusters touching nothing
+    edges = np.concatenate([edges, floating])
+    g = 10 ** rng.uniform(-6, 6, len(edges))
+    amg = solve(n + 5, edges, g, [0, 1], [n - 1], rtol=1e-12)
+    direct = solve(n + 5, edges, g, [0, 1], [n - 1], method="direct")
+    assert np.isfinite(amg.conductance) and amg.residual < 1e-12
+    assert amg.current_out == pytest.approx(amg.current_in, rel=1e-8)
+    assert amg.conductance == pytest.approx(direct.conductance, rel=1e-8)
+    assert not amg.connected[n:].any() and np.isnan(amg.potential[n:]).all()
+
+
+def test_amg_agrees_with_the_direct_solver_on_small_networks():
+    rng = np.random.default_rng(11)
+    for n in (5, 30, 200):
+        edges = random_connected_graph(n, 2 * n, rng)
+        g = rng.uniform(0.1, 10, len(edges))
+        a = solve(n, edges, g, [0], [n - 1], rtol=1e-13)
+        b = solve(n, edges, g, [0], [n - 1], method="direct")
+        assert a.conductance == pytest.approx(b.conductance, rel=1e-9)
+        np.testing.assert_allclose(a.potential, b.potential, atol=1e-9)
+
+
+def chain(n, r=2.5e-9, r_sb=1.2e-9, gap_end=0.9):
+    """n bonded touching spheres along x; the first touches the plane x = 0, the last x = L."""
+    x = gap_end * r + 2 * r * np.arange(n)
+    length = x[-1] + gap_end * r
+    pos = np.column_stack([x, np.full(n, 10e-9), np.full(n, 5e-9)])
+    bonds = np.column_stack([np.arange(n - 1), np.arange(1, n)])
+    return Snapshot(pos=pos, radius=np.full(n, r), box=[length, 20e-9, 20e-9], bonds=bonds,
+                    bond_r=np.full(n - 1, r_sb))
+
+
+def test_chain_of_bonded_spheres_is_the_series_resistance():
+    n, r, r_sb, rho = 12, 2.5e-9, 1.2e-9, 2.0
+    out = film_resistance(chain(n, r, r_sb), Electrical(resistivity_a=rho))
+    half = rho / (np.pi * r)
+    expected = 2 * n * half + (n - 1) * rho / (2 * r_sb)
+    assert out["percolating"] and out["resistance_ohm"] == pytest.approx(expected, rel=1e-9)
+    assert out["edges"] == {"bridges": n - 1, "contacts": 0, "tunnelling": 0}  # the wrap-around contact is cut
+    box = chain(n).box
+    assert out["sheet_resistance_ohm"] == pytest.approx(expected * box[1] / box[0])
+    assert out["fraction_carrying_current"] == 1.0 and out["current_balance"] < 1e-9
+
+
+def test_broken_chain_does_not_percolate():
+    snap = chain(8)
+    broken = Snapshot(pos=snap.pos, radius=snap.radius, box=snap.box, bonds=snap.bonds,
+                      bond_r=snap.bond_r, bond_intact=np.arange(7) != 3)
+    moved = broken.pos.copy()
+    moved[4:, 0] += 1e-9  # the broken bridge opens a 1 nm gap: no contact, no tunnelling
+    snap = Snapshot(pos=moved, radius=broken.radius, box=broken.box + [1e-9, 0, 0], bonds=broken.bonds,
+                    bond_r=broken.bond_r, bond_intact=broken.bond_intact)
+    out = film_resistance(snap, Electrical())
+    assert not out["percolating"] and out["resistance_ohm"] == float("inf") and out["conductance_S"] == 0.0
+    tunnel = film_resistance(snap, Electrical(tunnel_range=1.5e-9, tunnel_r0=1e6, tunnel_kappa=1e9))
+    assert tunnel["percolating"] and tunnel["edges"]["tunnelling"] == 1
+    assert tunnel["resistance_ohm"] > 1e6 * np.exp(2 * 1e9 * 1e-9)
