@@ -185,7 +185,8 @@ def film_resistance(snap: Snapshot, el: Electrical, direction: str = "in_plane",
     film cut open there and periodic in y; also the sheet resistance R L_y / L_x and the
     resistance of a sensor of electrode length `sensor_length` and gap `sensor_gap`, m) or
     "through_plane" (the substrate and the plate, or without a plate the plane at the film
-    height, the `height_quantile` of the particle tops)."""
+    height, the `height_quantile` of the particle tops). The dict holds the particle potentials
+    (V, the high electrode at 1 V) as the array `potential_V`."""
     pairs, g, code = film_edges(snap, el)
     n = snap.n
     rho = np.where(snap.component == 0, el.resistivity_a, el.resistivity_b)
@@ -219,7 +220,8 @@ def film_resistance(snap: Snapshot, el: Electrical, direction: str = "in_plane",
            "fraction_connected": float(sol.connected[:n].mean()),
            "fraction_carrying_current": float((through > 1e-6 * sol.current_in).mean()) if sol.percolating else 0.0,
            "edges": {"bridges": int((code == 0).sum()), "contacts": int((code == 1).sum()),
-                     "tunnelling": int((code == 2).sum())}}
+                     "tunnelling": int((code == 2).sum())},
+           "potential_V": sol.potential[:n]}  # per particle (NaN off the connected part): not for JSON
     if direction == "in_plane":
         sheet = sol.resistance * snap.box[1] / snap.box[0]
         out.update({"sheet_resistance_ohm": sheet, "sensor_length_m": sensor_length, "sensor_gap_m": sensor_gap,

@@ -79,3 +79,15 @@ def porosity_profile(path: str | Path, z: np.ndarray, profile: np.ndarray, poros
     ax.set_ylabel("z (nm)")
     ax.legend(loc="lower left")
     return _save(fig, path)
+
+
+def pore_size_distribution(path: str | Path, edges: np.ndarray, volume_density: np.ndarray, mode: float) -> Path:
+    """dV/dlog d of the pore diameters (nm), log axis, with the mode."""
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.stairs(volume_density, edges, color="k")
+    ax.axvline(mode, color="r", ls="--", lw=1, label=f"mode {mode:.1f} nm")
+    ax.set_xscale("log")
+    ax.set_xlabel("pore diameter (nm)")
+    ax.set_ylabel("dV / dlog d (fraction of the pore volume per decade)")
+    ax.legend()
+    return _save(fig, path)

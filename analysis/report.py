@@ -1,18 +1,25 @@
 """The analysis of one state as a run stage or `taichi-dem analyze` writes it: porosity (value,
-z-profile, film height), coordination numbers by kind and the resistance of the particle network
-(in-plane and through-plane), as a results dict, CSV files and a plot in a folder (DESIGN.md
-section 6)."""
+z-profile, film height), pore size distribution, coordination numbers by kind and the resistance
+of the particle network (in-plane and through-plane), as a results dict, CSV files, plots and VTK
+files in a folder (DESIGN.md section 6)."""
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from analysis.contacts import KINDS, coordination, histogram
 from analysis.network import Electrical, film_resistance
+from analysis.plots import pore_size_distribution as plot_pore_sizes
 from analysis.plots import porosity_profile
-from analysis.porosity import film_porosity
+from analysis.pores import local_thickness, pore_size_distribution
+from analysis.porosity import PorosityResult, film_porosity
+from analysis.voxels import solid_grid
+from analysis.vtk_io import write_image, write_particles
 from taichi_dem.config import AnalysisSection
 from taichi_dem.files import write_csv
 from taichi_dem.snapshot import Snapshot
+
+log = logging.getLogger("taichi_dem")
 
 
 def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path) -> dict:
@@ -32,9 +39,40 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path) -> dict:
                             res.tunnel_range, cfg.contact_factor)
     resistance = {d: film_resistance(snap, electrical, d, res.rtol, cfg.height_quantile, res.sensor_length,
                                      res.sensor_gap) for d in res.directions} if res.enabled else {}
-    return {"resistance": resistance,
+    potentials = {f"potential_{d}": r.pop("potential_V") for d, r in resistance.items()}
+    pores = _pore_sizes(snap, cfg, por, folder) if cfg.pore_sizes else {"skipped": "analysis.pore_sizes = false"}
+    if cfg.vtk:
+        write_particles(folder / "vtk" / "particles_analysis.vtp", snap,
+                        {"coordination": counts["total"], "coordination_bonded": counts["bonded"],
+                         "coordination_heterogeneous": counts["heterogeneous"], **potentials})
+    return {"resistance": resistance, "pore_sizes": pores,
             "porosity": {**por.to_dict(), "height_quantile": cfg.height_quantile, "top_skin_m": cfg.top_skin,
                          "definition": "grid points inside no sphere over all grid points, full periodic box "
                                        "laterally, substrate to film height minus the top skin"},
             "coordination": {**coord, "histogram_total": histogram(counts["total"])},
             "particles": snap.n}
+
+
+def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folder: Path) -> dict:
+    """Local thickness on the porosity grid (whole, in memory), its distributions, CSV, plot and
+    `vtk/pore_size.vti`; skipped with the reason above cfg.max_pore_grid_points."""
+    grid = por.grid
+    points = grid.nx * grid.ny * grid.nz
+    if points > cfg.max_pore_grid_points:
+        why = (f"the grid has {points} points, above analysis.max_pore_grid_points = {cfg.max_pore_grid_points}; "
+               "use a coarser analysis.grid_spacing or raise the limit (about 6 bytes per point)")
+        log.warning("pore sizes left out: %s", why)
+        return {"skipped": why}
+    pore = solid_grid(snap.pos * 1e9, snap.radius * 1e9, tuple(snap.box[:2] * 1e9), grid) == 0
+    h = float(np.cbrt(grid.hx * grid.hy * grid.hz))  # the spacings differ by less than h / n
+    radius = local_thickness(pore)
+    sizes = pore_size_distribution(radius, h, cfg.pore_size_bins)
+    write_csv(folder / "pore_sizes.csv", {"diameter_low_m": sizes.edges[:-1] * 1e-9,
+                                          "diameter_high_m": sizes.edges[1:] * 1e-9,
+                                          "pore_point_fraction": sizes.number, "dV_dlog10d": sizes.volume_density})
+    plot_pore_sizes(folder / "plots" / "pore_sizes.png", sizes.edges, sizes.volume_density, sizes.mode)
+    if cfg.vtk:
+        write_image(folder / "vtk" / "pore_size.vti", {"pore_diameter": (2e-9 * h * radius).astype(np.float32)},
+                    (grid.hx * 1e-9, grid.hy * 1e-9, grid.hz * 1e-9),
+                    (0.5 * grid.hx * 1e-9, 0.5 * grid.hy * 1e-9, (grid.z0 + 0.5 * grid.hz) * 1e-9))
+    return {**sizes.to_dict(), "grid_spacing_m": h * 1e-9}

@@ -18,8 +18,8 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
 from vtkmodules.vtkCommonCore import vtkPoints
-from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
-from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
+from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkImageData, vtkPolyData
+from vtkmodules.vtkIOXML import vtkXMLImageDataWriter, vtkXMLPolyDataWriter
 
 from taichi_dem.files import atomic_path, write_text
 from taichi_dem.snapshot import Snapshot
@@ -51,9 +51,9 @@ def _cells(conn: np.ndarray) -> vtkCellArray:
     return cells
 
 
-def _write(poly: vtkPolyData, path: Path) -> Path:
+def _write(poly: vtkPolyData | vtkImageData, path: Path) -> Path:
     with atomic_path(path) as tmp:
-        writer = vtkXMLPolyDataWriter()
+        writer = vtkXMLPolyDataWriter() if isinstance(poly, vtkPolyData) else vtkXMLImageDataWriter()
         writer.SetFileName(str(tmp))
         writer.SetInputData(poly)
         writer.SetDataModeToAppended()
@@ -111,6 +111,38 @@ def write_pvd(path: str | Path, entries: list[tuple[float, str]]) -> Path:
     text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
             f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")
     return write_text(path, text)
+
+
+def write_image(path: str | Path, fields: Mapping[str, np.ndarray], spacing: tuple[float, float, float],
+                origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Path:
+    """A `.vti` grid of point data arrays (nx, ny, nz) at points origin + (i, j, k) x spacing (m)."""
+    shape = next(iter(fields.values())).shape
+    image = vtkImageData()
+    image.SetDimensions(*shape)
+    image.SetSpacing(*spacing)
+    image.SetOrigin(*origin)
+    for name, values in fields.items():
+        if values.shape != shape:
+            raise ValueError(f"image array {name!r} has shape {values.shape}, expected {shape}")
+        image.GetPointData().AddArray(_array(name, np.ravel(values, order="F")))  # VTK: x fastest
+    return _write(image, Path(path))
+
+
+def read_image(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a `.vti` back: `dimensions`, `spacing`, `origin` and every point array as (nx, ny, nz)."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLImageDataReader
+
+    reader = vtkXMLImageDataReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    image = reader.GetOutput()
+    dims = image.GetDimensions()
+    out = {"dimensions": np.array(dims), "spacing": np.array(image.GetSpacing()), "origin": np.array(image.GetOrigin())}
+    data = image.GetPointData()
+    for k in range(data.GetNumberOfArrays()):
+        out[data.GetArrayName(k)] = vtk_to_numpy(data.GetArray(k)).reshape(dims, order="F")
+    return out
 
 
 def read_polydata(path: str | Path) -> dict[str, np.ndarray]:

@@ -39,6 +39,15 @@ def test_analyze_a_state_file(backend, tmp_path):
     assert res["in_plane"]["resistance_ohm"] == pytest.approx((8 * half + 3 * constriction) / 4, rel=1e-8)
     assert res["in_plane"]["sheet_resistance_ohm"] == pytest.approx(res["in_plane"]["resistance_ohm"])
     assert res["in_plane"]["current_balance"] < 1e-8
+    # pore sizes and the VTK files
+    assert 0 < results["pore_sizes"]["diameter_mode_m"] < 20e-9
+    from analysis.vtk_io import read_image, read_polydata
+
+    image = read_image(out / "vtk" / "pore_size.vti")
+    assert list(image["dimensions"]) == results["porosity"]["grid_points"]
+    assert image["pore_diameter"].max() > 0 and image["pore_diameter"].min() == 0
+    particles = read_polydata(out / "vtk" / "particles_analysis.vtp")
+    assert (particles["coordination"] == 4).all() and np.isfinite(particles["potential_in_plane"]).all()
     assert (out / "porosity_profile.csv").is_file() and (out / "plots" / "porosity_profile.png").is_file()
     assert main(args) == 1  # an existing results folder is not replaced silently
     assert main([*args, "--overwrite"]) == 0
