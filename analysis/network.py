@@ -180,7 +180,8 @@ def _pairs_within(snap: Snapshot, reach: float) -> np.ndarray:
 
 
 def film_resistance(snap: Snapshot, el: Electrical, direction: str = "in_plane", rtol: float = 1e-10,
-                    height_quantile: float = 0.99, sensor_length: float = 1e-3, sensor_gap: float = 1e-4) -> dict:
+                    height_quantile: float = 0.99, sensor_length: float = 1e-3, sensor_gap: float = 1e-4,
+                    method: str = "amg") -> dict:
     """Resistance of a film between two electrodes: "in_plane" (planes x = 0 and x = L_x, the
     film cut open there and periodic in y; also the sheet resistance R L_y / L_x and the
     resistance of a sensor of electrode length `sensor_length` and gap `sensor_gap`, m) or
@@ -210,7 +211,7 @@ def film_resistance(snap: Snapshot, el: Electrical, direction: str = "in_plane",
     edges = np.concatenate([pairs, np.column_stack([np.flatnonzero(at_low), np.full(at_low.sum(), low_node)]),
                             np.column_stack([np.flatnonzero(at_high), np.full(at_high.sum(), high_node)])])
     cond = np.concatenate([g, 1.0 / half[at_low], 1.0 / half[at_high]])
-    sol = solve(n + 2, edges, cond, [high_node], [low_node], rtol)
+    sol = solve(n + 2, edges, cond, [high_node], [low_node], rtol, method)
     flow = np.abs(cond * np.nan_to_num(sol.potential[edges[:, 0]] - sol.potential[edges[:, 1]]))
     through = 0.5 * (np.bincount(edges[:, 0], flow, n + 2) + np.bincount(edges[:, 1], flow, n + 2))[:n]
     out = {"direction": direction, "percolating": sol.percolating, "resistance_ohm": sol.resistance,
