@@ -60,7 +60,7 @@ def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folde
     points = grid.nx * grid.ny * grid.nz
     if points > cfg.max_pore_grid_points:
         why = (f"the grid has {points} points, above analysis.max_pore_grid_points = {cfg.max_pore_grid_points}; "
-               "use a coarser analysis.grid_spacing or raise the limit (about 6 bytes per point)")
+               "use a coarser analysis.grid_spacing or raise the limit (about 25 bytes per point)")
         log.warning("pore sizes left out: %s", why)
         return {"skipped": why}
     pore = solid_grid(snap.pos * 1e9, snap.radius * 1e9, tuple(snap.box[:2] * 1e9), grid) == 0

@@ -87,7 +87,7 @@ def worker(task: str, arg: str) -> list[dict]:
 
         h = float(task.split("=")[1])
         snap = load_snapshot(arg)
-        cfg = validate_config({"analysis": {"grid_spacing": f"{h} nm", "vtk": False,
+        cfg = validate_config({"analysis": {"grid_spacing": f"{h} nm", "vtk": False, "pore_sizes": True,
                                             "resistance": {"enabled": False}}}).analysis
         t0 = time.perf_counter()
         out = analyze(snap, cfg, RESULTS_DIR / "analysis_run.tmp")

@@ -302,8 +302,8 @@ class AnalysisSection(Section):
     height_quantile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.99
     max_chunk_points: Annotated[int, Field(ge=1000, le=4_000_000_000)] = 64_000_000
     contact_factor: Annotated[float, Field(gt=1.0, le=1.5)] = 1.01
-    pore_sizes: bool = True
-    max_pore_grid_points: Annotated[int, Field(ge=1000, le=10_000_000_000)] = 200_000_000
+    pore_sizes: bool = False  # opt-in: the covering pass is slow for large pores (see README)
+    max_pore_grid_points: Annotated[int, Field(ge=1000, le=10_000_000_000)] = 100_000_000
     pore_size_bins: Annotated[int, Field(ge=2, le=1000)] = 40
     vtk: bool = True  # vtk/pore_size.vti and vtk/particles_analysis.vtp
     resistance: ResistanceSection = ResistanceSection()

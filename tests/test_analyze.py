@@ -20,7 +20,8 @@ def layer_state(path):
 
 def test_analyze_a_state_file(backend, tmp_path):
     state = layer_state(tmp_path / "layer.npz")
-    args = ["analyze", str(state), "--set", "analysis.grid_spacing='0.1975 nm'", "--set", "analysis.height_quantile=1.0"]
+    args = ["analyze", str(state), "--set", "analysis.grid_spacing='0.1975 nm'", "--set", "analysis.height_quantile=1.0",
+            "--set", "analysis.pore_sizes=true"]
     assert main(args) == 0
     out = tmp_path / "layer_analysis"
     results = json.loads((out / "results.json").read_text())

@@ -33,3 +33,4 @@ def test_relax_small_film_comes_to_rest(backend, tmp_path):
     assert after.meta["step"] == result["steps"]
     analysed = json.loads((out / "results.json").read_text())["analysis"]
     assert 0.9 < analysed["porosity"]["porosity"] < 1.0 and analysed["particles"] == after.n
+    assert 0 < analysed["pore_sizes"]["diameter_median_m"] < 100e-9
