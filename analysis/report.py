@@ -38,7 +38,7 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path) -> dict:
     electrical = Electrical(res.resistivity_a, res.resistivity_b, res.tunnel_resistance, 1.0 / res.tunnel_decay_length,
                             res.tunnel_range, cfg.contact_factor)
     resistance = {d: film_resistance(snap, electrical, d, res.rtol, cfg.height_quantile, res.sensor_length,
-                                     res.sensor_gap) for d in res.directions} if res.enabled else {}
+                                     res.sensor_gap, res.solver) for d in res.directions} if res.enabled else {}
     potentials = {f"potential_{d}": r.pop("potential_V") for d, r in resistance.items()}
     pores = _pore_sizes(snap, cfg, por, folder) if cfg.pore_sizes else {"skipped": "analysis.pore_sizes = false"}
     if cfg.vtk:

@@ -100,7 +100,7 @@ def worker(task: str, arg: str) -> list[dict]:
 
         snap = load_snapshot(arg)
         t0 = time.perf_counter()
-        out = film_resistance(snap, Electrical(), "through_plane", method=task.split("_")[1])
+        out = film_resistance(snap, Electrical(), "through_plane", method=task.split("_")[1])  # amg or direct
         row.update({"particles": snap.n, "wall_s": time.perf_counter() - t0, "resistance_ohm": out["resistance_ohm"],
                     "relative_residual": out["relative_residual"], "current_balance": out["current_balance"],
                     "fraction_connected": out["fraction_connected"]})

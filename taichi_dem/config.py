@@ -287,6 +287,7 @@ class ResistanceSection(Section):
     sensor_length: Annotated[Length, Field(gt=0)] = 1e-3
     sensor_gap: Annotated[Length, Field(gt=0)] = 1e-4
     rtol: Annotated[float, Field(gt=0, lt=1e-3)] = 1e-10
+    solver: Literal["auto", "amg", "direct"] = "auto"  # auto: sparse LU up to 1e6 unknowns, pyamg above
 
 
 class AnalysisSection(Section):

@@ -84,6 +84,8 @@ def test_chain_of_bonded_spheres_is_the_series_resistance():
     box = chain(n).box
     assert out["sheet_resistance_ohm"] == pytest.approx(expected * box[1] / box[0])
     assert out["fraction_carrying_current"] == 1.0 and out["current_balance"] < 1e-9
+    amg = film_resistance(chain(n, r, r_sb), Electrical(resistivity_a=rho), method="amg", rtol=1e-13)
+    assert out["solver"] == "auto" and amg["resistance_ohm"] == pytest.approx(expected, rel=1e-9)
 
 
 def test_broken_chain_does_not_percolate():
