@@ -14,21 +14,27 @@ from taichi_dem.snapshot import Snapshot
 KINDS = ("total", "bonded", "non_bonded", "homogeneous", "heterogeneous")
 
 
-def contact_pairs(snap: Snapshot, factor: float = 1.01) -> np.ndarray:
-    """(M, 2) contact pairs i < j, sorted; a periodic k-d tree in x and y (z open)."""
+def pairs_within(snap: Snapshot, factor: float = 1.0, reach: float = 0.0) -> np.ndarray:
+    """(M, 2) pairs i < j, sorted, whose centre distance is below factor x (R_i + R_j) + reach
+    (m), minimum image in x and y (z open); a periodic k-d tree."""
     if snap.n < 2:
         return np.zeros((0, 2), np.int64)
     p = snap.pos.copy()
     p[:, :2] %= snap.box[:2]
     p[:, 2] -= p[:, 2].min()
-    cut = factor * 2.0 * float(snap.radius.max())
+    cut = factor * 2.0 * float(snap.radius.max()) + reach
     tree = cKDTree(p, boxsize=[snap.box[0], snap.box[1], p[:, 2].max() + 2.0 * cut])  # z too tall to wrap
     pairs = tree.query_pairs(cut, output_type="ndarray")
     d = p[pairs[:, 1]] - p[pairs[:, 0]]
     d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
-    touching = np.linalg.norm(d, axis=1) < factor * (snap.radius[pairs[:, 0]] + snap.radius[pairs[:, 1]])
-    pairs = np.sort(pairs[touching], axis=1)
+    close = np.linalg.norm(d, axis=1) < factor * (snap.radius[pairs[:, 0]] + snap.radius[pairs[:, 1]]) + reach
+    pairs = np.sort(pairs[close], axis=1).astype(np.int64)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+def contact_pairs(snap: Snapshot, factor: float = 1.01) -> np.ndarray:
+    """(M, 2) contact pairs i < j (centre distance < factor x (R_i + R_j)), sorted."""
+    return pairs_within(snap, factor)
 
 
 def contact_kinds(snap: Snapshot, pairs: np.ndarray) -> dict[str, np.ndarray]:

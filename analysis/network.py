@@ -23,8 +23,8 @@ import numpy as np
 import pyamg
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
+from analysis.contacts import pairs_within
 from taichi_dem.snapshot import Snapshot
 
 
@@ -144,7 +144,7 @@ def film_edges(snap: Snapshot, el: Electrical) -> tuple[np.ndarray, np.ndarray, 
     rho = np.where(snap.component == 0, el.resistivity_a, el.resistivity_b)
     half = rho / (np.pi * snap.radius)  # bulk of one particle half, ohm
     reach = max(2.0 * (el.contact_factor - 1.0) * snap.radius.max(), el.tunnel_range)
-    pairs = _pairs_within(snap, reach)
+    pairs = pairs_within(snap, 1.0, reach)
     i, j = pairs[:, 0], pairs[:, 1]
     d = snap.pos[j] - snap.pos[i]
     d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
@@ -170,20 +170,6 @@ def film_edges(snap: Snapshot, el: Electrical) -> tuple[np.ndarray, np.ndarray, 
     keep = contact | is_bond | (gap <= el.tunnel_range)
     resistance = constriction + half[i] + half[j]
     return pairs[keep], 1.0 / resistance[keep], code[keep]
-
-
-def _pairs_within(snap: Snapshot, reach: float) -> np.ndarray:
-    """Pairs with centre distance below R_i + R_j + reach (periodic x, y; open z)."""
-    p = snap.pos.copy()
-    p[:, :2] %= snap.box[:2]
-    p[:, 2] -= p[:, 2].min()
-    cut = 2.0 * snap.radius.max() + reach
-    tree = cKDTree(p, boxsize=[snap.box[0], snap.box[1], p[:, 2].max() + 2.0 * cut])
-    pairs = tree.query_pairs(cut, output_type="ndarray")
-    d = p[pairs[:, 1]] - p[pairs[:, 0]]
-    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
-    close = np.linalg.norm(d, axis=1) < snap.radius[pairs[:, 0]] + snap.radius[pairs[:, 1]] + reach
-    return np.sort(pairs[close], axis=1).astype(np.int64)
 
 
 def film_resistance(snap: Snapshot, el: Electrical, direction: str = "in_plane", rtol: float = 1e-10,

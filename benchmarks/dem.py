@@ -40,8 +40,12 @@ def make_film(peers: Path) -> Path:
 
 def lammps(python: str, peers: Path, film: Path, steps: int) -> dict | None:
     """atom-steps/s of the LAMMPS reference, or None (with the reason printed) when it cannot run."""
-    proc = subprocess.run([python, str(peers / "lammps_bpm_bench.py"), str(film), str(steps)],
-                          capture_output=True, text=True)
+    try:
+        proc = subprocess.run([python, str(peers / "lammps_bpm_bench.py"), str(film), str(steps)],
+                              capture_output=True, text=True)
+    except OSError as exc:
+        print(f"# LAMMPS: not run ({exc}); install it with `pip install lammps mpich` and pass --lammps-python")
+        return None
     found = re.search(r"atom_steps_per_s=([0-9.e+]+)", proc.stdout)
     if proc.returncode != 0 or not found:
         print(f"# LAMMPS: not run ({(proc.stderr.strip().splitlines() or ['no output'])[-1]}); "
@@ -69,7 +73,7 @@ def _timed(fn, repeat: int, rounds: int = 7) -> float:
 
 
 def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
-    from taichi_dem import forces, integrate
+    from taichi_dem import integrate
     from taichi_dem.backend import init_backend
     from taichi_dem.config import ContactSection, DemSection
     from taichi_dem.dem import Simulation, dem_state, time_step_for
@@ -98,63 +102,50 @@ def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
                "rebuilds": sim.rebuilds, "dt_s": step.dt * 1e-12, "setup_s": setup, "wall_s": wall,
                "particle_steps_per_s": snap.n * steps / wall, "machine": machine()}
         if variant == "full":
-            row["profile_ms_per_step"] = _profile(sim, wall / steps, forces, integrate)
+            row["profile_ms_per_step"] = _profile(sim, wall / steps, integrate)
             full_sim = sim
         rows.append(row)
-    for row, ms in zip(rows, _force_kernel_ms(full_sim, forces)):
+    for row, ms in zip(rows, _force_kernel_ms(full_sim)):
         row["force_kernels_ms"] = ms
     return rows
 
 
-def _force_kernel_ms(sim, forces) -> list[float]:
+def _force_kernel_ms(sim) -> list[float]:
     """ms per step of the force kernels (pairs, gather with walls) of each variant's terms on one
     configuration, timed round-robin (best of several rounds): the work of each term, whatever
     the dynamics of the variants did."""
     from taichi_dem.model import TERM_NAMES
 
-    s, nl, m = sim.state, sim.nlist, sim.model
-    box = tuple(float(b) for b in nl.box)
+    terms = sim.model.terms
     masks = []
     for variant in VARIANTS:
         bit = TERM_NAMES.get(variant[1:], 0)
-        masks.append(m.terms if variant == "full" else (m.terms & ~bit if variant[0] == "-" else m.terms | bit))
+        masks.append(terms if variant == "full" else (terms & ~bit if variant[0] == "-" else terms | bit))
 
-    def launch(terms):
-        forces.pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, box, sim.history.xi,
-                           sim.k_n, sim.f_pair, sim.tq_i, sim.tq_j, sim.overlap, m.table.values, sim.grid,
-                           sim.params, terms)
-        forces.gather(s.n, nl.row_start, nl.col_start, nl.col_items, sim.f_pair, sim.tq_i, sim.tq_j, s.pos, s.vel,
-                      s.omega, s.radius, s.inertia, sim.force, sim.torque, sim.xi_wall, sim.k_wall, sim.sub_fz,
-                      sim.plate_fz, 0.0, 0.0, sim.overlap, m.table.values, sim.grid, sim.params, terms, sim.walls,
-                      s.mass, s.flags, 0.0, 1.0)
+    def launch(mask):
+        sim.pair_kernel(mask)
+        sim.gather_kernel(kick=False, terms=mask)
 
     best = [float("inf")] * len(masks)
     for _ in range(7):
-        for k, terms in enumerate(masks):
-            best[k] = min(best[k], _timed(lambda: launch(terms), 10, 1))
+        for k, mask in enumerate(masks):
+            best[k] = min(best[k], _timed(lambda: launch(mask), 10, 1))
     return [1e3 * b for b in best]
 
 
-def _kernel_timings(sim, forces, integrate) -> dict:
+def _kernel_timings(sim, integrate) -> dict:
     """Seconds per launch of the step's kernels on the current configuration."""
-    s, nl, m = sim.state, sim.nlist, sim.model
-    box = tuple(float(b) for b in nl.box)
-    pair = _timed(lambda: forces.pair_forces(
-        nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, box, sim.history.xi, sim.k_n, sim.f_pair,
-        sim.tq_i, sim.tq_j, sim.overlap, m.table.values, sim.grid, sim.params, m.terms), 20)
-    gather = _timed(lambda: forces.gather(
-        s.n, nl.row_start, nl.col_start, nl.col_items, sim.f_pair, sim.tq_i, sim.tq_j, s.pos, s.vel, s.omega,
-        s.radius, s.inertia, sim.force, sim.torque, sim.xi_wall, sim.k_wall, sim.sub_fz, sim.plate_fz, 0.0, 0.0,
-        sim.overlap, m.table.values, sim.grid, sim.params, m.terms, sim.walls, s.mass, s.flags, 0.0, 1.0), 20)
+    s = sim.state
     drift = _timed(lambda: integrate.kick_drift(s.n, s.pos, s.vel, s.omega, sim.force, sim.torque, s.mass,
-                                                s.inertia, s.flags, 0.0, 1.0, nl.pos_at_build), 20)
-    return {"pair_forces": pair, "gather_and_kick": gather, "kick_drift": drift}
+                                                s.inertia, s.flags, 0.0, 1.0, sim.nlist.pos_at_build), 20)
+    return {"pair_forces": _timed(sim.pair_kernel, 20),
+            "gather_and_kick": _timed(lambda: sim.gather_kernel(kick=False), 20), "kick_drift": drift}
 
 
-def _profile(sim, step_s: float, forces, integrate) -> dict:
+def _profile(sim, step_s: float, integrate) -> dict:
     """Milliseconds per step in each part of the full-model step, measured kernel by kernel."""
     steps_before, rebuilds_before = sim.steps, sim.rebuilds
-    parts = {k: 1e3 * v for k, v in _kernel_timings(sim, forces, integrate).items()}
+    parts = {k: 1e3 * v for k, v in _kernel_timings(sim, integrate).items()}
     rebuild = _timed(sim.rebuild, 5, 3)
     per_step_rebuilds = (rebuilds_before - 1) / max(steps_before, 1)
     parts["neighbor_rebuild"] = 1e3 * rebuild * per_step_rebuilds

@@ -186,16 +186,25 @@ class Simulation:
 
     def _forces(self, decay: float = 1.0, kick: bool = True) -> None:
         """Forces and torques of the current positions, then (when `kick`) the second half kick."""
+        self.pair_kernel()
+        self.gather_kernel(decay, kick)
+
+    def pair_kernel(self, terms: int | None = None) -> None:
+        """The pair-force kernel on the current list (`terms`: another bit mask of the model's
+        terms, for benchmarks; default the model's own)."""
         s, nl, m = self.state, self.nlist, self.model
-        box = tuple(float(b) for b in nl.box)
-        pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, box, self.history.xi,
-                    self.k_n, self.f_pair, self.tq_i, self.tq_j, self.overlap, m.table.values, self.grid, self.params, m.terms)
+        pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, tuple(float(b) for b in nl.box),
+                    self.history.xi, self.k_n, self.f_pair, self.tq_i, self.tq_j, self.overlap, m.table.values,
+                    self.grid, self.params, m.terms if terms is None else terms)
+
+    def gather_kernel(self, decay: float = 1.0, kick: bool = True, terms: int | None = None) -> None:
+        """Per-particle sums with the walls, and (when `kick`) the second half kick."""
+        s, nl, m = self.state, self.nlist, self.model
         plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
         gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.f_pair, self.tq_i, self.tq_j, s.pos, s.vel,
                s.omega, s.radius, s.inertia, self.force, self.torque, self.xi_wall, self.k_wall, self.sub_fz,
-               self.plate_fz,
-               plate_z, plate_v, self.overlap, m.table.values, self.grid, self.params, m.terms, self.walls,
-               s.mass, s.flags, self.dt if kick else 0.0, decay)
+               self.plate_fz, plate_z, plate_v, self.overlap, m.table.values, self.grid, self.params,
+               m.terms if terms is None else terms, self.walls, s.mass, s.flags, self.dt if kick else 0.0, decay)
 
     # --- diagnostics ----------------------------------------------------------------------
     def kinetic_energy(self) -> float:

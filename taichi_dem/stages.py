@@ -88,6 +88,7 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
 def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Ballistic deposition of the previous stage's aggregates (config section [film])."""
     from analysis.aggregates import unwrapped_positions
+    from analysis.contacts import contact_pairs
     from analysis.plots import film_side_view
     from analysis.porosity import film_height
     from taichi_dem.generation.deposition import deposit_film, monte_carlo_porosity
@@ -121,7 +122,7 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
                     bonds=np.sort(rank[snap.bonds[keep]], axis=1), bond_intact=snap.bond_intact[keep],
                     bond_r=snap.bond_r[keep],
                     meta={**snap.meta, "film_height_m": height * 1e-9})
-    contacts = _contacts(film, agg_cfg.contact_factor)
+    contacts = contact_pairs(film, agg_cfg.contact_factor)
     film_side_view(ctx.folder / "plots" / "film_side.png", film.pos[:, 0] * 1e9, film.pos[:, 2] * 1e9, film.radius * 1e9,
                    film.aggregate, wx, height)
     between = film.aggregate[contacts[:, 0]] != film.aggregate[contacts[:, 1]]
@@ -133,18 +134,6 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
         "porosity": porosity, "porosity_error": porosity_error, "porosity_samples": cfg.porosity_samples,
         "coordination": {"bonded": 2.0 * film.n_bonds / film.n, "non_bonded": 2.0 * float(between.sum()) / film.n},
     }
-
-
-def _contacts(snap: Snapshot, factor: float) -> np.ndarray:
-    """Touching pairs (centre distance < factor x radius sum), by the neighbour list."""
-    from taichi_dem.neighbors import NeighborList
-    from taichi_dem.state import ParticleState
-
-    state = ParticleState.from_snapshot(snap)
-    r_max = float(snap.radius.max()) * 1e9
-    nlist = NeighborList.for_state(state, reach=2.0 * (factor - 1.0) * r_max, skin=0.0, pairs_per_particle=4.0)
-    nlist.build(state)
-    return nlist.touching(state, factor)
 
 
 def neighbors_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
