@@ -249,9 +249,13 @@ class ContactSection(Section):
 
 
 class DemSection(Section):
-    """Time integration. `time_step = "auto"` takes safety x the period of the stiffest
-    oscillator on the lightest particle; a given time step above max_safety x that period is
-    refused unless `allow_unstable_time_step`."""
+    """Time integration and the model mode. `time_step = "auto"` takes safety x the period of
+    the stiffest oscillator (contacts and sinter bridges) on the lightest particle; a given time
+    step above max_safety x that period is refused unless `allow_unstable_time_step`. `mode`:
+    "bridges" (breakable sinter bridges), "rigid" (each aggregate one rigid body), "single"
+    (no bridges: every contact non-bonded)."""
+
+    mode: Literal["bridges", "rigid", "single"] = "bridges"
 
     time_step: Annotated[Time, Field(gt=0)] | Literal["auto"] = "auto"
     time_step_safety: Annotated[float, Field(gt=0.0, le=1.0)] = 0.05
@@ -259,6 +263,16 @@ class DemSection(Section):
     allow_unstable_time_step: bool = False
     substrate: bool = True
     max_overlap: Annotated[Length, Field(gt=0)] | None = None  # None: the cores touch
+
+
+class SinterBridgeSection(Section):
+    """Potyondy-Cundall beam of a sinter bridge (DESIGN.md section 5): Young's modulus and
+    Poisson ratio of the bridge, tensile and shear strength at which it breaks."""
+
+    youngs_modulus: Annotated[Pressure, Field(gt=0)] = 56e9
+    poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.28
+    tensile_strength: Annotated[Pressure, Field(gt=0)] = 4.2e9
+    shear_strength: Annotated[Pressure, Field(gt=0)] = 4.2e9
 
 
 class RelaxSection(Section):
@@ -328,6 +342,7 @@ class Config(Section):
     neighbors: NeighborsSection = NeighborsSection()
     contact: ContactSection = ContactSection()
     dem: DemSection = DemSection()
+    sinter_bridge: SinterBridgeSection = SinterBridgeSection()
     relax: RelaxSection = RelaxSection()
     analysis: AnalysisSection = AnalysisSection()
     export: ExportSection = ExportSection()

@@ -6,7 +6,7 @@ import taichi as ti
 
 from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
-from taichi_dem.neighbors import NeighborList
+from taichi_dem.neighbors import NeighborList, find_pair
 
 
 @ti.kernel
@@ -26,16 +26,9 @@ def _remap(n_pairs: ti.i32, n_old: ti.i32, pairs: ti.template(), xi: ti.template
         i, j = pairs[p][0], pairs[p][1]
         value = ti.Vector([0.0, 0.0, 0.0])
         if i < n_old:
-            lo, hi = old_row_start[i], old_row_start[i + 1]
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if old_pairs[mid][1] < j:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            if lo < old_row_start[i + 1]:
-                if old_pairs[lo][1] == j:
-                    value = old_xi[lo]
+            q = find_pair(old_pairs, old_row_start, i, j)
+            if q >= 0:
+                value = old_xi[q]
         xi[p] = value
 
 

@@ -8,24 +8,26 @@ of every `run`: a NaN, a particle outside the box or a run-away overlap stops th
 """
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import taichi as ti
 
 from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
-from taichi_dem.config import DemSection
+from taichi_dem.config import Config, DemSection
 from taichi_dem.contact_history import ContactHistory
-from taichi_dem.forces import gather, normal_force_samples, pair_forces, pair_stiffnesses, wall_stiffnesses
+from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_samples, pair_forces,
+                               pair_stiffnesses, wall_stiffnesses)
 from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, critical_period, first_unhealthy,
                                   kick_drift, kinetic_energies, stiffness_from_samples)
-from taichi_dem.model import CAPILLARY, TANGENTIAL, ContactModel
+from taichi_dem.model import BRIDGES, CAPILLARY, MODES, TANGENTIAL, ContactModel
+from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
 from taichi_dem.neighbors import NeighborList
 from taichi_dem.physics.walls import PLATE, SUBSTRATE, Plate
 from taichi_dem.snapshot import Snapshot
-from taichi_dem.state import ParticleState
-from taichi_dem.units import Dim, to_si
+from taichi_dem.state import BondTable, ParticleState
+from taichi_dem.units import Dim, to_kernel, to_si
 
 log = logging.getLogger(__name__)
 SPHERE_ROTATION = 3.5  # (1 + m a^2 / I) of a solid sphere: a tangential spring also turns it
@@ -37,13 +39,23 @@ class InstabilityError(RuntimeError):
 
 @dataclass(frozen=True)
 class TimeStep:
-    """dt (ps) and where it comes from: the period (ps) of the stiffest oscillator k_max
-    (ag/ps^2) on the lightest mass m_min (ag); safety = dt / period."""
+    """dt (ps) and where it comes from: the period (ps) of the stiffest contact oscillator (k_max,
+    ag/ps^2, on the lightest mass m_min, ag) and of the stiffest sinter-bridge mode (inf without
+    bridges); safety = dt / the shorter period."""
 
     dt: float
-    period: float
+    contact_period: float
     k_max: float
     m_min: float
+    bridge_period: float = math.inf
+
+    @property
+    def period(self) -> float:
+        return min(self.contact_period, self.bridge_period)
+
+    @property
+    def stiffest(self) -> str:
+        return "sinter bridge" if self.bridge_period < self.contact_period else "contact"
 
     @property
     def safety(self) -> float:
@@ -51,14 +63,19 @@ class TimeStep:
 
     def describe(self) -> dict:
         return {"dt_s": to_si(self.dt, Dim.TIME), "period_s": to_si(self.period, Dim.TIME),
-                "safety": self.safety, "k_max_N_per_m": to_si(self.k_max, Dim.STIFFNESS),
-                "m_min_kg": to_si(self.m_min, Dim.MASS)}
+                "safety": self.safety, "stiffest": self.stiffest,
+                "contact_period_s": to_si(self.contact_period, Dim.TIME),
+                "bridge_period_s": to_si(self.bridge_period, Dim.TIME) if math.isfinite(self.bridge_period) else None,
+                "k_max_N_per_m": to_si(self.k_max, Dim.STIFFNESS), "m_min_kg": to_si(self.m_min, Dim.MASS)}
 
 
-def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection) -> TimeStep:
-    """Time step from the stiffest contact (pairs of the smallest to largest radii present and
-    wall contacts, at overlaps up to twice the nominal one, plus the tangential spring with the
-    rotation it drives) on the lightest particle; checked against dem.time_step when given."""
+def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, bridges: BridgeModel | None = None,
+                  bond_geometry: tuple[np.ndarray, ...] | None = None) -> TimeStep:
+    """Time step from the stiffest oscillator on the lightest particle: contacts (pairs of the
+    smallest to largest radii present and wall contacts, at overlaps up to twice the nominal
+    one, plus the tangential spring with the rotation it drives) and, with `bridges`, every
+    bridge of `bond_geometry` = (r_sb, L0, R_i, R_j) (nm arrays; `BridgeModel.angular_frequencies_sq`);
+    checked against dem.time_step when given."""
     radii = np.unique(np.quantile(np.asarray(radii_nm, float), [0.0, 0.25, 0.5, 0.75, 1.0]))
     a, b = np.meshgrid(radii, np.append(radii, -1.0), indexing="ij")  # -1: a wall
     gaps = np.linspace(-model.delta_h, model.reach, 600)
@@ -78,10 +95,29 @@ def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection) ->
         area = math.pi * (r_dem**2 - (r_dem - 2 * model.delta_h) ** 2)
         k_max = max(k_max, SPHERE_ROTATION * model.tau_s * area / model.slip_length)
     m_min = float(model.mass(radii[0]))
-    period = critical_period(k_max, m_min)
+    contact_period = critical_period(k_max, m_min)
+    bridge_period = math.inf
+    if bridges is not None and bond_geometry is not None and len(bond_geometry[0]):
+        r_sb, length0, r_i, r_j = (np.asarray(v, float) for v in bond_geometry)
+        a_i = length0 * r_i / (r_i + r_j)
+        w2 = bridges.angular_frequencies_sq(r_sb, length0, a_i, length0 - a_i, model.mass(r_i), model.mass(r_j),
+                                            model.inertia(r_i), model.inertia(r_j))
+        bridge_period = 2.0 * math.pi / math.sqrt(float(w2.max()))
+    period = min(contact_period, bridge_period)
     given = None if cfg.time_step == "auto" else cfg.time_step / 1e-12
     dt = choose_time_step(period, given, cfg.time_step_safety, cfg.max_safety, cfg.allow_unstable_time_step)
-    return TimeStep(dt, period, k_max, m_min)
+    return TimeStep(dt, contact_period, k_max, m_min, bridge_period)
+
+
+def bond_geometry(snap: Snapshot) -> tuple[np.ndarray, ...]:
+    """(r_sb, L0, R_i, R_j) in nm of the intact bridges of a snapshot (L0 the stored rest length,
+    or the minimum-image centre distance)."""
+    keep = snap.bond_intact
+    i, j = snap.bonds[keep, 0], snap.bonds[keep, 1]
+    d = snap.pos[j] - snap.pos[i]
+    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
+    length0 = np.where(np.isfinite(snap.bond_length0[keep]), snap.bond_length0[keep], np.linalg.norm(d, axis=1))
+    return snap.bond_r[keep] * 1e9, length0 * 1e9, snap.radius[i] * 1e9, snap.radius[j] * 1e9
 
 
 def _normal_forces(model: ContactModel, r_i: np.ndarray, r_j: np.ndarray, gaps: np.ndarray, terms: int) -> np.ndarray:
@@ -103,19 +139,52 @@ def dem_state(snap: Snapshot, model: ContactModel, capacity: int | None = None) 
                                        inertia=to_si(model.inertia(r_nm), Dim.INERTIA))
 
 
+def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None, background_damping: float = 0.0
+                   ) -> tuple["Simulation", TimeStep]:
+    """The simulation of a snapshot under a run's config: the contact model of [contact], the model
+    mode of dem.mode (bridges from the snapshot's intact bonds and [sinter_bridge]), the time step
+    of [dem], the neighbour skin of [neighbors]; a plate and background damping (1/ps) as given."""
+    dem = config.dem
+    radii_nm = snap.radius * 1e9
+    model = ContactModel.from_config(config.contact, radii_nm, walls=True)
+    bridges = BridgeModel.from_config(config.sinter_bridge) if dem.mode == "bridges" else None
+    step = time_step_for(model, radii_nm, dem, bridges, bond_geometry(snap) if bridges is not None else None)
+    sim = Simulation(dem_state(snap, model), model, step.dt, skin=to_kernel(config.neighbors.skin, Dim.LENGTH),
+                     substrate=dem.substrate, plate=plate, background_damping=background_damping,
+                     pairs_per_particle=config.neighbors.pairs_per_particle,
+                     max_overlap=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
+                     bonds=BondTable.from_snapshot(snap) if bridges is not None else None, bridges=bridges,
+                     mode=dem.mode)
+    return sim, step
+
+
 class Simulation:
-    """Velocity-Verlet DEM of the non-bonded model on a ParticleState.
+    """Velocity-Verlet DEM on a ParticleState.
 
     dt in ps; skin (nm) of the neighbour list; substrate at z = 0 when `substrate`; a `Plate`
     when given; background_damping (1/ps) damps velocities and spins. `max_overlap` (nm): a DEM
-    overlap beyond it stops the run (default: the cores touch).
+    overlap beyond it stops the run (default: the cores touch). `mode` "bridges" models the
+    intact bonds of `bonds` as breakable sinter bridges of material `bridges` (the bonds need
+    not be given: then there are none); "single" treats every contact as non-bonded.
     """
 
     def __init__(self, state: ParticleState, model: ContactModel, dt: float, *, skin: float = 0.5,
                  substrate: bool = True, plate: Plate | None = None, background_damping: float = 0.0,
-                 pairs_per_particle: float = 16.0, max_overlap: float | None = None):
+                 pairs_per_particle: float = 16.0, max_overlap: float | None = None,
+                 bonds: BondTable | None = None, bridges: BridgeModel | None = None, mode: str = "single"):
         backend = active_backend()
         self.state, self.model, self.dt = state, model, float(dt)
+        if mode not in ("single", "bridges"):
+            raise ValueError(f"Simulation mode {mode!r}: allowed 'single' or 'bridges' (rigid bodies: RigidSimulation)")
+        self.mode = MODES[mode]
+        if self.mode == BRIDGES and bonds is not None and bonds.n and bridges is None:
+            raise ValueError("mode 'bridges' with bonds needs the bridge material (bridges=BridgeModel)")
+        self.bonds = bonds if bonds is not None and self.mode == BRIDGES else BondTable(1)
+        self.bparams = fieldpool.field(self, "dem.bparams", BridgeParamsT, ())
+        self.bparams[None] = (bridges or BridgeModel(1.0, 1.0, 1.0, 1.0)).params()
+        self.bond_scratch = fieldpool.field(self, "dem.bond_scratch", ti.f64, self.bonds.capacity)
+        self.broken_at_start = self.bonds.n - int(self.bonds.intact().sum())
+        self.break_log: list[dict[str, np.ndarray]] = []
         self.plate = plate
         self.skin = float(skin)
         self.background_damping = float(background_damping)
@@ -180,9 +249,22 @@ class Simulation:
             self.tq_i = fieldpool.field(self, "dem.tq_i", fr, self.pair_capacity, 3)
             self.tq_j = fieldpool.field(self, "dem.tq_j", fr, self.pair_capacity, 3)
             self.k_n = fieldpool.field(self, "dem.k_n", fr, self.pair_capacity)
+            self.pair_bond = fieldpool.field(self, "dem.pair_bond", ti.i32, self.pair_capacity)
+        if self.mode == BRIDGES:
+            self._match_bonds()
         pair_stiffnesses(self.nlist.n_pairs, self.nlist.pairs, self.state.radius, self.k_n, self.model.table.values,
                          self.grid, self.params)
         self.rebuilds += 1
+
+    def _match_bonds(self) -> None:
+        nl, b = self.nlist, self.bonds
+        missing = match_bonds(nl.n_pairs, b.n, nl.pairs, nl.row_start, b.data, self.pair_bond)
+        if missing < b.n:
+            i, j = (int(v) for v in b.pairs[missing])
+            raise InstabilityError(
+                f"sinter bridge {missing} (particles {i} and {j}) is intact but its particles are farther apart "
+                f"than the neighbour cutoff at step {self.steps}: the bridge should have broken; the integration is "
+                "unstable: use a smaller dem.time_step_safety")
 
     def _forces(self, decay: float = 1.0, kick: bool = True) -> None:
         """Forces and torques of the current positions, then (when `kick`) the second half kick."""
@@ -193,9 +275,11 @@ class Simulation:
         """The pair-force kernel on the current list (`terms`: another bit mask of the model's
         terms, for benchmarks; default the model's own)."""
         s, nl, m = self.state, self.nlist, self.model
-        pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, tuple(float(b) for b in nl.box),
-                    self.history.xi, self.k_n, self.f_pair, self.tq_i, self.tq_j, self.overlap, m.table.values,
-                    self.grid, self.params, m.terms if terms is None else terms)
+        pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, s.aggregate,
+                    tuple(float(b) for b in nl.box), self.history.xi, self.k_n, self.f_pair, self.tq_i, self.tq_j,
+                    self.overlap, self.pair_bond, self.bonds.data, self.bonds.breaks, self.bonds.n_breaks, self.steps,
+                    m.table.values, self.grid, self.params, self.bparams, m.terms if terms is None else terms,
+                    self.mode)
 
     def gather_kernel(self, decay: float = 1.0, kick: bool = True, terms: int | None = None) -> None:
         """Per-particle sums with the walls, and (when `kick`) the second half kick."""
@@ -212,6 +296,38 @@ class Simulation:
         s = self.state
         kinetic_energies(s.n, s.vel, s.omega, s.mass, s.inertia, self.scratch)
         return blocked_sum(self.scratch, s.n, self.blocks)
+
+    def bond_energy(self) -> float:
+        """Elastic energy (ag nm^2/ps^2) stored in the intact bridges, summed in a fixed order."""
+        bond_energies(self.bonds.n, self.bonds.data, self.bparams, self.bond_scratch)
+        return blocked_sum(self.bond_scratch, self.bonds.n, self.blocks)
+
+    def broken_bridges(self) -> int:
+        """Bridges broken so far, those broken before the simulation started included."""
+        return self.broken_at_start + int(self.bonds.n_breaks[None])
+
+    def breaks(self) -> dict[str, np.ndarray]:
+        """Every break of this simulation so far, by (step, bond): bond, i, j, step, time_s,
+        criterion, sigma_Pa, tau_Pa, x_m, y_m, z_m (the bond point, wrapped into the periodic box)."""
+        self._collect_breaks()
+        rows = {k: np.concatenate([r[k] for r in self.break_log]) for k in self.break_log[0]} if self.break_log \
+            else {"bond": np.zeros(0, int), "step": np.zeros(0, int), "kind": np.zeros(0, int),
+                  "sigma": np.zeros(0), "tau": np.zeros(0), "pos": np.zeros((0, 3))}
+        pos = rows["pos"].astype(np.float64)
+        pos[:, :2] %= self.state.box[:2]
+        pairs = self.bonds.pairs[rows["bond"]] if len(rows["bond"]) else np.zeros((0, 2), int)
+        return {"bond": rows["bond"], "i": pairs[:, 0], "j": pairs[:, 1], "step": rows["step"],
+                "time_s": to_si(rows["step"] * self.dt, Dim.TIME),
+                "criterion": np.array([CRITERIA[int(k)] for k in rows["kind"]], dtype=object),
+                "sigma_Pa": to_si(rows["sigma"].astype(np.float64), Dim.PRESSURE),
+                "tau_Pa": to_si(rows["tau"].astype(np.float64), Dim.PRESSURE),
+                "x_m": to_si(pos[:, 0], Dim.LENGTH), "y_m": to_si(pos[:, 1], Dim.LENGTH),
+                "z_m": to_si(pos[:, 2], Dim.LENGTH)}
+
+    def _collect_breaks(self) -> None:
+        new = self.bonds.take_breaks()
+        if len(new["bond"]):
+            self.break_log.append(new)
 
     def wall_forces(self) -> tuple[float, float]:
         """z forces (ag nm/ps^2) the particles exert on the substrate and on the plate (the plate's
@@ -243,6 +359,7 @@ class Simulation:
                 f"particle {outside} left the box {where}: z = {z * 1e-9:.4g} m outside [{z_low * 1e-9:.4g}, "
                 f"{z_high * 1e-9:.4g}] m; the contacts pushed it through a wall or out of the film: use a smaller "
                 "time step (dem.time_step_safety) or a slower plate")
+        self._collect_breaks()
         worst = float(self.overlap[None])
         self.last_overlap = max(self.last_overlap, worst)
         if worst > self.max_overlap:
@@ -252,12 +369,9 @@ class Simulation:
                 "plate or a lower target pressure, or raise dem.max_overlap")
         self.overlap[None] = -1.0
 
-    def snapshot(self, bonds_from: Snapshot | None = None, meta: dict | None = None) -> Snapshot:
-        """SI snapshot of the current state; bonds (and anything bond-related) are carried over
-        from `bonds_from` unchanged."""
+    def snapshot(self, meta: dict | None = None) -> Snapshot:
+        """SI snapshot of the current state with its bridges (their intact flags and rest lengths;
+        none in the single mode)."""
         self.state.plate_z = self.plate.z if self.plate is not None else float("nan")
-        snap = self.state.to_snapshot(meta={**(meta or {}), "step": self.steps, "time_s": self.time * 1e-12})
-        if bonds_from is not None:
-            snap = replace(snap, bonds=bonds_from.bonds, bond_intact=bonds_from.bond_intact,
-                                bond_r=bonds_from.bond_r, aggregate=bonds_from.aggregate)
-        return snap
+        return self.state.to_snapshot(self.bonds, meta={**(meta or {}), "step": self.steps,
+                                                        "time_s": self.time * 1e-12})

@@ -16,12 +16,13 @@ _free: dict[tuple, list] = defaultdict(list)
 
 
 def field(owner: object, role: str, dtype, shape, n: int | None = None):
-    """A scalar (n None) or n-vector field of `dtype` and `shape` for `owner`, reused from the pool
-    when one with this role is free; it returns to the pool when `owner` is collected."""
+    """A scalar (n None) or n-vector field of `dtype` (or a struct field of a `ti.types.struct`
+    type) and `shape` for `owner`, reused from the pool when one with this role is free; it
+    returns to the pool when `owner` is collected."""
     shape = tuple(shape) if isinstance(shape, (tuple, list)) else (int(shape),)
     key = (role, str(dtype), shape, n)
     free = _free[key]
-    f = free.pop() if free else (ti.field(dtype, shape=shape) if n is None else ti.Vector.field(n, dtype, shape=shape))
+    f = free.pop() if free else _new(dtype, shape, n)
     weakref.finalize(owner, free.append, f)
     return f
 
@@ -30,3 +31,9 @@ def rounded(size: int) -> int:
     """The power of two at or above `size` (at least 1): capacities that vary a little between
     objects map to one pooled shape."""
     return 1 << max(int(size) - 1, 0).bit_length()
+
+
+def _new(dtype, shape: tuple, n: int | None):
+    if hasattr(dtype, "field"):  # a struct type
+        return dtype.field(shape=shape)
+    return ti.field(dtype, shape=shape) if n is None else ti.Vector.field(n, dtype, shape=shape)

@@ -1,7 +1,8 @@
 """Force kernels: the non-bonded laws of `physics/nonbonded.py` composed for particle pairs and
 for the walls, with only the terms in the `terms` bit mask compiled in (`ti.static`).
 
-Pairs come from the half neighbour list (i < j, n from i to j). The pair kernel writes, per pair,
+Pairs come from the half neighbour list (i < j, n from i to j); an intact sinter bridge
+(`physics/sinter_bridge.py`) replaces the non-bonded laws of its pair. The pair kernel writes, per pair,
 the force on j (i gets minus it) and the torques on i and j into pair buffers; `gather` sums them
 per particle in list order, so the result does not depend on thread scheduling (no floating-point
 atomics), then adds the wall contacts. Model parameters and the capillary table axes come as
@@ -11,12 +12,13 @@ Units: kernel units (nm, ps, ag).
 import taichi as ti
 
 from taichi_dem.integrate import half_kick
-from taichi_dem.model import CAPILLARY, DAMPING, ROLLING, SOLVATION, TANGENTIAL, VDW
-from taichi_dem.neighbors import separation
+from taichi_dem.model import BRIDGES, CAPILLARY, DAMPING, RIGID, ROLLING, SOLVATION, TANGENTIAL, VDW
+from taichi_dem.neighbors import find_pair, separation
 from taichi_dem.physics.adhesion import capillary
 from taichi_dem.physics.nonbonded import (calibrated_stiffness, contact_area, hertz_repulsion, normal_damping,
                                           rolling_resistance, rotate_into_plane, sawtooth_tangential, solvation,
                                           van_der_waals, wall_contact_area)
+from taichi_dem.physics.sinter_bridge import SHEAR, TENSION, beam_update, bridge_energy, bridge_stresses
 from taichi_dem.physics.walls import PLATE, SUBSTRATE
 
 FRICTION = TANGENTIAL | ROLLING
@@ -101,48 +103,140 @@ def friction(xi, v_c, n, area, r_star, w_rel, inv_inertia, P: ti.template(), ter
     return f_t, new_xi, m_roll
 
 
+@ti.func
+def nonbonded_pair(s, r, n, v_rel, w_i, w_j, r_i, r_j, inertia_i, inertia_j, xi, k_n, max_overlap: ti.template(),
+                   table: ti.template(), G: ti.template(), P: ti.template(), terms: ti.template()):
+    """Non-bonded contact of a pair at nominal gap s, centre distance r (nm) and unit normal n
+    from i to j: (force on j, torque on i, torque on j, new tangential history)."""
+    force = ti.Vector([0.0, 0.0, 0.0])
+    t_i = ti.Vector([0.0, 0.0, 0.0])
+    t_j = ti.Vector([0.0, 0.0, 0.0])
+    new_xi = ti.Vector([0.0, 0.0, 0.0])
+    if s < P.reach:
+        r_star, r_w, r_c, cls = pair_shape(r_i, r_j, P)
+        f_n, delta = normal_force(s, v_rel.dot(n), k_n, r_star, r_w, r_c, cls, table, G, P, terms)
+        force = f_n * n
+        _record_overlap(max_overlap, delta)
+        if ti.static(terms & FRICTION):
+            if delta > 0.0:
+                d_i, d_j = r_i + P.contact_shell, r_j + P.contact_shell
+                a_i = (r * r + d_i * d_i - d_j * d_j) / (2.0 * r)  # centre i to the contact plane
+                a_j = r - a_i
+                v_c = v_rel - (a_i * w_i + a_j * w_j).cross(n)
+                f_t, xi_t, m_roll = friction(xi, v_c, n, contact_area(d_i, d_j, r), r_star, w_i - w_j,
+                                             1.0 / inertia_i + 1.0 / inertia_j, P, terms)
+                force += f_t
+                new_xi = xi_t
+                t_i = -a_i * n.cross(f_t) + m_roll
+                t_j = -a_j * n.cross(f_t) - m_roll
+    return force, t_i, t_j, new_xi
+
+
+@ti.func
+def bridge_pair(b, r, n, v_rel, w_i, w_j, r_i, r_j, bonds: ti.template(), BP: ti.template(), dt):
+    """Sinter bridge b of a pair at centre distance r (nm), unit normal n from i to j, its bond
+    point dividing the centre line in the ratio of the radii: (force on j, torque on i, torque on
+    j, sigma, tau, distance from i to the bond point); the beam state of b updated."""
+    a_i = r * r_i / (r_i + r_j)
+    a_j = r - a_i
+    v_c = v_rel - (a_i * w_i + a_j * w_j).cross(n)
+    bond = bonds[b]
+    f_n, f_s, m_b, m_t = beam_update(r, n, bond.normal, bond.f_s, bond.m_b, bond.m_t, v_c, w_j - w_i,
+                                     0.5 * (w_i + w_j) * dt, bond.length0, bond.r_sb, BP, dt)
+    bonds[b].f_n = f_n
+    bonds[b].f_s = f_s
+    bonds[b].m_b = m_b
+    bonds[b].m_t = m_t
+    bonds[b].normal = n
+    force = f_n * n + f_s
+    moment = m_b + m_t * n
+    sigma, tau = bridge_stresses(f_n, f_s, m_b, m_t, bond.r_sb)
+    return force, -a_i * n.cross(f_s) - moment, -a_j * n.cross(f_s) + moment, sigma, tau, a_i
+
+
+@ti.func
+def _log_break(b, step, kind, sigma, tau, where, breaks: ti.template(), n_breaks: ti.template()):
+    k = ti.atomic_add(n_breaks[None], 1)
+    if k < breaks.shape[0]:
+        breaks[k].bond = b
+        breaks[k].step = step
+        breaks[k].kind = kind
+        breaks[k].sigma = sigma
+        breaks[k].tau = tau
+        breaks[k].pos = where
+
+
 @ti.kernel
 def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: ti.template(),
-                omega: ti.template(), radius: ti.template(), inertia: ti.template(), box: ti.types.vector(3, ti.f64),
-                xi: ti.template(), k_n: ti.template(), f_pair: ti.template(), tq_i: ti.template(),
-                tq_j: ti.template(), max_overlap: ti.template(), table: ti.template(), grid: ti.template(),
-                params: ti.template(), terms: ti.template()):
+                omega: ti.template(), radius: ti.template(), inertia: ti.template(), aggregate: ti.template(),
+                box: ti.types.vector(3, ti.f64), xi: ti.template(), k_n: ti.template(), f_pair: ti.template(),
+                tq_i: ti.template(), tq_j: ti.template(), max_overlap: ti.template(), pair_bond: ti.template(),
+                bonds: ti.template(), breaks: ti.template(), n_breaks: ti.template(), step: ti.i32,
+                table: ti.template(), grid: ti.template(), params: ti.template(), bparams: ti.template(),
+                terms: ti.template(), mode: ti.template()):
     """Per pair p = (i, j): force on j into f_pair[p], torques on i and j into tq_i, tq_j; the
     tangential history xi[p] advanced; the largest DEM overlap into max_overlap[None]. k_n[p]
-    from `pair_stiffnesses` (at each neighbour rebuild)."""
+    from `pair_stiffnesses` (at each neighbour rebuild). `mode` (compile time): BRIDGES, an
+    intact sinter bridge pair_bond[p] >= 0 replaces the non-bonded laws, and one that breaks is
+    logged (at `step`) and the pair goes on non-bonded from this step; RIGID, pairs within one
+    aggregate exert nothing; SINGLE, every pair is non-bonded."""
     for p in range(n_pairs):
         P, G = params[None], grid[None]
         i, j = pairs[p][0], pairs[p][1]
         d = separation(pos[i], pos[j], box, False)
         r = d.norm()
         s = r - radius[i] - radius[j]
+        n = d / r
+        v_rel = vel[j] - vel[i]
         force = ti.Vector([0.0, 0.0, 0.0])
         t_i = ti.Vector([0.0, 0.0, 0.0])
         t_j = ti.Vector([0.0, 0.0, 0.0])
         new_xi = ti.Vector([0.0, 0.0, 0.0])
-        if s < P.reach:
-            n = d / r
-            r_star, r_w, r_c, cls = pair_shape(radius[i], radius[j], P)
-            v_rel = vel[j] - vel[i]
-            f_n, delta = normal_force(s, v_rel.dot(n), k_n[p], r_star, r_w, r_c, cls, table, G, P, terms)
-            force = f_n * n
-            _record_overlap(max_overlap, delta)
-            if ti.static(terms & FRICTION):
-                if delta > 0.0:
-                    d_i, d_j = radius[i] + P.contact_shell, radius[j] + P.contact_shell
-                    a_i = (r * r + d_i * d_i - d_j * d_j) / (2.0 * r)  # centre i to the contact plane
-                    a_j = r - a_i
-                    v_c = v_rel - (a_i * omega[i] + a_j * omega[j]).cross(n)
-                    f_t, xi_t, m_roll = friction(xi[p], v_c, n, contact_area(d_i, d_j, r), r_star,
-                                                 omega[i] - omega[j], 1.0 / inertia[i] + 1.0 / inertia[j], P, terms)
-                    force += f_t
-                    new_xi = xi_t
-                    t_i = -a_i * n.cross(f_t) + m_roll
-                    t_j = -a_j * n.cross(f_t) - m_roll
+        bonded = 0
+        if ti.static(mode == BRIDGES):
+            b = pair_bond[p]
+            if b >= 0:
+                if bonds[b].intact != 0:
+                    force, t_i, t_j, sigma, tau, a_i = bridge_pair(b, r, n, v_rel, omega[i], omega[j], radius[i],
+                                                                   radius[j], bonds, bparams[None], P.dt)
+                    _record_overlap(max_overlap, P.delta_h - s)
+                    BP = bparams[None]
+                    kind = ti.cast(sigma > BP.sigma_c, ti.i32) * TENSION + ti.cast(tau > BP.tau_c, ti.i32) * SHEAR
+                    bonded = 1
+                    if kind != 0:
+                        bonds[b].intact = 0
+                        _log_break(b, step, kind, sigma, tau, pos[i] + a_i * n, breaks, n_breaks)
+                        bonded = 0
+        skip = bonded
+        if ti.static(mode == RIGID):
+            if aggregate[i] == aggregate[j] and aggregate[i] >= 0:
+                skip = 1
+        if skip == 0:
+            force, t_i, t_j, new_xi = nonbonded_pair(s, r, n, v_rel, omega[i], omega[j], radius[i], radius[j],
+                                                     inertia[i], inertia[j], xi[p], k_n[p], max_overlap, table, G,
+                                                     P, terms)
         xi[p] = new_xi
         f_pair[p] = force
         tq_i[p] = t_i
         tq_j[p] = t_j
+
+
+@ti.kernel
+def match_bonds(n_pairs: ti.i32, n_bonds: ti.i32, pairs: ti.template(), row_start: ti.template(),
+                bonds: ti.template(), pair_bond: ti.template()) -> ti.i32:
+    """pair_bond[p] = the intact bond of listed pair p, or -1; returns the lowest intact bond that
+    is not listed (its particles farther apart than the neighbour cutoff), or n_bonds."""
+    for p in range(n_pairs):
+        pair_bond[p] = -1
+    missing = n_bonds
+    for b in range(n_bonds):
+        if bonds[b].intact != 0:
+            p = find_pair(pairs, row_start, bonds[b].i, bonds[b].j)
+            if p >= 0:
+                pair_bond[p] = b
+            else:
+                ti.atomic_min(missing, b)
+    return missing
 
 
 @ti.func
@@ -257,3 +351,13 @@ def wall_stiffnesses(n: ti.i32, radius: ti.template(), k_wall: ti.template(), ta
         P, G = params[None], grid[None]
         r_star, r_w, r_c, cls = wall_shape(radius[i], P)
         k_wall[i] = repulsion_stiffness(r_star, r_w, r_c, cls, table, G, P)
+
+
+@ti.kernel
+def bond_energies(n_bonds: ti.i32, bonds: ti.template(), bparams: ti.template(), out: ti.template()):
+    """out[b] = elastic energy (ag nm^2/ps^2) stored in bridge b (0 when broken)."""
+    for b in range(n_bonds):
+        out[b] = 0.0
+        if bonds[b].intact != 0:
+            bond = bonds[b]
+            out[b] = bridge_energy(bond.f_n, bond.f_s, bond.m_b, bond.m_t, bond.length0, bond.r_sb, bparams[None])

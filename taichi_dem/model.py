@@ -5,18 +5,20 @@ that decide which terms the force kernels compile (DESIGN.md section 5).
 `ContactModel.fields(dt)` (0-d Taichi struct fields of scalars) and the capillary table, and the `terms`
 bit mask as a compile-time constant.
 """
-import weakref
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 import taichi as ti
 
+from taichi_dem import fieldpool
 from taichi_dem.config import ContactSection
 from taichi_dem.physics.adhesion import CLASS_LIMITS_NM, CapillaryTable
 from taichi_dem.units import Dim, to_kernel
 
 CAPILLARY, SOLVATION, VDW, DAMPING, TANGENTIAL, ROLLING = 1, 2, 4, 8, 16, 32
+SINGLE, BRIDGES, RIGID = 0, 1, 2  # model modes (compile-time switch of the pair kernel)
+MODES = {"single": SINGLE, "bridges": BRIDGES, "rigid": RIGID}
 TERM_NAMES = {"capillary": CAPILLARY, "solvation": SOLVATION, "van_der_waals": VDW, "damping": DAMPING,
               "tangential": TANGENTIAL, "rolling": ROLLING}
 
@@ -118,7 +120,7 @@ class ContactModel:
     def fields(self, owner: object, dt: float):
         """(params, grid): 0-d struct fields holding `params(dt)` and `grid()`, as the kernels take
         them, pooled for `owner` (`fieldpool`)."""
-        params, grid = _struct_field(owner, "model.params", ParamsT), _struct_field(owner, "model.grid", GridT)
+        params, grid = fieldpool.field(owner, "model.params", ParamsT, ()), fieldpool.field(owner, "model.grid", GridT, ())
         params[None] = self.params(dt)
         grid[None] = self.grid()
         return params, grid
@@ -134,14 +136,3 @@ def _capillary_table(r_min: float, r_max: float, rh: float, water_shell: float, 
     """The table spans the smallest to the largest radius only, so models of the same size range
     share one (building it takes about a second)."""
     return CapillaryTable(np.array([r_min, r_max]), rh, water_shell, gap_step, nodes, walls)
-
-
-_STRUCT_POOL: dict[str, list] = {}
-
-
-def _struct_field(owner: object, role: str, struct_type):
-    """A pooled 0-d field of a struct type (as `fieldpool.field` for scalars and vectors)."""
-    free = _STRUCT_POOL.setdefault(role, [])
-    f = free.pop() if free else struct_type.field(shape=())
-    weakref.finalize(owner, free.append, f)
-    return f

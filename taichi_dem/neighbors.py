@@ -96,6 +96,24 @@ def separation(pi, pj, box, pz: ti.template()):
 
 
 @ti.func
+def find_pair(pairs: ti.template(), row_start: ti.template(), i, j) -> ti.i32:
+    """Index of pair (i, j) in a list sorted by (i, j) with CSR rows `row_start`, or -1: a binary
+    search of j in the row of i."""
+    lo, hi = row_start[i], row_start[i + 1]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if pairs[mid][1] < j:
+            lo = mid + 1
+        else:
+            hi = mid
+    found = -1
+    if lo < row_start[i + 1]:
+        if pairs[lo][1] == j:
+            found = lo
+    return found
+
+
+@ti.func
 def _wrapped_separation(pi, pj, box, pz: ti.template()):
     """pj - pi with the minimum image in x and y (and z when pz), for coordinates already
     wrapped into the box."""

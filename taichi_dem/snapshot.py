@@ -17,6 +17,8 @@ cluster        (N,)      i4       PCA cluster id (global), -1 = none (format ver
 bonds          (M, 2)    i4       particle indices of each sinter bridge, i < j
 bond_intact    (M,)      bool     bridge not broken
 bond_r         (M,)      f8       bridge radius, m
+bond_length0   (M,)      f8       bridge rest length, m; NaN: the centre distance when it is read
+                                  (format version 3; earlier versions read as NaN)
 box            (3,)      f8       box size; periodic in x and y, z is the box height, m
 plate_z        ()        f8       plate height, m (NaN: no plate)
 meta           ()        str      JSON: config hash, stage, step, time, ...
@@ -35,15 +37,16 @@ import numpy as np
 from taichi_dem.files import atomic_path
 
 FORMAT = "taichi-dem-state"
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)  # version 1 had no `cluster`
+FORMAT_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)  # version 1 had no `cluster`, versions 1 and 2 no `bond_length0`
 
 _PARTICLE_ARRAYS = {  # key: (trailing shape, dtype)
     "pos": ((3,), np.float64), "radius": ((), np.float64), "vel": ((3,), np.float64),
     "omega": ((3,), np.float64), "component": ((), np.int8), "aggregate": ((), np.int32),
     "cluster": ((), np.int32),
 }
-_BOND_ARRAYS = {"bonds": ((2,), np.int32), "bond_intact": ((), np.bool_), "bond_r": ((), np.float64)}
+_BOND_ARRAYS = {"bonds": ((2,), np.int32), "bond_intact": ((), np.bool_), "bond_r": ((), np.float64),
+                "bond_length0": ((), np.float64)}
 
 
 class StateFileError(ValueError):
@@ -65,6 +68,7 @@ class Snapshot:
     bonds: np.ndarray | None = None
     bond_intact: np.ndarray | None = None
     bond_r: np.ndarray | None = None
+    bond_length0: np.ndarray | None = None
     plate_z: float = float("nan")
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -75,7 +79,7 @@ class Snapshot:
                     "component": np.zeros(n, np.int8), "aggregate": np.full(n, -1, np.int32),
                     "cluster": np.full(n, -1, np.int32),
                     "bonds": np.zeros((0, 2), np.int32), "bond_intact": np.ones(m, bool),
-                    "bond_r": np.zeros(m)}
+                    "bond_r": np.zeros(m), "bond_length0": np.full(m, np.nan)}
         for key, (shape, dtype) in {**_PARTICLE_ARRAYS, **_BOND_ARRAYS}.items():
             value = getattr(self, key)
             value = defaults[key] if value is None else value
@@ -146,6 +150,8 @@ def load_snapshot(path: str | Path) -> Snapshot:
                              f"versions {', '.join(map(str, READABLE_VERSIONS))}")
     if version == 1:
         contents["cluster"] = np.full(len(contents.get("radius", [])), -1, np.int32)
+    if version < 3:
+        contents["bond_length0"] = np.full(len(contents.get("bonds", [])), np.nan)
     required = {*_PARTICLE_ARRAYS, *_BOND_ARRAYS, "box", "plate_z", "meta"}
     missing = sorted(required - contents.keys())
     if missing:

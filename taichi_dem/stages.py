@@ -120,7 +120,7 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
     film = Snapshot(pos=film_pos * 1e-9, radius=film_r * 1e-9, box=[wx * 1e-9, wy * 1e-9, box_z * 1e-9],
                     component=snap.component[order], aggregate=agg, cluster=snap.cluster[order],
                     bonds=np.sort(rank[snap.bonds[keep]], axis=1), bond_intact=snap.bond_intact[keep],
-                    bond_r=snap.bond_r[keep],
+                    bond_r=snap.bond_r[keep], bond_length0=snap.bond_length0[keep],
                     meta={**snap.meta, "film_height_m": height * 1e-9})
     contacts = contact_pairs(film, agg_cfg.contact_factor)
     film_side_view(ctx.folder / "plots" / "film_side.png", film.pos[:, 0] * 1e9, film.pos[:, 2] * 1e9, film.radius * 1e9,

@@ -104,51 +104,85 @@ class ParticleState:
         return np.float32 if active_backend().real == ti.f32 else np.float64
 
 
-class BondTable:
-    """Sinter bridges, kernel units.
+def _bond_types(real) -> tuple:
+    vec = ti.types.vector(3, real)
+    bond = ti.types.struct(i=ti.i32, j=ti.i32, intact=ti.i32, r_sb=real, length0=real, f_n=real, m_t=real,
+                           normal=vec, f_s=vec, m_b=vec)
+    brk = ti.types.struct(bond=ti.i32, step=ti.i32, kind=ti.i32, sigma=real, tau=real, pos=vec)
+    return bond, brk
 
-    pairs: vec2 i32 (i < j); r_sb: bridge radius (nm); length0: rest length (nm);
-    force_n, force_s: stored normal and shear force (ag nm/ps^2); moment_t, moment_b: stored
-    twisting and bending moment (ag nm^2/ps^2), all vec3 in the lab frame; intact: i32 (1 intact).
+
+_BOND_TYPES = {ti.f64: _bond_types(ti.f64), ti.f32: _bond_types(ti.f32)}
+
+
+class BondTable:
+    """Sinter bridges, kernel units: a struct field `data` of `capacity` entries, `n` live.
+
+    Per bond: particles i < j; intact (i32, 1 intact); r_sb, the bridge radius, and length0, the
+    rest length (nm); the state of the beam (`physics.sinter_bridge`): the axial force f_n and
+    the twisting moment m_t (along the axis) as scalars, the axis `normal` at the last update and
+    the shear force f_s and bending moment m_b as lab-frame vectors (forces ag nm/ps^2, moments
+    ag nm^2/ps^2), all acting on j. `breaks` (same capacity: a bridge breaks once) logs each break
+    (bond, step, criterion bits, sigma and tau at the break, bond point), `n_breaks[None]` counts
+    them; `take_breaks` reads the new ones.
     """
 
     def __init__(self, capacity: int):
-        real = active_backend().real
-        self.capacity = max(int(capacity), 1)  # Taichi fields cannot have zero length
+        bond_t, break_t = _BOND_TYPES[active_backend().real]
+        self.capacity = fieldpool.rounded(max(int(capacity), 1))  # Taichi fields cannot have zero length
         self.n = 0
-        c = self.capacity
-        self.pairs = ti.Vector.field(2, ti.i32, shape=c)
-        self.r_sb = ti.field(real, shape=c)
-        self.length0 = ti.field(real, shape=c)
-        self.force_n = ti.Vector.field(3, real, shape=c)
-        self.force_s = ti.Vector.field(3, real, shape=c)
-        self.moment_t = ti.Vector.field(3, real, shape=c)
-        self.moment_b = ti.Vector.field(3, real, shape=c)
-        self.intact = ti.field(ti.i32, shape=c)
+        self.data = fieldpool.field(self, "bonds.data", bond_t, self.capacity)
+        self.breaks = fieldpool.field(self, "bonds.breaks", break_t, self.capacity)
+        self.n_breaks = fieldpool.field(self, "bonds.n_breaks", ti.i32, ())
+        self.n_breaks[None] = 0
+        self.breaks_read = 0
+        self.pairs = np.zeros((0, 2), np.int64)
 
     @classmethod
     def from_snapshot(cls, snap: Snapshot, capacity: int | None = None) -> "BondTable":
-        """Bonds of a snapshot; rest lengths are the current centre distances (minimum image in
-        x and y), stored force and moment history start at zero."""
+        """Bonds of a snapshot; rest lengths from `bond_length0`, or the current centre distances
+        (minimum image in x and y) where it is NaN; the beam state starts at zero."""
         table = cls(capacity or snap.n_bonds)
         if snap.n_bonds > table.capacity:
             raise CapacityError(f"{snap.n_bonds} bonds exceed the bond capacity {table.capacity}")
-        i, j = snap.bonds[:, 0], snap.bonds[:, 1]
-        d = snap.pos[j] - snap.pos[i]
+        pairs = np.sort(snap.bonds, axis=1).astype(np.int64)
+        d = snap.pos[pairs[:, 1]] - snap.pos[pairs[:, 0]]
         d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
+        r = np.linalg.norm(d, axis=1)
+        length0 = np.where(np.isfinite(snap.bond_length0), snap.bond_length0, r)
         real = np.float32 if active_backend().real == ti.f32 else np.float64
-        c = table.capacity
-        table.pairs.from_numpy(_padded(np.sort(snap.bonds, axis=1), c, np.int32))
-        table.r_sb.from_numpy(_padded(to_kernel(snap.bond_r, Dim.LENGTH), c, real))
-        table.length0.from_numpy(_padded(to_kernel(np.linalg.norm(d, axis=1), Dim.LENGTH), c, real))
-        table.intact.from_numpy(_padded(snap.bond_intact.astype(np.int32), c, np.int32))
-        for f in (table.force_n, table.force_s, table.moment_t, table.moment_b):
-            f.fill(0)
+        zeros = np.zeros((snap.n_bonds, 3))
+        table.data.from_numpy({
+            "i": _padded(pairs[:, 0], table.capacity, np.int32), "j": _padded(pairs[:, 1], table.capacity, np.int32),
+            "intact": _padded(snap.bond_intact.astype(np.int32), table.capacity, np.int32),
+            "r_sb": _padded(to_kernel(snap.bond_r, Dim.LENGTH), table.capacity, real),
+            "length0": _padded(to_kernel(length0, Dim.LENGTH), table.capacity, real),
+            "f_n": np.zeros(table.capacity, real), "m_t": np.zeros(table.capacity, real),
+            "normal": _padded(d / np.maximum(r, 1e-300)[:, None], table.capacity, real),
+            "f_s": _padded(zeros, table.capacity, real), "m_b": _padded(zeros, table.capacity, real)})
         table.n = snap.n_bonds
+        table.pairs = pairs
         return table
+
+    def intact(self) -> np.ndarray:
+        """Intact flags of the live bonds (bool)."""
+        return self.data.intact.to_numpy()[: self.n] != 0
+
+    def take_breaks(self) -> dict[str, np.ndarray]:
+        """The breaks logged since the last call, sorted by (step, bond): columns bond, step,
+        kind (criterion bits), sigma, tau (kernel units) and pos (k, 3) (nm)."""
+        total = int(self.n_breaks[None])
+        new = slice(self.breaks_read, total)
+        self.breaks_read = total
+        rows = {k: v[new] for k, v in self.breaks.to_numpy().items()} if total > new.start else \
+            {k: np.zeros((0, 3) if k == "pos" else 0) for k in ("bond", "step", "kind", "sigma", "tau", "pos")}
+        order = np.lexsort((rows["bond"], rows["step"]))
+        return {k: v[order] for k, v in rows.items()}
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Snapshot keyword arrays (SI) of the live bonds."""
         m = self.n
-        return {"bonds": self.pairs.to_numpy()[:m], "bond_intact": self.intact.to_numpy()[:m] != 0,
-                "bond_r": to_si(self.r_sb.to_numpy()[:m], Dim.LENGTH)}
+        data = {k: getattr(self.data, k).to_numpy()[:m] for k in ("r_sb", "length0")} if m else \
+            {"r_sb": np.zeros(0), "length0": np.zeros(0)}
+        return {"bonds": self.pairs.astype(np.int32), "bond_intact": self.intact(),
+                "bond_r": to_si(data["r_sb"], Dim.LENGTH), "bond_length0": to_si(data["length0"], Dim.LENGTH)}

@@ -9,25 +9,34 @@ ELASTIC = dict(capillary=False, solvation=False, damping=False, tangential=False
 
 
 def make_sim(pos_nm, radii_nm, box_nm=(100.0, 100.0, 100.0), *, substrate=False, dt=None, vel=None, omega=None,
-             flags=None, capacity=CAPACITY, background_damping=0.0, **contact):
-    """A Simulation of spheres at pos_nm with nominal radii radii_nm; vel in nm/ps, omega in 1/ps."""
-    from taichi_dem.dem import Simulation, dem_state, time_step_for
+             flags=None, capacity=CAPACITY, background_damping=0.0, bonds=None, bridge=None, **contact):
+    """A Simulation of spheres at pos_nm with nominal radii radii_nm; vel in nm/ps, omega in 1/ps.
+    `bonds` (pairs): sinter bridges of r_sb = 0.48 min(R_i, R_j) at their current length, of
+    the material `bridge` (a SinterBridgeSection; default the TiO2 one), in the bridges mode."""
+    from taichi_dem.config import SinterBridgeSection
+    from taichi_dem.dem import Simulation, bond_geometry, dem_state, time_step_for
     from taichi_dem.model import ContactModel
+    from taichi_dem.physics.sinter_bridge import BridgeModel, bridge_radius
+    from taichi_dem.state import BondTable
 
     pos = np.asarray(pos_nm, float).reshape(-1, 3)
     radii = np.asarray(radii_nm, float).reshape(-1)
     model = ContactModel.from_config(ContactSection(**contact), radii)
-    step = time_step_for(model, radii, DemSection())
+    bonds = np.zeros((0, 2), int) if bonds is None else np.asarray(bonds, int).reshape(-1, 2)
     snap = Snapshot(pos=pos * 1e-9, radius=radii * 1e-9, box=np.asarray(box_nm) * 1e-9,
                     vel=None if vel is None else np.asarray(vel, float) * 1e3,
-                    omega=None if omega is None else np.asarray(omega, float) * 1e12)
+                    omega=None if omega is None else np.asarray(omega, float) * 1e12,
+                    bonds=bonds, bond_r=bridge_radius(radii[bonds[:, 0]], radii[bonds[:, 1]]) * 1e-9)
+    material = BridgeModel.from_config(bridge or SinterBridgeSection())
+    step = time_step_for(model, radii, DemSection(), material, bond_geometry(snap))
     state = dem_state(snap, model, capacity)
     if flags is not None:
         padded = np.zeros(capacity, np.int32)
         padded[: len(flags)] = flags
         state.flags.from_numpy(padded)
     sim = Simulation(state, model, step.dt if dt is None else dt, substrate=substrate,
-                     background_damping=background_damping)
+                     background_damping=background_damping, bonds=BondTable.from_snapshot(snap, capacity),
+                     bridges=material, mode="bridges")
     return sim, step
 
 

@@ -21,7 +21,7 @@ def test_file_keys_are_the_design(tmp_path):
     path = save_snapshot(make_snapshot(), tmp_path / "s.npz")
     with np.load(path) as data:
         assert set(data.files) == {"pos", "radius", "vel", "omega", "component", "aggregate", "cluster", "bonds",
-                                   "bond_intact", "bond_r", "box", "plate_z", "meta", "format", "format_version"}
+                                   "bond_intact", "bond_r", "bond_length0", "box", "plate_z", "meta", "format", "format_version"}
         assert int(data["format_version"]) == FORMAT_VERSION
 
 
@@ -71,6 +71,15 @@ def test_reads_format_version_1(tmp_path):
     np.savez(tmp_path / "v1.npz", **{**contents, "format_version": np.array(1)})
     s = load_snapshot(tmp_path / "v1.npz")
     assert (s.cluster == -1).all() and s.n == 20
+
+
+def test_reads_format_version_2_without_rest_lengths(tmp_path):
+    path = save_snapshot(make_snapshot(), tmp_path / "s.npz")
+    with np.load(path) as data:
+        contents = {k: data[k] for k in data.files if k != "bond_length0"}
+    np.savez(tmp_path / "v2.npz", **{**contents, "format_version": np.array(2)})
+    s = load_snapshot(tmp_path / "v2.npz")
+    assert s.n_bonds > 0 and np.isnan(s.bond_length0).all()
 
 
 def test_inconsistent_arrays():

@@ -27,6 +27,7 @@ def test_snapshot_round_trip_in_kernel_units(backend, snap):
     np.testing.assert_array_equal(back.cluster, snap.cluster)
     np.testing.assert_array_equal(back.bonds, snap.bonds)
     np.testing.assert_array_equal(back.bond_intact, snap.bond_intact)
+    assert np.isfinite(back.bond_length0).all()
     assert back.meta == {"x": 1}
 
 
@@ -54,4 +55,9 @@ def test_bond_rest_length_uses_minimum_image(backend):
     s = Snapshot(pos=[[0.5e-9, 5e-9, 5e-9], [99.5e-9, 5e-9, 5e-9]], radius=[0.5e-9, 0.5e-9],
                  box=[100e-9, 100e-9, 100e-9], bonds=[[0, 1]], bond_r=[0.24e-9])
     table = BondTable.from_snapshot(s)
-    assert table.length0.to_numpy()[0] == pytest.approx(1.0, rel=1e-6)  # 1 nm across the boundary
+    assert table.data.length0.to_numpy()[0] == pytest.approx(1.0, rel=1e-6)  # 1 nm across the boundary
+    np.testing.assert_allclose(table.data.normal.to_numpy()[0], [-1.0, 0.0, 0.0], atol=1e-6)
+    # a stored rest length wins over the current distance, and survives the round trip
+    table = BondTable.from_snapshot(Snapshot(pos=s.pos, radius=s.radius, box=s.box, bonds=s.bonds, bond_r=s.bond_r,
+                                             bond_length0=[1.2e-9]))
+    assert table.to_arrays()["bond_length0"][0] == pytest.approx(1.2e-9, rel=1e-6)

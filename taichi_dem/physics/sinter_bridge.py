@@ -1,15 +1,151 @@
-"""Sinter bridges (DESIGN.md section 5): bonded beams between touching particles of the same
-aggregate. So far the geometry used when bridges are created; the beam model (forces, moments,
-breakage) comes with the bonded DEM.
+"""Sinter bridges (DESIGN.md section 5): Potyondy-Cundall parallel-bond beams between touching
+particles of the same aggregate, created once at the start and never re-formed.
 
-r_sb = BRIDGE_RATIO x min(R_i, R_j), R the nominal radii.
+Geometry of a bridge of radius r_sb = BRIDGE_RATIO x min(R_i, R_j) (nominal radii) and rest
+length L0 (the centre distance at creation): A = pi r_sb^2, I = pi r_sb^4 / 4, J = 2 I.
+Stiffnesses per unit area k_n = E / L0, k_s = G / L0, G = E / (2 (1 + nu)).
+
+Per step, with the bond axis n from i to j, the relative velocity v_c of j's bond point against
+i's and the relative spin w = omega_j - omega_i (all on j, i gets the reaction):
+
+    F_n = -k_n A (r - L0)                        (the axial increment -k_n A dU_n, integrated exactly)
+    F_s += -k_s A (v_c - (v_c . n) n) dt         shear force
+    M_t += -k_s J (w . n) dt                     twisting moment (along n)
+    M_b += -k_n I (w - (w . n) n) dt             bending moment
+
+The stored F_s and M_b turn with the bond before each increment: first by the mean spin of the
+two particles (omega_i + omega_j) dt / 2, then by the smallest rotation that takes the turned old
+axis onto the new one. A rigid motion of the pair therefore leaves the stored vectors unchanged in
+the bond frame, and the model is frame-independent. The bridge breaks when
+
+    sigma = -F_n / A + |M_b| r_sb / I > sigma_c   (tension; compression lowers the fibre stress)
+    tau   = |F_s| / A + |M_t| r_sb / J > tau_c.
+
+Units: kernel units (nm, ps, ag); stresses ag/(nm ps^2) = 1e12 Pa.
 """
+import math
+from dataclasses import dataclass
 
 import numpy as np
+import taichi as ti
+
+from taichi_dem.units import Dim, to_kernel
 
 BRIDGE_RATIO = 0.48
+TENSION, SHEAR = 1, 2  # bits of the break criterion (both: 3)
+CRITERIA = {TENSION: "tension", SHEAR: "shear", TENSION | SHEAR: "tension+shear"}
+
+BridgeParamsT = ti.types.struct(youngs=ti.f64, shear_modulus=ti.f64, sigma_c=ti.f64, tau_c=ti.f64)
 
 
 def bridge_radius(r_i, r_j):
     """Sinter-bridge radius of a pair (same unit as the radii; arrays allowed)."""
     return BRIDGE_RATIO * np.minimum(r_i, r_j)
+
+
+@dataclass(frozen=True)
+class BridgeModel:
+    """Beam material in kernel units: Young's modulus, shear modulus, tensile and shear strength
+    (ag/(nm ps^2))."""
+
+    youngs: float
+    shear_modulus: float
+    sigma_c: float
+    tau_c: float
+
+    @classmethod
+    def from_config(cls, cfg) -> "BridgeModel":
+        """From the [sinter_bridge] section (SI)."""
+        stress = lambda v: to_kernel(v, Dim.PRESSURE)  # noqa: E731
+        return cls(youngs=stress(cfg.youngs_modulus),
+                   shear_modulus=stress(cfg.youngs_modulus / (2.0 * (1.0 + cfg.poisson_ratio))),
+                   sigma_c=stress(cfg.tensile_strength), tau_c=stress(cfg.shear_strength))
+
+    def params(self):
+        return BridgeParamsT(youngs=self.youngs, shear_modulus=self.shear_modulus, sigma_c=self.sigma_c,
+                             tau_c=self.tau_c)
+
+    def angular_frequencies_sq(self, r_sb, length0, a_i, a_j, m_i, m_j, i_i, i_j) -> np.ndarray:
+        """Squared angular frequencies (1/ps^2) of the stiffest mode of each bridge (arrays):
+        axial E A/L0 on the reduced mass; shear G A/L0 on the bond point, which the force both
+        translates and turns (1/m_i + 1/m_j + a_i^2/I_i + a_j^2/I_j); bending E I/L0 and
+        twisting G J/L0 on 1/I_i + 1/I_j. a_i, a_j: centre to bond point (nm)."""
+        area = np.pi * r_sb**2
+        second = np.pi * r_sb**4 / 4.0
+        inv_m = 1.0 / m_i + 1.0 / m_j
+        inv_i = 1.0 / i_i + 1.0 / i_j
+        modes = [self.youngs * area / length0 * inv_m,
+                 self.shear_modulus * area / length0 * (inv_m + a_i**2 / i_i + a_j**2 / i_j),
+                 self.youngs * second / length0 * inv_i,
+                 self.shear_modulus * 2.0 * second / length0 * inv_i]
+        return np.max(modes, axis=0)
+
+
+@ti.func
+def rotate(v, axis_angle):
+    """v rotated by the rotation vector axis_angle (its direction the axis, its length the angle,
+    rad), by Rodrigues' formula."""
+    angle = axis_angle.norm()
+    out = v
+    if angle > 0.0:
+        k = axis_angle / angle
+        c, s = ti.cos(angle), ti.sin(angle)
+        out = v * c + k.cross(v) * s + k * (k.dot(v) * (1.0 - c))
+    return out
+
+
+@ti.func
+def align(v, a, b):
+    """v rotated by the smallest rotation that takes unit vector a onto unit vector b."""
+    k = a.cross(b)
+    c = a.dot(b)
+    return v * c + k.cross(v) + k * (k.dot(v) / ti.max(1.0 + c, 1e-12))
+
+
+@ti.func
+def turn_with_bond(v, n_old, n, spin):
+    """A stored bond vector carried from axis n_old to axis n: turned by the mean particle
+    rotation `spin` (rotation vector, rad), then by the smallest rotation onto n."""
+    return align(rotate(v, spin), rotate(n_old, spin), n)
+
+
+@ti.func
+def beam_update(r, n, n_old, f_s, m_b, m_t, v_c, w_rel, spin, length0, r_sb, BP: ti.template(), dt):
+    """One Potyondy-Cundall update of a bridge (module docstring). r: centre distance (nm); n, n_old:
+    bond axis now and at the last update; f_s, m_b, m_t: stored shear force, bending moment and
+    twisting moment (scalar along n) on j; v_c (nm/ps), w_rel (1/ps): j relative to i; spin: mean
+    rotation of the pair over the step (rad). Returns (f_n, f_s, m_b, m_t): axial force on j
+    (< 0 pulls j towards i) and the updated stored values."""
+    area = math.pi * r_sb * r_sb
+    second = 0.25 * math.pi * r_sb ** 4
+    k_n, k_s = BP.youngs / length0, BP.shear_modulus / length0
+    f_s = turn_with_bond(f_s, n_old, n, spin)
+    m_b = turn_with_bond(m_b, n_old, n, spin)
+    du = v_c * dt
+    dth = w_rel * dt
+    twist = dth.dot(n)
+    f_s = f_s - k_s * area * (du - du.dot(n) * n)
+    m_b = m_b - k_n * second * (dth - twist * n)
+    m_t = m_t - k_s * 2.0 * second * twist
+    f_n = -k_n * area * (r - length0)
+    return f_n, f_s, m_b, m_t
+
+
+@ti.func
+def bridge_stresses(f_n, f_s, m_b, m_t, r_sb):
+    """(sigma, tau): largest tensile fibre stress -F_n/A + |M_b| r_sb/I and largest shear stress
+    |F_s|/A + |M_t| r_sb/J of a bridge (stress units)."""
+    area = math.pi * r_sb * r_sb
+    second = 0.25 * math.pi * r_sb ** 4
+    return -f_n / area + m_b.norm() * r_sb / second, f_s.norm() / area + ti.abs(m_t) * r_sb / (2.0 * second)
+
+
+@ti.func
+def bridge_energy(f_n, f_s, m_b, m_t, length0, r_sb, BP: ti.template()):
+    """Elastic energy stored in a bridge: F_n^2/(2 k_n A) + |F_s|^2/(2 k_s A) + M_t^2/(2 k_s J)
+    + |M_b|^2/(2 k_n I) (energy units)."""
+    area = math.pi * r_sb * r_sb
+    second = 0.25 * math.pi * r_sb ** 4
+    k_n, k_s = BP.youngs / length0, BP.shear_modulus / length0
+    return 0.5 * (f_n * f_n / (k_n * area) + f_s.dot(f_s) / (k_s * area) + m_t * m_t / (k_s * 2.0 * second)
+                  + m_b.dot(m_b) / (k_n * second))

@@ -1,8 +1,8 @@
 """The `relax` scene: integrate any state with background damping until the mean kinetic energy
 per particle falls below a threshold (config sections [relax], [dem], [contact]).
 
-The plate stays where the state has it (none when plate_z is NaN). Bonds are carried through
-unchanged: this scene models every contact as non-bonded (the `single` mode).
+The plate stays where the state has it (none when plate_z is NaN). The model mode is dem.mode
+(sinter bridges by default).
 """
 import math
 import time
@@ -11,8 +11,7 @@ from typing import Callable
 import numpy as np
 
 from taichi_dem.config import Config
-from taichi_dem.dem import Simulation, dem_state, time_step_for
-from taichi_dem.model import ContactModel
+from taichi_dem.dem import simulation_for
 from taichi_dem.physics.walls import Plate
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
@@ -22,18 +21,11 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float], None] | No
           ) -> tuple[Snapshot, dict, dict[str, np.ndarray]]:
     """Relax `snap`; returns the relaxed snapshot, a results dict and the records (columns of
     relax.csv, SI) taken every relax.record_every steps."""
-    cfg, dem = config.relax, config.dem
+    cfg = config.relax
     t0 = time.perf_counter()
-    radii_nm = snap.radius * 1e9
-    model = ContactModel.from_config(config.contact, radii_nm, walls=True)
-    step = time_step_for(model, radii_nm, dem)
-    state = dem_state(snap, model)
-    plate = Plate(state.plate_z) if math.isfinite(state.plate_z) else None
-    sim = Simulation(state, model, step.dt, skin=to_kernel(config.neighbors.skin, Dim.LENGTH),
-                     substrate=dem.substrate, plate=plate,
-                     background_damping=to_kernel(cfg.background_damping, Dim.ANGULAR_VELOCITY),
-                     pairs_per_particle=config.neighbors.pairs_per_particle,
-                     max_overlap=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH))
+    plate = Plate(to_kernel(snap.plate_z, Dim.LENGTH)) if math.isfinite(snap.plate_z) else None
+    sim, step = simulation_for(snap, config, plate=plate,
+                               background_damping=to_kernel(cfg.background_damping, Dim.ANGULAR_VELOCITY))
     setup_s = time.perf_counter() - t0
     threshold = to_kernel(cfg.kinetic_energy, Dim.ENERGY) * snap.n
     max_time = to_kernel(cfg.max_time, Dim.TIME)
@@ -54,13 +46,13 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float], None] | No
             break
     wall_s = time.perf_counter() - t0
     relaxed = energy < threshold
-    out = sim.snapshot(bonds_from=snap, meta={**snap.meta, "scene": "relax"})
+    out = sim.snapshot(meta={**snap.meta, "scene": "relax"})
     results = {
         "relaxed": bool(relaxed), "steps": sim.steps, "time_s": to_si(sim.time, Dim.TIME),
         "kinetic_energy_J": to_si(energy, Dim.ENERGY),
         "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY),
-        "time_step": step.describe(), "terms": model.enabled(), "neighbor_rebuilds": sim.rebuilds,
-        "bonds_modelled": False, "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
+        "time_step": step.describe(), "terms": sim.model.enabled(), "neighbor_rebuilds": sim.rebuilds,
+        "mode": config.dem.mode, "broken_bridges": sim.broken_bridges(), "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
         "particle_steps_per_s": snap.n * sim.steps / max(wall_s - setup_s, 1e-9),
     }
     return out, results, {k: np.asarray(v) for k, v in records.items()}
