@@ -91,3 +91,29 @@ def pore_size_distribution(path: str | Path, edges: np.ndarray, volume_density: 
     ax.set_ylabel("dV / dlog d (fraction of the pore volume per decade)")
     ax.legend()
     return _save(fig, path)
+
+
+def stress_against_displacement(path: str | Path, curves: list[tuple[str, np.ndarray, np.ndarray]]) -> Path:
+    """Plate stress (Pa) against plate displacement (m), one curve (label, displacement, stress)
+    per compaction; plotted in MPa and nm."""
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for label, displacement, stress in curves:
+        ax.plot(np.asarray(displacement) * 1e9, np.asarray(stress) / 1e6, lw=1, label=label)
+    ax.set_xlabel("plate displacement (nm)")
+    ax.set_ylabel("plate stress (MPa)")
+    ax.legend(loc="upper left")
+    return _save(fig, path)
+
+
+def broken_bridges_against_pressure(path: str | Path, pressures: np.ndarray, broken: np.ndarray, bridges: int,
+                                    series: str) -> Path:
+    """Broken sinter bridges (count and fraction of `bridges`) after each target pressure (Pa)."""
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.plot(np.asarray(pressures) / 1e6, broken, "ko-", lw=1)
+    ax.set_xlabel("target pressure (MPa)")
+    ax.set_ylabel(f"broken bridges (of {bridges})")
+    ax.set_title(f"series: {series}", fontsize=9)
+    if bridges:
+        right = ax.secondary_yaxis("right", functions=(lambda b: b / bridges, lambda f: f * bridges))
+        right.set_ylabel("fraction broken")
+    return _save(fig, path)

@@ -16,14 +16,14 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from taichi_dem.quantity import Damping, Density, Energy, Force, Length, Pressure, QuantitySpec, Rate, Stiffness, Time
+from taichi_dem.quantity import Damping, Density, Energy, Force, Length, Pressure, QuantitySpec, Rate, Stiffness, Time, Velocity
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-StageName = Literal["particles", "aggregates", "film", "neighbors", "relax", "analysis", "export"]
+StageName = Literal["particles", "aggregates", "film", "neighbors", "relax", "compaction", "analysis", "export"]
 Arch = Literal["cpu", "gpu", "cuda", "vulkan", "metal"]
 Precision = Literal["f64", "f32", "mixed"]
 
@@ -285,6 +285,37 @@ class RelaxSection(Section):
     record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 200
 
 
+class CompactionSection(Section):
+    """The `compaction` scene (DESIGN.md section 5, protocol). The plate starts `start_gap` above
+    the highest particle top. During loading and hold it is a servo on force: pressed down by
+    the target pressure P times the box area, pushed up by the film, with the mass
+    P A servo_time / plate_speed (the target force alone stops it from plate_speed in
+    servo_time) and its speed capped at plate_speed, so it approaches at plate_speed and slows as
+    the film pushes back; its velocity is updated every `control_every` steps from the plate force
+    averaged over them. Loading ends when the film has stopped the plate; the stress is held for
+    `hold_time` (its mean over the hold is P up to the plate's change of momentum); the plate is
+    lifted at plate_speed until it is `start_gap` clear of the film; the film then relaxes with
+    background damping as in [compaction.relax] (the plate stays). `pressures` run as a series,
+    each from the as-deposited film (`series = "independent"`) or from the last relaxed film
+    ("sequential"). Records go to compaction.csv every `record_every` steps; `loading_damping` is
+    background damping during approach, hold and unloading; `max_time` bounds each phase (relax
+    has its own). `plate_adhesion`: the plate contacts get the adhesion terms of the pair laws
+    (capillary, solvation, van der Waals); off by default, a non-stick plate that lifts off cleanly."""
+
+    pressures: Annotated[tuple[Annotated[Pressure, Field(gt=0)], ...], Field(min_length=1)] = (10e6,)
+    series: Literal["independent", "sequential"] = "independent"
+    plate_speed: Annotated[Velocity, Field(gt=0, le=1000)] = 0.5
+    start_gap: Annotated[Length, Field(gt=0)] = 2e-9
+    hold_time: Annotated[Time, Field(ge=0)] = 1e-9
+    servo_time: Annotated[Time, Field(gt=0)] = 50e-12
+    loading_damping: Annotated[Rate, Field(ge=0)] = 0.0
+    control_every: Annotated[int, Field(ge=1, le=100_000)] = 10
+    record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 1000
+    max_time: Annotated[Time, Field(gt=0)] = 100e-9
+    plate_adhesion: bool = False
+    relax: RelaxSection = RelaxSection()
+
+
 class ResistanceSection(Section):
     """Resistor network of the film (analysis.network): resistivities in ohm m per component,
     tunnelling R_0 exp(2 s / decay_length) across gaps s up to tunnel_range (0: none), electrodes
@@ -344,6 +375,7 @@ class Config(Section):
     dem: DemSection = DemSection()
     sinter_bridge: SinterBridgeSection = SinterBridgeSection()
     relax: RelaxSection = RelaxSection()
+    compaction: CompactionSection = CompactionSection()
     analysis: AnalysisSection = AnalysisSection()
     export: ExportSection = ExportSection()
 

@@ -21,7 +21,7 @@ from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_
                                pair_stiffnesses, wall_stiffnesses)
 from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, critical_period, first_unhealthy,
                                   kick_drift, kinetic_energies, stiffness_from_samples)
-from taichi_dem.model import BRIDGES, CAPILLARY, MODES, TANGENTIAL, ContactModel
+from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, TANGENTIAL, ContactModel
 from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
 from taichi_dem.neighbors import NeighborList
 from taichi_dem.physics.walls import PLATE, SUBSTRATE, Plate
@@ -139,8 +139,8 @@ def dem_state(snap: Snapshot, model: ContactModel, capacity: int | None = None) 
                                        inertia=to_si(model.inertia(r_nm), Dim.INERTIA))
 
 
-def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None, background_damping: float = 0.0
-                   ) -> tuple["Simulation", TimeStep]:
+def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None, background_damping: float = 0.0,
+                   plate_adhesion: bool = True) -> tuple["Simulation", TimeStep]:
     """The simulation of a snapshot under a run's config: the contact model of [contact], the model
     mode of dem.mode (bridges from the snapshot's intact bonds and [sinter_bridge]), the time step
     of [dem], the neighbour skin of [neighbors]; a plate and background damping (1/ps) as given."""
@@ -154,7 +154,7 @@ def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None
                      pairs_per_particle=config.neighbors.pairs_per_particle,
                      max_overlap=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
                      bonds=BondTable.from_snapshot(snap) if bridges is not None else None, bridges=bridges,
-                     mode=dem.mode)
+                     mode=dem.mode, plate_adhesion=plate_adhesion)
     return sim, step
 
 
@@ -165,13 +165,15 @@ class Simulation:
     when given; background_damping (1/ps) damps velocities and spins. `max_overlap` (nm): a DEM
     overlap beyond it stops the run (default: the cores touch). `mode` "bridges" models the
     intact bonds of `bonds` as breakable sinter bridges of material `bridges` (the bonds need
-    not be given: then there are none); "single" treats every contact as non-bonded.
+    not be given: then there are none); "single" treats every contact as non-bonded. Without
+    `plate_adhesion` the plate contacts have no adhesion terms (capillary, solvation, vdW).
     """
 
     def __init__(self, state: ParticleState, model: ContactModel, dt: float, *, skin: float = 0.5,
                  substrate: bool = True, plate: Plate | None = None, background_damping: float = 0.0,
                  pairs_per_particle: float = 16.0, max_overlap: float | None = None,
-                 bonds: BondTable | None = None, bridges: BridgeModel | None = None, mode: str = "single"):
+                 bonds: BondTable | None = None, bridges: BridgeModel | None = None, mode: str = "single",
+                 plate_adhesion: bool = True):
         backend = active_backend()
         self.state, self.model, self.dt = state, model, float(dt)
         if mode not in ("single", "bridges"):
@@ -190,17 +192,20 @@ class Simulation:
         self.background_damping = float(background_damping)
         self.max_overlap = model.max_overlap if max_overlap is None else float(max_overlap)
         self.walls = (SUBSTRATE if substrate else 0) | (PLATE if plate is not None else 0)
+        self.plate_terms = model.terms if plate_adhesion else model.terms & ~ADHESION
         c, fr = state.capacity, backend.force_real
         self.force = fieldpool.field(self, "dem.force", fr, c, 3)
         self.torque = fieldpool.field(self, "dem.torque", fr, c, 3)
         self.sub_fz = fieldpool.field(self, "dem.sub_fz", fr, c)
         self.plate_fz = fieldpool.field(self, "dem.plate_fz", fr, c)
+        self.plate_fz_sum = fieldpool.field(self, "dem.plate_fz_sum", ti.f64, c)
+        self.plate_sum_steps = 0
         self.scratch = fieldpool.field(self, "dem.scratch", ti.f64, c)
         self.xi_wall = fieldpool.field(self, "dem.xi_wall", backend.real, (c, 2), 3)
         self.k_wall = fieldpool.field(self, "dem.k_wall", fr, c)
         self.blocks = fieldpool.field(self, "dem.blocks", ti.f64, SUM_BLOCKS)
         self.overlap = fieldpool.field(self, "dem.overlap", ti.f64, ())
-        for f in (self.sub_fz, self.plate_fz, self.xi_wall):
+        for f in (self.sub_fz, self.plate_fz, self.plate_fz_sum, self.xi_wall):
             f.fill(0)
         self.params, self.grid = model.fields(self, self.dt)
         wall_stiffnesses(state.n, state.radius, self.k_wall, model.table.values, self.grid, self.params)
@@ -231,6 +236,7 @@ class Simulation:
                 self.check()
                 self.rebuild()
             self._forces(decay)
+            self.plate_sum_steps += 1
             self.steps += 1
             self.time += self.dt
         if check:
@@ -287,8 +293,9 @@ class Simulation:
         plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
         gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.f_pair, self.tq_i, self.tq_j, s.pos, s.vel,
                s.omega, s.radius, s.inertia, self.force, self.torque, self.xi_wall, self.k_wall, self.sub_fz,
-               self.plate_fz, plate_z, plate_v, self.overlap, m.table.values, self.grid, self.params,
-               m.terms if terms is None else terms, self.walls, s.mass, s.flags, self.dt if kick else 0.0, decay)
+               self.plate_fz, self.plate_fz_sum, plate_z, plate_v, self.overlap, m.table.values, self.grid, self.params,
+               m.terms if terms is None else terms, self.plate_terms if terms is None else terms & self.plate_terms,
+               self.walls, s.mass, s.flags, self.dt if kick else 0.0, decay)
 
     # --- diagnostics ----------------------------------------------------------------------
     def kinetic_energy(self) -> float:
@@ -337,6 +344,16 @@ class Simulation:
         if self.plate is not None:
             self.plate.force = plate
         return sub, plate
+
+    def mean_plate_force(self) -> float:
+        """z force (ag nm/ps^2) the particles exert on the plate, averaged over the steps since the
+        last call (the instantaneous force when no step was made); restarts the average."""
+        if self.plate_sum_steps == 0:
+            return self.wall_forces()[1]
+        mean = blocked_sum(self.plate_fz_sum, self.state.n, self.blocks) / self.plate_sum_steps
+        self.plate_fz_sum.fill(0)
+        self.plate_sum_steps = 0
+        return mean
 
     def max_overlap_seen(self) -> float:
         """Largest DEM overlap (nm) in the last `run` (negative: no contact)."""

@@ -54,20 +54,26 @@ def write_json(path: str | Path, data: Any) -> Path:
 
 
 def write_csv(path: str | Path, columns: dict[str, Any]) -> Path:
-    """Write equally long numeric columns as CSV (header = the keys) atomically; integer
-    columns as integers, the others with 17 significant digits."""
-    import io
-
+    """Write equally long columns as CSV (header = the keys) atomically: integer columns as
+    integers, text columns as they are (no commas), the others with 17 significant digits."""
     import numpy as np
 
     arrays = [np.asarray(v) for v in columns.values()]
     if len({len(a) for a in arrays}) > 1:
         raise ValueError(f"CSV columns of different lengths: {[len(a) for a in arrays]}")
-    fmt = ["%d" if np.issubdtype(a.dtype, np.integer) or a.dtype == bool else "%.17g" for a in arrays]
-    out = io.StringIO()
-    np.savetxt(out, np.column_stack([a.astype(np.float64) for a in arrays]) if arrays[0].size else
-               np.zeros((0, len(arrays))), fmt=fmt, delimiter=",", header=",".join(columns), comments="")
-    return write_text(path, out.getvalue())
+    cells = [_csv_cells(a) for a in arrays]
+    rows = [",".join(row) for row in zip(*cells)]
+    return write_text(path, "\n".join([",".join(columns), *rows]) + "\n")
+
+
+def _csv_cells(a) -> list[str]:
+    import numpy as np
+
+    if a.dtype.kind in "OUS":
+        return [str(v) for v in a]
+    if np.issubdtype(a.dtype, np.integer) or a.dtype == bool:
+        return [str(int(v)) for v in a]
+    return [f"{float(v):.17g}" for v in a]
 
 
 def _plain(value: Any) -> Any:

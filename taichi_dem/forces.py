@@ -275,14 +275,14 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
            f_pair: ti.template(), tq_i: ti.template(), tq_j: ti.template(), pos: ti.template(),
            vel: ti.template(), omega: ti.template(), radius: ti.template(), inertia: ti.template(),
            force: ti.template(), torque: ti.template(), xi_wall: ti.template(), k_wall: ti.template(),
-           sub_fz: ti.template(),
-           plate_fz: ti.template(),
+           sub_fz: ti.template(), plate_fz: ti.template(), plate_fz_sum: ti.template(),
            plate_z: ti.f64, plate_v: ti.f64, max_overlap: ti.template(), table: ti.template(), grid: ti.template(),
-           params: ti.template(), terms: ti.template(), walls: ti.template(), mass: ti.template(),
-           flags: ti.template(), dt: ti.f64, decay: ti.f64):
+           params: ti.template(), terms: ti.template(), plate_terms: ti.template(), walls: ti.template(),
+           mass: ti.template(), flags: ti.template(), dt: ti.f64, decay: ti.f64):
     """Force and torque per particle: its pair contributions in list order, then the substrate
     (z = 0) and the plate (z = plate_z, moving at plate_v) when `walls` has them; sub_fz[i] and
-    plate_fz[i] get the z force of particle i on the substrate and on the plate. Ends with the
+    plate_fz[i] get the z force of particle i on the substrate and on the plate (whose contacts
+    have the terms `plate_terms`), and plate_fz_sum[i] accumulates the latter. Ends with the
     second half kick of the velocity-Verlet step (`integrate.half_kick`), which saves a launch."""
     for i in range(n):
         P, G = params[None], grid[None]
@@ -307,11 +307,12 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
         if ti.static(walls & PLATE):
             fw, tw, xw, dw = wall_force(plate_z - pos[i][2], ti.Vector([0.0, 0.0, 1.0]),
                                         ti.Vector([0.0, 0.0, plate_v]), vel[i], omega[i], radius[i],
-                                        1.0 / inertia[i], xi_wall[i, 1], k_wall[i], table, G, P, terms)
+                                        1.0 / inertia[i], xi_wall[i, 1], k_wall[i], table, G, P, plate_terms)
             f += fw
             t += tw
             xi_wall[i, 1] = xw
             plate_fz[i] = -fw[2]
+            plate_fz_sum[i] += -fw[2]
             _record_overlap(max_overlap, dw)
         force[i] = f
         torque[i] = t

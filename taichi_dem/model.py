@@ -17,6 +17,7 @@ from taichi_dem.physics.adhesion import CLASS_LIMITS_NM, CapillaryTable
 from taichi_dem.units import Dim, to_kernel
 
 CAPILLARY, SOLVATION, VDW, DAMPING, TANGENTIAL, ROLLING = 1, 2, 4, 8, 16, 32
+ADHESION = CAPILLARY | SOLVATION | VDW
 SINGLE, BRIDGES, RIGID = 0, 1, 2  # model modes (compile-time switch of the pair kernel)
 MODES = {"single": SINGLE, "bridges": BRIDGES, "rigid": RIGID}
 TERM_NAMES = {"capillary": CAPILLARY, "solvation": SOLVATION, "van_der_waals": VDW, "damping": DAMPING,

@@ -172,6 +172,43 @@ def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, d
     return out, results
 
 
+def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
+    """Compaction protocol (config section [compaction]) for each target pressure; writes
+    compaction.csv (plate, stresses, film height, energies, bridges, contacts against time),
+    broken_bridges.csv (every break), the plots, and with several pressures each relaxed film as
+    compaction/state_<k>.npz. The next stage gets the film of the last pressure."""
+    from analysis.plots import broken_bridges_against_pressure, stress_against_displacement
+    from taichi_dem.files import write_csv
+    from taichi_dem.scenes.compaction import compact
+    from taichi_dem.snapshot import save_snapshot
+
+    snap = _need(snapshot, "compaction")
+    cfg = ctx.config.compaction
+    task = ctx.progress.add_task(f"compaction ({len(cfg.pressures)} pressure(s))", total=1.0)
+    runs = compact(snap, ctx.config, progress=lambda f: ctx.progress.update(task, completed=f))
+    records = {k: np.concatenate([r.records[k] for r in runs]) for k in runs[0].records}
+    breaks = {k: np.concatenate([r.breaks[k] for r in runs]) for k in runs[0].breaks}
+    write_csv(ctx.folder / "compaction.csv", records)
+    write_csv(ctx.folder / "broken_bridges.csv", breaks)
+    if len(runs) > 1:
+        for k, r in enumerate(runs):
+            save_snapshot(r.snapshot, ctx.folder / "compaction" / f"state_{k}.npz")
+    curves = [(f"{r.results['pressure_target_Pa'] / 1e6:g} MPa",
+               r.records["plate_z_m"][0] - r.records["plate_z_m"], r.records["plate_stress_Pa"]) for r in runs]
+    stress_against_displacement(ctx.folder / "plots" / "compaction_stress.png", curves)
+    broken_bridges_against_pressure(ctx.folder / "plots" / "compaction_broken_bridges.png",
+                                    np.array([r.results["pressure_target_Pa"] for r in runs]),
+                                    np.array([r.results["broken_bridges"] for r in runs]),
+                                    runs[0].results["bridges"], cfg.series)
+    for r in runs:
+        if not r.results["relaxed"]:
+            log.warning("compaction at %g MPa: the kinetic energy %.3g J is still above the threshold %.3g J after "
+                        "compaction.relax.max_time; raise it or compaction.relax.background_damping",
+                        r.results["pressure_target_Pa"] / 1e6, r.results["kinetic_energy_J"],
+                        r.results["kinetic_energy_threshold_J"])
+    return runs[-1].snapshot, {"series": cfg.series, "runs": [r.results for r in runs]}
+
+
 def analysis_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Porosity and coordination of the current state (config section [analysis])."""
     from analysis.report import analyze
@@ -199,6 +236,7 @@ STAGES: dict[str, StageFn] = {
     "film": film_stage,
     "neighbors": neighbors_stage,
     "relax": relax_stage,
+    "compaction": compaction_stage,
     "analysis": analysis_stage,
     "export": export_stage,
 }

@@ -1,0 +1,162 @@
+"""The compaction protocol end to end (a small bonded film through the command line), and the
+model modes of the DEM."""
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+
+from taichi_dem.cli import main
+from taichi_dem.snapshot import load_snapshot
+
+PRECISION = os.environ.get("TAICHI_DEM_TEST_PRECISION", "f64")
+TARGET = 0.3e6  # Pa
+CONFIG = """
+[run]
+name = "compaction_test"
+seed = 5
+stages = ["aggregates", "film", "compaction", "analysis"]
+
+[aggregates]
+count = 12
+cluster_size = 4
+
+[aggregates.size]
+kind = "monodisperse"
+value = 40
+
+[film]
+width = ["300 nm", "300 nm"]
+max_height = "150 nm"
+porosity_samples = 20000
+
+[dem]
+time_step_safety = 0.1
+
+[compaction]
+pressures = ["0.3 MPa"]
+plate_speed = "20 m/s"
+hold_time = "0.5 ns"
+record_every = 500
+
+[compaction.relax]
+background_damping = "200 1/ns"
+max_time = "3 ns"
+record_every = 500
+
+[analysis]
+grid_spacing = "2 nm"
+
+[analysis.resistance]
+enabled = false
+"""
+
+
+@pytest.fixture(scope="module")
+def compacted(backend, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("compaction")
+    config = folder / "compaction_test.toml"
+    config.write_text(CONFIG)
+    out = folder / "run"
+    assert main(["run", str(config), "--out", str(out), "--precision", PRECISION]) == 0
+    with open(out / "compaction.csv") as f:
+        records = list(csv.DictReader(f))
+    with open(out / "broken_bridges.csv") as f:
+        breaks = list(csv.DictReader(f))
+    return out, json.loads((out / "results.json").read_text()), records, breaks
+
+
+def column(rows, key, phase=None):
+    return np.array([float(r[key]) for r in rows if phase is None or r["phase"] == phase])
+
+
+def test_target_pressure_is_reached_and_held(compacted):
+    _, results, records, _ = compacted
+    run = results["compaction"]["runs"][0]
+    assert run["reached"] and run["pressure_target_Pa"] == pytest.approx(TARGET)
+    assert run["hold_stress_relative_error"] < 0.05
+    assert run["hold_stress_mean_Pa"] == pytest.approx(TARGET, rel=0.05)
+    assert [p for p in dict.fromkeys(r["phase"] for r in records)] == ["load", "hold", "unload", "relax"]
+
+
+def test_stress_rises_with_plate_displacement(compacted):
+    _, _, records, _ = compacted
+    z = column(records, "plate_z_m", "load")
+    stress = column(records, "plate_stress_Pa", "load")
+    displacement = z[0] - z
+    assert (np.diff(displacement) >= -1e-12).all()  # the plate only comes down while loading
+    quarter = len(stress) // 4
+    assert stress[-quarter:].mean() > 5 * max(stress[:quarter].mean(), 1e3)
+    height = column(records, "film_height_m")
+    assert height[-1] < 0.7 * height[0]
+
+
+def test_relaxed_film_is_at_rest(compacted):
+    out, results, records, _ = compacted
+    run = results["compaction"]["runs"][0]
+    assert run["relaxed"] and run["kinetic_energy_J"] < run["kinetic_energy_threshold_J"]
+    assert column(records, "kinetic_energy_J", "relax")[-1] < run["kinetic_energy_threshold_J"]
+    assert column(records, "plate_stress_Pa", "relax")[-1] == 0.0  # the plate has lifted off
+    after = load_snapshot(out / "state_compaction.npz")
+    assert (after.pos[:, 2] > 0).all() and after.meta["scene"] == "compaction"
+
+
+def test_broken_bridges_never_decrease_and_are_logged(compacted):
+    out, results, records, breaks = compacted
+    run = results["compaction"]["runs"][0]
+    broken = column(records, "broken_bridges")
+    intact = column(records, "intact_bridges")
+    assert (np.diff(broken) >= 0).all() and (broken + intact == run["bridges"]).all()
+    assert broken[-1] == run["broken_bridges"] == len(breaks) > 0
+    film, after = load_snapshot(out / "state_film.npz"), load_snapshot(out / "state_compaction.npz")
+    assert np.array_equal(after.bonds, film.bonds) and film.bond_intact.all()
+    assert int((~after.bond_intact).sum()) == run["broken_bridges"]
+    logged = np.array([int(b["bond"]) for b in breaks])
+    assert np.array_equal(np.sort(logged), np.flatnonzero(~after.bond_intact))
+    assert {b["criterion"] for b in breaks} <= {"tension", "shear", "tension+shear"}
+    steps = np.array([int(b["step"]) for b in breaks])
+    assert (np.diff(steps) >= 0).all()
+    points = np.array([[float(b[k]) for k in ("x_m", "y_m", "z_m")] for b in breaks])
+    assert ((points[:, :2] >= 0) & (points[:, :2] < after.box[:2])).all()  # wrapped into the box
+    assert (points[:, 2] > 0).all() and (points[:, 2] < film.box[2]).all()
+    assert (out / "plots" / "compaction_stress.png").stat().st_size > 0
+    assert (out / "plots" / "compaction_broken_bridges.png").stat().st_size > 0
+
+
+def test_analysis_sees_the_compacted_film(compacted):
+    _, results, _, _ = compacted
+    before = results["film"]["porosity"]
+    after = results["analysis"]["porosity"]["porosity"]
+    assert after < before - 0.02
+
+
+def pressed(snap, mode, steps):
+    from taichi_dem.config import validate_config
+    from taichi_dem.dem import simulation_for
+    from taichi_dem.physics.walls import Plate
+
+    config = validate_config({"dem": {"mode": mode, "time_step_safety": 0.1}})
+    plate = Plate(float((snap.pos[:, 2] + snap.radius).max()) * 1e9, v=-0.05)  # 50 m/s down
+    sim, _ = simulation_for(snap, config, plate=plate, plate_adhesion=False)
+    sim.run(steps)
+    return sim
+
+
+def test_same_input_same_bonded_compaction(compacted):
+    out, _, _, _ = compacted
+    film = load_snapshot(out / "state_film.npz")
+    a, b = (pressed(film, "bridges", 3000) for _ in range(2))
+    for key in ("pos", "vel", "omega"):
+        assert np.array_equal(getattr(a.state, key).to_numpy(), getattr(b.state, key).to_numpy())
+    for key in ("f_s", "m_b", "f_n", "intact"):
+        assert np.array_equal(getattr(a.bonds.data, key).to_numpy(), getattr(b.bonds.data, key).to_numpy())
+    assert a.bond_energy() > 0
+
+
+def test_single_mode_has_no_bonds(compacted):
+    out, _, _, _ = compacted
+    film = load_snapshot(out / "state_film.npz")
+    sim = pressed(film, "single", 200)
+    assert sim.bonds.n == 0 and sim.bond_energy() == 0.0
+    assert sim.snapshot().n_bonds == 0
