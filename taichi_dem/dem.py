@@ -21,10 +21,11 @@ from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_
                                pair_stiffnesses, wall_stiffnesses)
 from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, critical_period, first_unhealthy,
                                   kick_drift, kinetic_energies, stiffness_from_samples)
-from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, TANGENTIAL, ContactModel
+from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, SINGLE, TANGENTIAL, ContactModel
 from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
 from taichi_dem.neighbors import NeighborList
 from taichi_dem.physics.walls import PLATE, SUBSTRATE, Plate
+from taichi_dem.rigid import RigidBodies, body_kick, body_kick_drift, body_sums
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.state import BondTable, ParticleState
 from taichi_dem.units import Dim, to_kernel, to_si
@@ -143,18 +144,20 @@ def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None
                    plate_adhesion: bool = True) -> tuple["Simulation", TimeStep]:
     """The simulation of a snapshot under a run's config: the contact model of [contact], the model
     mode of dem.mode (bridges from the snapshot's intact bonds and [sinter_bridge]), the time step
-    of [dem], the neighbour skin of [neighbors]; a plate and background damping (1/ps) as given."""
+    of [dem], the neighbour skin of [neighbors]; a plate and background damping (1/ps) as given.
+    In the rigid mode a RigidSimulation, whose time step comes from the contacts alone."""
     dem = config.dem
     radii_nm = snap.radius * 1e9
     model = ContactModel.from_config(config.contact, radii_nm, walls=True)
     bridges = BridgeModel.from_config(config.sinter_bridge) if dem.mode == "bridges" else None
     step = time_step_for(model, radii_nm, dem, bridges, bond_geometry(snap) if bridges is not None else None)
-    sim = Simulation(dem_state(snap, model), model, step.dt, skin=to_kernel(config.neighbors.skin, Dim.LENGTH),
-                     substrate=dem.substrate, plate=plate, background_damping=background_damping,
-                     pairs_per_particle=config.neighbors.pairs_per_particle,
-                     max_overlap=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
-                     bonds=BondTable.from_snapshot(snap) if bridges is not None else None, bridges=bridges,
-                     mode=dem.mode, plate_adhesion=plate_adhesion)
+    cls = RigidSimulation if dem.mode == "rigid" else Simulation
+    sim = cls(dem_state(snap, model), model, step.dt, skin=to_kernel(config.neighbors.skin, Dim.LENGTH),
+              substrate=dem.substrate, plate=plate, background_damping=background_damping,
+              pairs_per_particle=config.neighbors.pairs_per_particle,
+              max_overlap=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
+              bonds=BondTable.from_snapshot(snap) if dem.mode != "single" else None, bridges=bridges,
+              mode=dem.mode, plate_adhesion=plate_adhesion)
     return sim, step
 
 
@@ -169,6 +172,8 @@ class Simulation:
     `plate_adhesion` the plate contacts have no adhesion terms (capillary, solvation, vdW).
     """
 
+    modes = ("single", "bridges")
+
     def __init__(self, state: ParticleState, model: ContactModel, dt: float, *, skin: float = 0.5,
                  substrate: bool = True, plate: Plate | None = None, background_damping: float = 0.0,
                  pairs_per_particle: float = 16.0, max_overlap: float | None = None,
@@ -176,12 +181,14 @@ class Simulation:
                  plate_adhesion: bool = True):
         backend = active_backend()
         self.state, self.model, self.dt = state, model, float(dt)
-        if mode not in ("single", "bridges"):
-            raise ValueError(f"Simulation mode {mode!r}: allowed 'single' or 'bridges' (rigid bodies: RigidSimulation)")
+        if mode not in self.modes:
+            raise ValueError(f"{type(self).__name__} mode {mode!r}: allowed {', '.join(self.modes)} "
+                             "(rigid bodies: RigidSimulation)")
         self.mode = MODES[mode]
         if self.mode == BRIDGES and bonds is not None and bonds.n and bridges is None:
             raise ValueError("mode 'bridges' with bonds needs the bridge material (bridges=BridgeModel)")
-        self.bonds = bonds if bonds is not None and self.mode == BRIDGES else BondTable(1)
+        # rigid bodies keep their bonds (intact, exerting nothing) for the output
+        self.bonds = bonds if bonds is not None and self.mode != SINGLE else BondTable(1)
         self.bparams = fieldpool.field(self, "dem.bparams", BridgeParamsT, ())
         self.bparams[None] = (bridges or BridgeModel(1.0, 1.0, 1.0, 1.0)).params()
         self.bond_scratch = fieldpool.field(self, "dem.bond_scratch", ti.f64, self.bonds.capacity)
@@ -230,8 +237,7 @@ class Simulation:
         for _ in range(int(steps)):
             if self.plate is not None:
                 self.plate.advance(self.dt)
-            moved = kick_drift(s.n, s.pos, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags,
-                               self.dt, decay, self.nlist.pos_at_build)
+            moved = self._first_half(decay)
             if not moved <= limit:  # also when NaN
                 self.check()
                 self.rebuild()
@@ -241,6 +247,12 @@ class Simulation:
             self.time += self.dt
         if check:
             self.check()
+
+    def _first_half(self, decay: float) -> float:
+        """First half kick and drift; the largest squared displacement since the last rebuild."""
+        s = self.state
+        return kick_drift(s.n, s.pos, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags,
+                          self.dt, decay, self.nlist.pos_at_build)
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list (and its column index), carrying the contact history over."""
@@ -392,3 +404,26 @@ class Simulation:
         self.state.plate_z = self.plate.z if self.plate is not None else float("nan")
         return self.state.to_snapshot(self.bonds, meta={**(meta or {}), "step": self.steps,
                                                         "time_s": self.time * 1e-12})
+
+
+class RigidSimulation(Simulation):
+    """The `rigid` mode: each aggregate one rigid body (`taichi_dem.rigid`). Pairs within a body
+    exert nothing; its bonds stay intact and carry no load. Same arguments as Simulation."""
+
+    modes = ("rigid",)
+
+    def __init__(self, state: ParticleState, model: ContactModel, dt: float, **kw):
+        self.bodies = RigidBodies(state)
+        super().__init__(state, model, dt, **{**kw, "mode": "rigid"})
+
+    def _first_half(self, decay: float) -> float:
+        s, b = self.state, self.bodies
+        return body_kick_drift(b.n, *b.args(), s.pos, s.vel, s.omega, self.nlist.pos_at_build, self.dt, decay)
+
+    def _forces(self, decay: float = 1.0, kick: bool = True) -> None:
+        s, b = self.state, self.bodies
+        self.pair_kernel()
+        self.gather_kernel(decay, kick)
+        body_sums(b.n, b.start, b.members, b.offset, b.quat, self.force, self.torque, b.body_force, b.body_torque)
+        if kick:
+            body_kick(b.n, *b.args(), s.pos, s.vel, s.omega, self.nlist.pos_at_build, self.dt, decay)

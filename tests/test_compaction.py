@@ -131,13 +131,13 @@ def test_analysis_sees_the_compacted_film(compacted):
     assert after < before - 0.02
 
 
-def pressed(snap, mode, steps):
+def pressed(snap, mode, steps, speed=0.05):
     from taichi_dem.config import validate_config
     from taichi_dem.dem import simulation_for
     from taichi_dem.physics.walls import Plate
 
     config = validate_config({"dem": {"mode": mode, "time_step_safety": 0.1}})
-    plate = Plate(float((snap.pos[:, 2] + snap.radius).max()) * 1e9, v=-0.05)  # 50 m/s down
+    plate = Plate(float((snap.pos[:, 2] + snap.radius).max()) * 1e9, v=-speed)  # nm/ps, 50 m/s down
     sim, _ = simulation_for(snap, config, plate=plate, plate_adhesion=False)
     sim.run(steps)
     return sim
@@ -160,3 +160,46 @@ def test_single_mode_has_no_bonds(compacted):
     sim = pressed(film, "single", 200)
     assert sim.bonds.n == 0 and sim.bond_energy() == 0.0
     assert sim.snapshot().n_bonds == 0
+
+
+def test_rigid_mode_keeps_every_aggregate_exact(compacted):
+    out, _, _, _ = compacted
+    film = load_snapshot(out / "state_film.npz")
+    sim = pressed(film, "rigid", 3000, speed=0.002)  # a rigid body takes the plate's push whole: slower
+    after = sim.snapshot()
+    assert after.n_bonds == film.n_bonds and after.bond_intact.all()
+    moved = np.linalg.norm(after.pos - film.pos, axis=1)
+    assert moved.max() > 1e-9  # the plate pushed bodies around
+    same = film.aggregate[:, None] == film.aggregate[None, :]
+    def distances(p):
+        d = p[:, None, :] - p[None, :, :]
+        d[..., :2] -= film.box[:2] * np.round(d[..., :2] / film.box[:2])
+        return np.linalg.norm(d, axis=-1)[same]
+    np.testing.assert_allclose(distances(after.pos), distances(film.pos), atol=1e-9 * 1e-9 * 50)
+
+
+def test_free_rigid_aggregate_conserves_angular_momentum_and_energy(backend):
+    from taichi_dem.config import ContactSection
+    from taichi_dem.dem import RigidSimulation, dem_state
+    from taichi_dem.model import ContactModel
+    from taichi_dem.snapshot import Snapshot
+
+    pos = np.array([[50, 50, 50], [55, 50, 50], [55, 55, 50], [55, 55, 55.0], [48, 52, 53]]) * 1e-9
+    radius = np.full(5, 2.5e-9)
+    snap = Snapshot(pos=pos, radius=radius, box=[100e-9] * 3, aggregate=np.zeros(5, np.int32),
+                    vel=np.array([[1.0, 0, 0]] * 5), omega=np.zeros((5, 3)))
+    model = ContactModel.from_config(ContactSection(), radius * 1e9)
+    state = dem_state(snap, model, 64)
+    sim = RigidSimulation(state, model, 0.2, substrate=False)
+    b = sim.bodies
+    b.angmom.from_numpy(np.pad(np.array([[3e-2, -2e-2, 5e-2]]), ((0, b.angmom.shape[0] - 1), (0, 0))))
+    energy0 = None
+    for _ in range(20):
+        sim.run(500)
+        energy = sim.kinetic_energy()
+        energy0 = energy0 or energy
+        np.testing.assert_allclose(b.angmom.to_numpy()[0], [3e-2, -2e-2, 5e-2], rtol=1e-12)
+        assert energy == pytest.approx(energy0, rel=1e-4)
+    p = sim.state.pos.to_numpy()[:5].astype(float)
+    d0 = np.linalg.norm(pos[:, None] - pos[None], axis=-1) * 1e9
+    np.testing.assert_allclose(np.linalg.norm(p[:, None] - p[None], axis=-1), d0, atol=1e-9)
