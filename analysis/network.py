@@ -178,8 +178,8 @@ def film_resistance(snap: Snapshot, el: Electrical, direction: str = "in_plane",
     """Resistance of a film between two electrodes: "in_plane" (planes x = 0 and x = L_x, the
     film cut open there and periodic in y; also the sheet resistance R L_y / L_x and the
     resistance of a sensor of electrode length `sensor_length` and gap `sensor_gap`, m) or
-    "through_plane" (the substrate and the plate, or without a plate the plane at the film
-    height, the `height_quantile` of the particle tops). The dict holds the particle potentials
+    "through_plane" (the substrate and the plate, or, without a plate or when no particle
+    touches it, the plane at the film height, the `height_quantile` of the particle tops). The dict holds the particle potentials
     (V, the high electrode at 1 V) as the array `potential_V`."""
     pairs, g, code = film_edges(snap, el)
     n = snap.n
@@ -194,9 +194,10 @@ def film_resistance(snap: Snapshot, el: Electrical, direction: str = "in_plane",
         reach = el.contact_factor * snap.radius  # touching a plane by the contact rule
         at_low, at_high = x < reach, x > length - reach
     elif direction == "through_plane":
-        top = snap.plate_z if np.isfinite(snap.plate_z) else float(np.quantile(snap.pos[:, 2] + snap.radius,
-                                                                                height_quantile))
         tol = (el.contact_factor - 1.0) * snap.radius
+        tops = snap.pos[:, 2] + snap.radius
+        pressed = np.isfinite(snap.plate_z) and bool((tops >= snap.plate_z - tol).any())
+        top = snap.plate_z if pressed else float(np.quantile(tops, height_quantile))
         at_low, at_high = snap.pos[:, 2] - snap.radius <= tol, snap.pos[:, 2] + snap.radius >= top - tol
     else:
         raise ValueError(f"direction {direction!r}: allowed are in_plane, through_plane")

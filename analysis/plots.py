@@ -93,12 +93,17 @@ def pore_size_distribution(path: str | Path, edges: np.ndarray, volume_density: 
     return _save(fig, path)
 
 
-def stress_against_displacement(path: str | Path, curves: list[tuple[str, np.ndarray, np.ndarray]]) -> Path:
-    """Plate stress (Pa) against plate displacement (m), one curve (label, displacement, stress)
-    per compaction; plotted in MPa and nm."""
+def stress_against_displacement(path: str | Path, curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]
+                                ) -> Path:
+    """Plate stress (Pa) against plate displacement (m), one curve (label, phase per record,
+    displacement, stress) per compaction: loading and hold solid, unloading dotted (its first
+    records carry the contact damping of the lift-off); plotted in MPa and nm."""
     fig, ax = plt.subplots(figsize=(5, 4))
-    for label, displacement, stress in curves:
-        ax.plot(np.asarray(displacement) * 1e9, np.asarray(stress) / 1e6, lw=1, label=label)
+    for label, phase, displacement, stress in curves:
+        phase, x, y = np.asarray(phase), np.asarray(displacement) * 1e9, np.asarray(stress) / 1e6
+        pressing = (phase == "load") | (phase == "hold")
+        line, = ax.plot(x[pressing], y[pressing], lw=1, label=label)
+        ax.plot(x[phase == "unload"], y[phase == "unload"], ":", lw=1, color=line.get_color())
     ax.set_xlabel("plate displacement (nm)")
     ax.set_ylabel("plate stress (MPa)")
     ax.legend(loc="upper left")

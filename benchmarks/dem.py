@@ -1,10 +1,12 @@
-"""DEM throughput: particle-steps per second of the non-bonded model on a 20,000-particle film
+"""DEM throughput: particle-steps per second on a 20,000-particle bonded film
 (`../shared/peers/make_film.py 400 50 60`, radii scaled to a 4.5 nm mean), for f64, f32 and
-mixed, the full model and with each term switched off in turn (the cost of each term), with a
-profile of the full model (force kernels, integration, neighbour rebuilds, Python between
-launches). LAMMPS (`lammps_bpm_bench.py`: bpm/rotational bonds + granular pair + walls, one core)
-runs on the same film in the same script as the reference. Target: >= 3x LAMMPS on 2 CPU cores
-with the full non-bonded model. Prints a table and writes benchmarks/results/dem.json.
+mixed: the full model with the film's sinter bridges ("bridges", the production mode), the full
+non-bonded model without them ("full") and with each term switched off in turn (the cost of
+each term), with a profile of the bridges and full models (force kernels, integration, neighbour
+rebuilds, Python between launches). LAMMPS (`lammps_bpm_bench.py`: bpm/rotational bonds +
+granular pair + walls, one core) runs on the same film in the same script as the reference.
+Target: >= 3x LAMMPS on 2 CPU cores with bridges. Prints a table and writes
+benchmarks/results/dem.json. Accuracy against plate speed and time step: benchmarks/compaction.py.
 
 usage: python benchmarks/dem.py [--archs cpu gpu] [--precisions f64 f32 mixed] [--steps 400]
                                 [--peers DIR] [--lammps-python PYTHON]
@@ -26,7 +28,7 @@ from common import RESULTS_DIR, machine, run_worker, write_results  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SCALE_NM = 4.5  # make_film radii have mean 1
-VARIANTS = ["full", "-capillary", "-solvation", "-damping", "-tangential", "-rolling", "+van_der_waals"]
+VARIANTS = ["bridges", "full", "-capillary", "-solvation", "-damping", "-tangential", "-rolling", "+van_der_waals"]
 
 
 def make_film(peers: Path) -> Path:
@@ -75,23 +77,31 @@ def _timed(fn, repeat: int, rounds: int = 7) -> float:
 def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
     from taichi_dem import integrate
     from taichi_dem.backend import init_backend
-    from taichi_dem.config import ContactSection, DemSection
-    from taichi_dem.dem import Simulation, dem_state, time_step_for
+    from taichi_dem.config import ContactSection, DemSection, SinterBridgeSection
+    from taichi_dem.dem import Simulation, bond_geometry, dem_state, time_step_for
     from taichi_dem.model import ContactModel
+    from taichi_dem.physics.sinter_bridge import BridgeModel, bridge_radius
     from taichi_dem.snapshot import Snapshot
+    from taichi_dem.state import BondTable
 
     backend = init_backend(arch, precision)
     film = np.load(film_path)
-    snap = Snapshot(pos=film["pos"] * SCALE_NM * 1e-9, radius=film["radius"] * SCALE_NM * 1e-9,
-                    box=film["box"] * SCALE_NM * 1e-9)
+    radius = film["radius"] * SCALE_NM * 1e-9
+    bonds = np.sort(film["bonds"], axis=1)
+    snap = Snapshot(pos=film["pos"] * SCALE_NM * 1e-9, radius=radius, box=film["box"] * SCALE_NM * 1e-9,
+                    bonds=bonds, bond_r=bridge_radius(radius[bonds[:, 0]], radius[bonds[:, 1]]))
     radii = snap.radius * 1e9
+    material = BridgeModel.from_config(SinterBridgeSection())
     rows = []
     for variant in VARIANTS:
-        switch = {} if variant == "full" else {variant[1:]: variant[0] == "+"}
+        switch = {} if variant in ("full", "bridges") else {variant[1:]: variant[0] == "+"}
         model = ContactModel.from_config(ContactSection(**switch), radii)
-        step = time_step_for(model, radii, DemSection())
+        bridged = variant == "bridges"
+        step = time_step_for(model, radii, DemSection(), material if bridged else None,
+                             bond_geometry(snap) if bridged else None)
         t0 = time.perf_counter()
-        sim = Simulation(dem_state(snap, model), model, step.dt)
+        sim = Simulation(dem_state(snap, model), model, step.dt, mode="bridges" if bridged else "single",
+                         bonds=BondTable.from_snapshot(snap) if bridged else None, bridges=material)
         sim.run(10)  # compiles everything a step uses
         setup = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -100,12 +110,16 @@ def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
         row = {"arch": backend.arch, "precision": precision, "threads": backend.threads, "variant": variant,
                "terms": model.enabled(), "particles": snap.n, "steps": steps, "pairs": sim.nlist.n_pairs,
                "rebuilds": sim.rebuilds, "dt_s": step.dt * 1e-12, "setup_s": setup, "wall_s": wall,
+               "bridges": sim.bonds.n, "broken_bridges": sim.broken_bridges(),
                "particle_steps_per_s": snap.n * steps / wall, "machine": machine()}
-        if variant == "full":
+        if variant in ("full", "bridges"):
             row["profile_ms_per_step"] = _profile(sim, wall / steps, integrate)
+        if variant == "bridges":
+            row["force_kernels_ms"] = 1e3 * _timed(lambda: (sim.pair_kernel(), sim.gather_kernel(kick=False)), 10)
+        if variant == "full":
             full_sim = sim
         rows.append(row)
-    for row, ms in zip(rows, _force_kernel_ms(full_sim)):
+    for row, ms in zip(rows[1:], _force_kernel_ms(full_sim)):
         row["force_kernels_ms"] = ms
     return rows
 
@@ -118,7 +132,7 @@ def _force_kernel_ms(sim) -> list[float]:
 
     terms = sim.model.terms
     masks = []
-    for variant in VARIANTS:
+    for variant in VARIANTS[1:]:
         bit = TERM_NAMES.get(variant[1:], 0)
         masks.append(terms if variant == "full" else (terms & ~bit if variant[0] == "-" else terms | bit))
 
@@ -180,7 +194,7 @@ def main() -> None:
 
 def _print(rows: list[dict], reference: dict | None) -> None:
     lam = reference["particle_steps_per_s"] if reference else float("nan")
-    print(f"# non-bonded DEM, 20,000-particle film (make_film 400 50 60, mean radius {SCALE_NM} nm); {machine()}")
+    print(f"# DEM, 20,000-particle bonded film (make_film 400 50 60, mean radius {SCALE_NM} nm); {machine()}")
     if reference:
         print(f"# reference: {reference['code']} ({reference['model']}), 1 core: {lam:.3e} particle-steps/s")
     print(f"{'arch':>6} {'precision':>9} {'variant':>15} {'particle-steps/s':>16} {'x LAMMPS':>9} "
@@ -188,10 +202,12 @@ def _print(rows: list[dict], reference: dict | None) -> None:
     for r in rows:
         full = next(x for x in rows if x["arch"] == r["arch"] and x["precision"] == r["precision"]
                     and x["variant"] == "full")
+        if r["variant"] == "bridges":
+            full = r
         # share of the full model's step time a term's force work costs (switched off) or adds
         # (switched on), from the force kernels on one configuration (the dynamics differ per variant)
         step_ms = 1e3 * full["wall_s"] / full["steps"]
-        cost = "" if r["variant"] == "full" else \
+        cost = "" if r["variant"] in ("full", "bridges") else \
             f"{(full['force_kernels_ms'] - r['force_kernels_ms']) / step_ms * (1 if r['variant'][0] == '-' else -1):+.1%}"
         print(f"{r['arch']:>6} {r['precision']:>9} {r['variant']:>15} {r['particle_steps_per_s']:>16.3e} "
               f"{r['particle_steps_per_s'] / lam:>9.2f} {r['force_kernels_ms']:>8.3f} {cost:>12} {r['rebuilds']:>8} "

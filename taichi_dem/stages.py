@@ -193,7 +193,7 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     if len(runs) > 1:
         for k, r in enumerate(runs):
             save_snapshot(r.snapshot, ctx.folder / "compaction" / f"state_{k}.npz")
-    curves = [(f"{r.results['pressure_target_Pa'] / 1e6:g} MPa",
+    curves = [(f"{r.results['pressure_target_Pa'] / 1e6:g} MPa", r.records["phase"],
                r.records["plate_z_m"][0] - r.records["plate_z_m"], r.records["plate_stress_Pa"]) for r in runs]
     stress_against_displacement(ctx.folder / "plots" / "compaction_stress.png", curves)
     broken_bridges_against_pressure(ctx.folder / "plots" / "compaction_broken_bridges.png",

@@ -165,21 +165,28 @@ def test_aggregate_configs_run(backend, tmp_path, name):
 
 
 def test_default_main_job(backend, tmp_path):
-    """`taichi-dem run` with no config: the embedded quickstart, end to end."""
+    """`taichi-dem run` with no config: the embedded quickstart, end to end; fewer aggregates at the
+    same density in a smaller box, a faster plate and a lower pressure keep the test quick (the
+    full job takes about 2.5 minutes on 2 cores)."""
     out = tmp_path / "quickstart"
-    assert main(["run", "--out", str(out), "--precision", PRECISION]) == 0
+    assert main(["run", "--out", str(out), "--precision", PRECISION, "--set", "aggregates.count=20", "--set",
+                 "film.width=[\"250 nm\", \"250 nm\"]", "--set", "compaction.plate_speed=50 m/s", "--set",
+                 "compaction.pressures=[\"0.3 MPa\"]"]) == 0
     manifest = json.loads((out / "manifest.json").read_text())
-    assert [s["name"] for s in manifest["stages"]] == ["aggregates", "film", "neighbors", "analysis", "export"]
+    assert [s["name"] for s in manifest["stages"]] == ["aggregates", "film", "compaction", "analysis", "export"]
     results = json.loads((out / "results.json").read_text())
-    assert results["aggregates"]["aggregates"] == 85 and results["neighbors"]["pairs"] > 0
-    assert 0.9 < results["film"]["porosity"] < 0.99
-    # the grid porosity (1 nm) and the film stage's Monte-Carlo estimate measure the same slab
+    assert results["aggregates"]["aggregates"] == 20
+    assert 0.9 < results["film"]["porosity"] < 0.995
+    run = results["compaction"]["runs"][0]
+    assert run["reached"] and run["relaxed"] and run["hold_stress_relative_error"] < 0.05
+    assert run["film_height_m"] < run["film_height_before_m"]
     grid = results["analysis"]["porosity"]
-    assert grid["film_height_m"] == pytest.approx(results["film"]["film_height_m"])
-    assert abs(grid["porosity"] - results["film"]["porosity"]) < 5 * results["film"]["porosity_error"] + 1e-3
-    assert results["analysis"]["coordination"]["mean"]["bonded"] == pytest.approx(
-        results["film"]["coordination"]["bonded"], abs=0.05)
-    for name in ("vtk/series.pvd", "porosity_profile.csv", "coordination.csv", "plots/porosity_profile.png"):
+    assert grid["film_height_m"] == pytest.approx(run["film_height_m"])
+    assert grid["porosity"] < results["film"]["porosity"] - 0.02  # compacted
+    coordination = results["analysis"]["coordination"]
+    assert coordination["bridges"]["broken"] == run["broken_bridges"]
+    for name in ("vtk/series.pvd", "porosity_profile.csv", "coordination.csv", "plots/porosity_profile.png",
+                 "compaction.csv", "broken_bridges.csv", "plots/compaction_stress.png"):
         assert (out / name).is_file(), name
 
 

@@ -101,3 +101,16 @@ def test_broken_chain_does_not_percolate():
     tunnel = film_resistance(snap, Electrical(tunnel_range=1.5e-9, tunnel_r0=1e6, tunnel_kappa=1e9))
     assert tunnel["percolating"] and tunnel["edges"]["tunnelling"] == 1
     assert tunnel["resistance_ohm"] > 1e6 * np.exp(2 * 1e9 * 1e-9)
+
+
+def test_through_plane_uses_the_plate_only_when_it_touches_the_film():
+    n, r, r_sb, rho = 6, 2.5e-9, 1.2e-9, 1.0
+    z = r + 2 * r * np.arange(n)  # a vertical bonded column standing on the substrate
+    pos = np.column_stack([np.full(n, 10e-9), np.full(n, 10e-9), z])
+    bonds = np.column_stack([np.arange(n - 1), np.arange(1, n)])
+    expected = 2 * n * rho / (np.pi * r) + (n - 1) * rho / (2 * r_sb)
+    for plate_z, resistance in ((z[-1] + r, expected), (z[-1] + r + 5e-9, expected)):  # pressed, lifted off
+        snap = Snapshot(pos=pos, radius=np.full(n, r), box=[20e-9, 20e-9, 60e-9], bonds=bonds,
+                        bond_r=np.full(n - 1, r_sb), plate_z=plate_z)
+        out = film_resistance(snap, Electrical(resistivity_a=rho), "through_plane")
+        assert out["percolating"] and out["resistance_ohm"] == pytest.approx(resistance, rel=1e-9)

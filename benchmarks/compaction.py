@@ -1,0 +1,115 @@
+"""Compaction accuracy against speed: the final porosity, film height and broken-bridge count of
+a small bonded compaction (the film of FILM_CONFIG, about 300 particles in a 300 nm box, 0.3 MPa,
+sinter bridges) for each plate speed at the default time-step fraction, and for each time-step
+fraction at REFERENCE_SPEED, relative to the slowest, smallest-step run; with the wall time of
+each. It answers "how fast may I press, how large a step may I take". Prints a table and
+writes benchmarks/results/compaction.json.
+
+usage: python benchmarks/compaction.py [--speeds 5 2 1 0.5] [--safeties 0.1 0.05 0.025]
+                                       [--precision f64] [--arch cpu]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import RESULTS_DIR, machine, run_worker, write_results  # noqa: E402
+
+FILM_CONFIG = {
+    "run": {"name": "bench_film", "seed": 5, "stages": ["aggregates", "film"]},
+    "aggregates": {"count": 12, "cluster_size": 4, "size": {"kind": "monodisperse", "value": 40}},
+    "film": {"width": ["300 nm", "300 nm"], "max_height": "150 nm", "porosity_samples": 20000},
+}
+PRESSURE = "0.3 MPa"
+DEFAULT_SAFETY = 0.05
+
+
+def film_state(precision: str) -> Path:
+    """The benchmark film (grown once, cached next to the results)."""
+    from taichi_dem.backend import init_backend
+    from taichi_dem.config import validate_config
+    from taichi_dem.pipeline import run_pipeline
+    from taichi_dem.stages import STAGES
+
+    path = RESULTS_DIR / "compaction_film" / "state_film.npz"
+    if not path.exists():
+        cfg = validate_config(FILM_CONFIG)
+        run_pipeline(cfg, path.parent, STAGES, lambda: (init_backend("cpu", precision), {})[1], overwrite=True)
+    return path
+
+
+def worker(arch: str, precision: str, speed: float, safety: float) -> list[dict]:
+    from analysis.porosity import film_porosity
+    from taichi_dem.backend import init_backend
+    from taichi_dem.config import validate_config
+    from taichi_dem.scenes.compaction import compact
+    from taichi_dem.snapshot import load_snapshot
+
+    backend = init_backend(arch, precision)
+    snap = load_snapshot(RESULTS_DIR / "compaction_film" / "state_film.npz")
+    cfg = validate_config({"dem": {"time_step_safety": safety}, "compaction": {
+        "pressures": [PRESSURE], "plate_speed": f"{speed} m/s", "hold_time": "0.5 ns", "record_every": 10_000,
+        "relax": {"background_damping": "200 1/ns", "max_time": "3 ns", "record_every": 1000}}})
+    t0 = time.perf_counter()
+    run = compact(snap, cfg)[0]
+    wall = time.perf_counter() - t0
+    r = run.results
+    porosity = film_porosity(run.snapshot, h=1.0).porosity
+    return [{"arch": backend.arch, "precision": precision, "plate_speed_m_per_s": speed, "safety": safety,
+             "dt_s": r["time_step"]["dt_s"], "particles": snap.n, "bridges": r["bridges"], "steps": r["steps"],
+             "wall_s": wall, "porosity": porosity, "film_height_m": r["film_height_m"],
+             "broken_bridges": r["broken_bridges"], "hold_stress_relative_error": r["hold_stress_relative_error"],
+             "relaxed": r["relaxed"], "machine": machine()}]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--speeds", nargs="+", type=float, default=[5.0, 2.0, 1.0, 0.5])
+    parser.add_argument("--safeties", nargs="+", type=float, default=[0.1, 0.05, 0.025])
+    parser.add_argument("--reference-speed", type=float, default=None, help="speed of the time-step runs "
+                        "(default: the slowest)")
+    parser.add_argument("--precision", default="f64")
+    parser.add_argument("--arch", default="cpu")
+    parser.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        arch, precision, speed, safety = args.worker
+        print(json.dumps(worker(arch, precision, float(speed), float(safety))))
+        return
+    film_state(args.precision)
+    slowest = min(args.speeds) if args.reference_speed is None else args.reference_speed
+    runs = sorted({(s, DEFAULT_SAFETY) for s in args.speeds} | {(slowest, f) for f in args.safeties},
+                  key=lambda r: (-r[0], -r[1]))
+    rows = []
+    for speed, safety in runs:
+        rows += run_worker(__file__, [args.arch, args.precision, str(speed), str(safety)], f"{speed} m/s {safety}")
+    reference = min(rows, key=lambda r: (r["plate_speed_m_per_s"], r["safety"]))
+    for r in rows:
+        r["porosity_error"] = r["porosity"] - reference["porosity"]
+        r["broken_bridges_relative_error"] = (r["broken_bridges"] - reference["broken_bridges"]) / max(
+            reference["broken_bridges"], 1)
+        r["reference"] = r is reference
+    _print(rows, reference)
+    write_results("compaction", rows)
+
+
+def _print(rows: list[dict], reference: dict) -> None:
+    r0 = rows[0]
+    print(f"# compaction accuracy: {r0['particles']} particles, {r0['bridges']} bridges, {PRESSURE}, "
+          f"{r0['arch']} {r0['precision']}; {machine()}")
+    print(f"# reference: {reference['plate_speed_m_per_s']:g} m/s, safety {reference['safety']:g}: porosity "
+          f"{reference['porosity']:.4f}, {reference['broken_bridges']} broken bridges")
+    print(f"{'m/s':>5} {'safety':>6} {'steps':>8} {'wall s':>7} {'porosity':>8} {'d porosity':>10} "
+          f"{'broken':>6} {'d broken':>8} {'hold err':>8}")
+    for r in rows:
+        print(f"{r['plate_speed_m_per_s']:>5g} {r['safety']:>6g} {r['steps']:>8} {r['wall_s']:>7.1f} "
+              f"{r['porosity']:>8.4f} {r['porosity_error']:>+10.4f} {r['broken_bridges']:>6} "
+              f"{r['broken_bridges_relative_error']:>+8.1%} {r['hold_stress_relative_error']:>8.2%}")
+
+
+if __name__ == "__main__":
+    main()
