@@ -1,12 +1,12 @@
 """Compaction accuracy against speed: the final porosity, film height and broken-bridge count of
 a small bonded compaction (the film of FILM_CONFIG, about 300 particles in a 300 nm box, 0.3 MPa,
-sinter bridges) for each plate speed at the default time-step fraction, and for each time-step
-fraction at REFERENCE_SPEED, relative to the slowest, smallest-step run; with the wall time of
-each. It answers "how fast may I press, how large a step may I take". Prints a table and
-writes benchmarks/results/compaction.json.
+sinter bridges), with the wall time of each run: for each plate speed at the default time-step
+fraction (errors relative to the slowest speed), and for each time-step fraction at
+--step-speed (errors relative to the smallest step). It answers "how fast may I press, how large
+a step may I take". Prints a table and writes benchmarks/results/compaction.json.
 
-usage: python benchmarks/compaction.py [--speeds 5 2 1 0.5] [--safeties 0.1 0.05 0.025]
-                                       [--precision f64] [--arch cpu]
+usage: python benchmarks/compaction.py [--speeds 5 2 1] [--safeties 0.1 0.05 0.025]
+                                       [--step-speed 5] [--precision f64] [--arch cpu]
 """
 from __future__ import annotations
 
@@ -68,10 +68,9 @@ def worker(arch: str, precision: str, speed: float, safety: float) -> list[dict]
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--speeds", nargs="+", type=float, default=[5.0, 2.0, 1.0, 0.5])
+    parser.add_argument("--speeds", nargs="+", type=float, default=[5.0, 2.0, 1.0])
     parser.add_argument("--safeties", nargs="+", type=float, default=[0.1, 0.05, 0.025])
-    parser.add_argument("--reference-speed", type=float, default=None, help="speed of the time-step runs "
-                        "(default: the slowest)")
+    parser.add_argument("--step-speed", type=float, default=5.0, help="plate speed of the time-step runs (m/s)")
     parser.add_argument("--precision", default="f64")
     parser.add_argument("--arch", default="cpu")
     parser.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
@@ -81,33 +80,35 @@ def main() -> None:
         print(json.dumps(worker(arch, precision, float(speed), float(safety))))
         return
     film_state(args.precision)
-    slowest = min(args.speeds) if args.reference_speed is None else args.reference_speed
-    runs = sorted({(s, DEFAULT_SAFETY) for s in args.speeds} | {(slowest, f) for f in args.safeties},
+    runs = sorted({(s, DEFAULT_SAFETY) for s in args.speeds} | {(args.step_speed, f) for f in args.safeties},
                   key=lambda r: (-r[0], -r[1]))
     rows = []
     for speed, safety in runs:
         rows += run_worker(__file__, [args.arch, args.precision, str(speed), str(safety)], f"{speed} m/s {safety}")
-    reference = min(rows, key=lambda r: (r["plate_speed_m_per_s"], r["safety"]))
-    for r in rows:
-        r["porosity_error"] = r["porosity"] - reference["porosity"]
-        r["broken_bridges_relative_error"] = (r["broken_bridges"] - reference["broken_bridges"]) / max(
-            reference["broken_bridges"], 1)
-        r["reference"] = r is reference
-    _print(rows, reference)
-    write_results("compaction", rows)
+    series = {"plate_speed": [r for r in rows if r["safety"] == DEFAULT_SAFETY],
+              "time_step": [r for r in rows if r["plate_speed_m_per_s"] == args.step_speed]}
+    out = []
+    for name, group in series.items():
+        reference = min(group, key=lambda r: (r["plate_speed_m_per_s"], r["safety"]))
+        for r in group:
+            out.append({**r, "series": name, "reference": r is reference,
+                        "porosity_error": r["porosity"] - reference["porosity"],
+                        "broken_bridges_relative_error": (r["broken_bridges"] - reference["broken_bridges"]) /
+                        max(reference["broken_bridges"], 1)})
+    _print(out)
+    write_results("compaction", out)
 
 
-def _print(rows: list[dict], reference: dict) -> None:
+def _print(rows: list[dict]) -> None:
     r0 = rows[0]
     print(f"# compaction accuracy: {r0['particles']} particles, {r0['bridges']} bridges, {PRESSURE}, "
           f"{r0['arch']} {r0['precision']}; {machine()}")
-    print(f"# reference: {reference['plate_speed_m_per_s']:g} m/s, safety {reference['safety']:g}: porosity "
-          f"{reference['porosity']:.4f}, {reference['broken_bridges']} broken bridges")
-    print(f"{'m/s':>5} {'safety':>6} {'steps':>8} {'wall s':>7} {'porosity':>8} {'d porosity':>10} "
+    print("# errors relative to the slowest plate (plate_speed series) or the smallest step (time_step series)")
+    print(f"{'series':>11} {'m/s':>5} {'safety':>6} {'steps':>8} {'wall s':>7} {'porosity':>8} {'d porosity':>10} "
           f"{'broken':>6} {'d broken':>8} {'hold err':>8}")
     for r in rows:
-        print(f"{r['plate_speed_m_per_s']:>5g} {r['safety']:>6g} {r['steps']:>8} {r['wall_s']:>7.1f} "
-              f"{r['porosity']:>8.4f} {r['porosity_error']:>+10.4f} {r['broken_bridges']:>6} "
+        print(f"{r['series']:>11} {r['plate_speed_m_per_s']:>5g} {r['safety']:>6g} {r['steps']:>8} "
+              f"{r['wall_s']:>7.1f} {r['porosity']:>8.4f} {r['porosity_error']:>+10.4f} {r['broken_bridges']:>6} "
               f"{r['broken_bridges_relative_error']:>+8.1%} {r['hold_stress_relative_error']:>8.2%}")
 
 

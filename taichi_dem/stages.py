@@ -157,14 +157,16 @@ def neighbors_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsho
 
 def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """DEM relaxation of the current state (config sections [relax], [dem], [contact]); writes
-    relax.csv (kinetic energy, largest overlap, substrate force against time)."""
+    relax.csv (kinetic energy, largest overlap, substrate force against time) and
+    broken_bridges.csv."""
     from taichi_dem.files import write_csv
     from taichi_dem.scenes.relax import relax
 
     snap = _need(snapshot, "relax")
     task = ctx.progress.add_task("relaxing (fraction of relax.max_time)", total=1.0)
-    out, results, records = relax(snap, ctx.config, progress=lambda f: ctx.progress.update(task, completed=f))
+    out, results, records, breaks = relax(snap, ctx.config, progress=lambda f: ctx.progress.update(task, completed=f))
     write_csv(ctx.folder / "relax.csv", records)
+    write_csv(ctx.folder / "broken_bridges.csv", breaks)
     if not results["relaxed"]:
         log.warning("relax: the kinetic energy %.3g J is still above the threshold %.3g J after relax.max_time; "
                     "raise relax.max_time or relax.background_damping", results["kinetic_energy_J"],

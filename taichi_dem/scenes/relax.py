@@ -18,9 +18,10 @@ from taichi_dem.units import Dim, to_kernel, to_si
 
 
 def relax(snap: Snapshot, config: Config, progress: Callable[[float], None] | None = None
-          ) -> tuple[Snapshot, dict, dict[str, np.ndarray]]:
-    """Relax `snap`; returns the relaxed snapshot, a results dict and the records (columns of
-    relax.csv, SI) taken every relax.record_every steps."""
+          ) -> tuple[Snapshot, dict, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Relax `snap`; returns the relaxed snapshot, a results dict, the records (columns of
+    relax.csv, SI) taken every relax.record_every steps and the bridge breaks (columns of
+    broken_bridges.csv)."""
     cfg = config.relax
     t0 = time.perf_counter()
     plate = Plate(to_kernel(snap.plate_z, Dim.LENGTH)) if math.isfinite(snap.plate_z) else None
@@ -55,4 +56,4 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float], None] | No
         "mode": config.dem.mode, "broken_bridges": sim.broken_bridges(), "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
         "particle_steps_per_s": snap.n * sim.steps / max(wall_s - setup_s, 1e-9),
     }
-    return out, results, {k: np.asarray(v) for k, v in records.items()}
+    return out, results, {k: np.asarray(v) for k, v in records.items()}, sim.breaks()
