@@ -203,3 +203,21 @@ def test_free_rigid_aggregate_conserves_angular_momentum_and_energy(backend):
     p = sim.state.pos.to_numpy()[:5].astype(float)
     d0 = np.linalg.norm(pos[:, None] - pos[None], axis=-1) * 1e9
     np.testing.assert_allclose(np.linalg.norm(p[:, None] - p[None], axis=-1), d0, atol=1e-9)
+
+
+def test_sequential_series_starts_each_pressure_from_the_last_relaxed_film(compacted):
+    from taichi_dem.config import validate_config
+    from taichi_dem.scenes.compaction import compact
+
+    out, _, _, _ = compacted
+    film = load_snapshot(out / "state_film.npz")
+    config = validate_config({"dem": {"time_step_safety": 0.1}, "compaction": {
+        "pressures": ["0.1 MPa", "0.2 MPa"], "series": "sequential", "plate_speed": "50 m/s",
+        "hold_time": "0.1 ns", "record_every": 1000, "relax": {"background_damping": "500 1/ns",
+                                                                "max_time": "1 ns", "record_every": 500}}})
+    first, second = compact(film, config)
+    assert [r.results["pressure_target_Pa"] for r in (first, second)] == [0.1e6, 0.2e6]
+    np.testing.assert_allclose(second.records["film_height_m"][0], first.results["film_height_m"])
+    assert second.results["film_height_before_m"] == pytest.approx(first.results["film_height_m"])
+    assert second.results["broken_bridges"] >= first.results["broken_bridges"]
+    assert (second.records["run"] == 1).all() and second.results["hold_stress_relative_error"] < 0.05

@@ -146,7 +146,7 @@ def test_rigid_motion_produces_no_bond_force(backend, preload):
     before = bond_state(sim)
     pos0 = sim.state.pos.to_numpy()
     centre = pos0[:2].mean(axis=0)
-    axis, total = np.array([0.3, -0.5, 0.8]), 1.0  # rad, in 500 steps, then a translation
+    axis, total = np.array([0.3, -0.5, 0.8]), 1.0  # rad, in 500 steps
     omega = axis / np.linalg.norm(axis) * total / 500 / sim.dt
     for k in range(1, 501):
         pos = pos0.copy()
@@ -155,6 +155,16 @@ def test_rigid_motion_produces_no_bond_force(backend, preload):
         vel[:2] = np.cross(omega, pos[:2] - centre)
         spin[:2] = omega
         for field, value in ((sim.state.pos, pos), (sim.state.vel, vel), (sim.state.omega, spin)):
+            field.from_numpy(value)
+        sim.pair_kernel()
+    shift = np.array([0.4, -0.3, 0.2])  # nm per step, for 200 steps: a rigid translation
+    pos = sim.state.pos.to_numpy()
+    for k in range(1, 201):
+        vel, spin = np.zeros_like(pos), np.zeros_like(pos)
+        vel[:2] = shift / sim.dt
+        moved = pos.copy()
+        moved[:2] += k * shift
+        for field, value in ((sim.state.pos, moved), (sim.state.vel, vel), (sim.state.omega, spin)):
             field.from_numpy(value)
         sim.pair_kernel()
     turn = rotation(axis, total)
