@@ -6,7 +6,7 @@ fraction (errors relative to the slowest speed), and for each time-step fraction
 a step may I take". Prints a table and writes benchmarks/results/compaction.json.
 
 usage: python benchmarks/compaction.py [--speeds 5 2 1] [--safeties 0.1 0.05 0.025]
-                                       [--step-speed 5] [--precision f64] [--arch cpu]
+                                       [--step-speed 5] [--precision f64] [--arch cpu] [--reuse]
 """
 from __future__ import annotations
 
@@ -16,8 +16,11 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+_HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(_HERE))
 from common import RESULTS_DIR, machine, run_worker, write_results  # noqa: E402
+
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]  # benchmarks/analysis.py hides `analysis`
 
 FILM_CONFIG = {
     "run": {"name": "bench_film", "seed": 5, "stages": ["aggregates", "film"]},
@@ -53,6 +56,7 @@ def worker(arch: str, precision: str, speed: float, safety: float) -> list[dict]
     snap = load_snapshot(RESULTS_DIR / "compaction_film" / "state_film.npz")
     cfg = validate_config({"dem": {"time_step_safety": safety}, "compaction": {
         "pressures": [PRESSURE], "plate_speed": f"{speed} m/s", "hold_time": "0.5 ns", "record_every": 10_000,
+        "max_time": "2 us",
         "relax": {"background_damping": "200 1/ns", "max_time": "3 ns", "record_every": 1000}}})
     t0 = time.perf_counter()
     run = compact(snap, cfg)[0]
@@ -73,6 +77,8 @@ def main() -> None:
     parser.add_argument("--step-speed", type=float, default=5.0, help="plate speed of the time-step runs (m/s)")
     parser.add_argument("--precision", default="f64")
     parser.add_argument("--arch", default="cpu")
+    parser.add_argument("--reuse", action="store_true", help="keep the runs of the last results file with the "
+                        "same speed, safety, arch and precision instead of running them again")
     parser.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -82,9 +88,11 @@ def main() -> None:
     film_state(args.precision)
     runs = sorted({(s, DEFAULT_SAFETY) for s in args.speeds} | {(args.step_speed, f) for f in args.safeties},
                   key=lambda r: (-r[0], -r[1]))
+    done = _previous(args) if args.reuse else {}
     rows = []
     for speed, safety in runs:
-        rows += run_worker(__file__, [args.arch, args.precision, str(speed), str(safety)], f"{speed} m/s {safety}")
+        rows += [done[speed, safety]] if (speed, safety) in done else \
+            run_worker(__file__, [args.arch, args.precision, str(speed), str(safety)], f"{speed} m/s {safety}")
     series = {"plate_speed": [r for r in rows if r["safety"] == DEFAULT_SAFETY],
               "time_step": [r for r in rows if r["plate_speed_m_per_s"] == args.step_speed]}
     out = []
@@ -97,6 +105,16 @@ def main() -> None:
                         max(reference["broken_bridges"], 1)})
     _print(out)
     write_results("compaction", out)
+
+
+def _previous(args) -> dict[tuple[float, float], dict]:
+    """Runs of the last results file for this arch and precision, by (speed, safety)."""
+    path = RESULTS_DIR / "compaction.json"
+    rows = json.loads(path.read_text()) if path.exists() else []
+    keep = ("arch", "precision", "plate_speed_m_per_s", "safety", "dt_s", "particles", "bridges", "steps", "wall_s",
+            "porosity", "film_height_m", "broken_bridges", "hold_stress_relative_error", "relaxed", "machine")
+    return {(r["plate_speed_m_per_s"], r["safety"]): {k: r[k] for k in keep} for r in rows
+            if r["arch"] == args.arch and r["precision"] == args.precision}
 
 
 def _print(rows: list[dict]) -> None:

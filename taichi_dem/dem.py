@@ -1,9 +1,12 @@
 """The DEM engine: a particle state, the contact model, walls and the velocity-Verlet step.
 
 `Simulation` owns the per-step buffers (forces, pair contributions, contact history, wall
-history) and the neighbour list, and runs steps; the physics is in `physics/`, the kernels in
-`forces.py` and `integrate.py`. Stability is checked at every neighbour rebuild and at the end
-of every `run`: a NaN, a particle outside the box or a run-away overlap stops the run with an
+history), the neighbour list and the sinter bridges (`BondTable`, matched to the listed pairs at
+every rebuild), and runs steps; `RigidSimulation` moves whole aggregates as rigid bodies
+(`rigid.py`); `simulation_for` builds either from a snapshot and a config. The physics is in
+`physics/`, the kernels in `forces.py`, `integrate.py` and `rigid.py`. Stability is checked at
+every neighbour rebuild and at the end of every `run`: a NaN, a particle outside the box, a
+run-away overlap or an intact bridge beyond the neighbour cutoff stops the run with an
 `InstabilityError` that names the particle and what to change. Kernel units (nm, ps, ag).
 """
 import logging
@@ -230,7 +233,6 @@ class Simulation:
     def run(self, steps: int, check: bool = True) -> None:
         """Advance `steps` time steps; the state is checked at every neighbour rebuild and, when
         `check`, at the end (callers stepping one step at a time may leave that to the rebuilds)."""
-        s = self.state
         decay = math.exp(-0.5 * self.background_damping * self.dt)
         limit = (0.5 * self.skin) ** 2
         self.last_overlap = -1.0
