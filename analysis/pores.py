@@ -1,78 +1,244 @@
 """Pore size distribution (DESIGN.md section 6): for every pore point, the diameter of the largest
-sphere that fits in the pore space and covers it (maximal inscribed sphere, "local thickness").
+sphere that fits in the pore space and covers it (maximal inscribed sphere, "local thickness",
+Hildebrand and Ruegsegger, J. Microsc. 185, 1997).
 
-1. Exact Euclidean distance transform of the pore space (scipy), periodic in x and y by wrapped
-   padding; the substrate (below z = 0) is solid, the top of the grid is open.
-2. Sphere covering in a Taichi kernel: every pore point c is the centre of an inscribed sphere of
-   radius r_c = EDT(c); a point takes the largest radius of the spheres that cover it. Centres
-   whose sphere lies inside a neighbour's sphere (r_c' >= r_c + |c - c'|) add nothing; on the
-   grid that holds only to within a fraction of a spacing, so centres with
-   r_c' >= r_c + |c - c'| - SLACK are skipped: only the points near the medial axis stamp, at
-   the price of radii at most SLACK grid spacings low (the oracles allow one spacing in diameter).
+Exact on the grid. A pore point c is the centre of the lattice ball {v : |v - c|^2 < s(c)}, s(c)
+its squared distance to the solid (`analysis.distance`, an integer); the local thickness of v is
+the largest s(c) over the balls that hold v. Three Taichi passes:
+
+1. Ridge: a centre whose ball lies inside a neighbour's ball (of the 26) adds nothing. The test is
+   exact on the lattice: `containing_ball` tabulates, for every s and neighbour offset, the least
+   s' whose lattice ball about the neighbour holds the lattice ball of s.
+2. Levels: the ridge centres sorted by s, largest first. Within one level every ball has the same
+   value, so a point takes the first value it gets and keeps it; a point once covered is done.
+3. Covering, level by level: the grid is cut in blocks of 4^3 points, each with a 64-bit mask of
+   its uncovered points, and a bit per block (in words along z for every block column) says
+   whether any of them is left. A ball visits the rows of blocks in its footprint, skips the rows
+   whose blocks in its z-range are all covered, and ANDs the ball's mask of a block (a table per
+   level where the level has many centres, computed on the spot otherwise) with the uncovered
+   mask: the bits it clears are the points it covers. The cost is the ridge's balls times their
+   rows of blocks, not their volume.
 
 Radii are in grid spacings; `pore_size_distribution` turns them into diameters (same unit as the
-spacing) and number and volume distributions.
+spacing) and number and volume distributions. Periodic in x and y like the distance transform.
 """
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import taichi as ti
-from scipy import ndimage
 
-SLACK = 0.5  # grid spacings: a centre within this of a neighbour's sphere is left out (see above)
+from analysis.distance import squared_distance
+
+BLOCK = 4  # points per block edge: 4^3 = 64 bits of a mask word
+_NEIGHBOURS = sorted(((a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if a or b or c),
+                     key=lambda o: abs(o[0]) + abs(o[1]) + abs(o[2]))  # faces first: they prune most
 
 
-def distance_to_solid(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
-    """Euclidean distance (grid spacings) from every pore point to the nearest solid point, 0 in
-    the solid. pore: bool (nx, ny, nz)."""
-    nx, ny, nz = pore.shape
-    mx, my = (min(n, max(nx, ny, nz)) if periodic_xy else 0 for n in (nx, ny))
-    padded = np.pad(pore, ((mx, mx), (my, my), (0, 0)), mode="wrap") if periodic_xy else pore
-    if solid_below:
-        padded = np.concatenate([np.zeros((*padded.shape[:2], 1), bool), padded], axis=2)
-    if not (~padded).any():
-        raise ValueError("the grid holds no solid point: every pore is unbounded")
-    dist = ndimage.distance_transform_edt(padded)
-    dist = dist[:, :, 1:] if solid_below else dist
-    return dist[mx:mx + nx, my:my + ny].astype(np.float32)
+def containing_ball(s_max: int) -> np.ndarray:
+    """smin[t - 1, s] (s = 0..s_max): the least squared radius s' such that the lattice ball
+    {|v - delta|^2 < s'} holds the lattice ball {|v|^2 < s}, for a neighbour offset delta with t
+    unit components. smin = 1 + max over the ball of |v - delta|^2; by symmetry the maximum is
+    taken in the octant with delta on the largest components of v."""
+    edge = math.isqrt(max(s_max, 1)) + 1
+    g = np.arange(edge + 1)
+    v = -np.sort(-np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3), axis=1)
+    n2 = (v**2).sum(1)
+    v, n2 = v[n2 < s_max], n2[n2 < s_max]
+    smin = np.zeros((3, s_max + 1), np.int64)
+    for t in (1, 2, 3):
+        far = np.zeros(s_max + 1, np.int64)
+        np.maximum.at(far, n2 + 1, n2 + (2 * v[:, :t] + 1).sum(1))  # the ball of s holds v for s > n2
+        smin[t - 1] = np.maximum.accumulate(far) + 1
+    return smin.astype(np.int32)
 
 
 @ti.kernel
-def _cover(dist: ti.types.ndarray(), out: ti.types.ndarray(), periodic: ti.i32):
-    """out[v] = max over pore points c whose sphere (radius dist[c]) covers v of dist[c]."""
-    nx, ny, nz = dist.shape[0], dist.shape[1], dist.shape[2]
+def _ridge(d2: ti.types.ndarray(), periodic: ti.i32, smin: ti.types.ndarray(), ridge: ti.types.ndarray()):
+    """ridge = 1 at the pore points whose ball no neighbour's ball holds."""
+    nx, ny, nz = d2.shape[0], d2.shape[1], d2.shape[2]
     for i, j, k in ti.ndrange(nx, ny, nz):
-        r = dist[i, j, k]
-        medial = r > 0
-        for a, b, c in ti.static(ti.ndrange((-1, 2), (-1, 2), (-1, 2))):
-            if ti.static(a != 0 or b != 0 or c != 0):
-                ii, jj, kk = i + a, j + b, k + c
-                if periodic:
-                    ii, jj = (ii + nx) % nx, (jj + ny) % ny
-                if 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz:
-                    if dist[ii, jj, kk] >= r + ti.static(math.sqrt(a * a + b * b + c * c)) - SLACK:
-                        medial = False
-        if medial:
-            reach = ti.cast(ti.ceil(r), ti.i32)
-            for a in range(-reach, reach + 1):
-                for b in range(-reach, reach + 1):
-                    for c in range(-reach, reach + 1):
-                        if a * a + b * b + c * c < r * r:
-                            ii, jj, kk = i + a, j + b, k + c
-                            if periodic:
-                                ii, jj = (ii % nx + nx) % nx, (jj % ny + ny) % ny
-                            if 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz:
-                                ti.atomic_max(out[ii, jj, kk], r)
+        s = d2[i, j, k]
+        keep = 0
+        if s > 0:
+            keep = 1
+            inner = 0 < i < nx - 1 and 0 < j < ny - 1 and 0 < k < nz - 1
+            for q in ti.static(range(len(_NEIGHBOURS))):
+                a, b, c = ti.static(_NEIGHBOURS[q])
+                if keep:
+                    ii, jj, kk = i + a, j + b, k + c
+                    inside = True
+                    if not inner:
+                        if periodic:
+                            ii, jj = (ii + nx) % nx, (jj + ny) % ny
+                        inside = 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz
+                    if inside and d2[ii, jj, kk] >= smin[ti.static(abs(a) + abs(b) + abs(c) - 1), s]:
+                        keep = 0
+        ridge[i, j, k] = ti.cast(keep, ti.u8)
+
+
+@ti.kernel
+def _uncovered(d2: ti.types.ndarray(), mask: ti.types.ndarray(), column: ti.types.ndarray()):
+    """mask: bit 16 qx + 4 qy + qz of block (bx, by, bz) = pore point (4 bx + qx, ...);
+    column[bx, by, w]: bit q = block (bx, by, 64 w + q) has a pore point."""
+    nx, ny, nz = d2.shape[0], d2.shape[1], d2.shape[2]
+    for bx, by in ti.ndrange(mask.shape[0], mask.shape[1]):
+        for w in range(column.shape[2]):
+            word = ti.cast(0, ti.i64)
+            for q in range(64):
+                bz = 64 * w + q
+                if bz < mask.shape[2]:
+                    m = ti.cast(0, ti.i64)
+                    for bit in range(64):
+                        x, y, z = BLOCK * bx + (bit >> 4), BLOCK * by + ((bit >> 2) & 3), BLOCK * bz + (bit & 3)
+                        if x < nx and y < ny and z < nz:
+                            if d2[x, y, z] > 0:
+                                m |= ti.cast(1, ti.i64) << bit
+                    mask[bx, by, bz] = m
+                    if m != 0:
+                        word |= ti.cast(1, ti.i64) << q
+            column[bx, by, w] = word
+
+
+@ti.func
+def _ball_in_block(s: ti.i32, ox: ti.i32, oy: ti.i32, oz: ti.i32, root: ti.template()) -> ti.i64:
+    """Bits (16 qx + 4 qy + qz) of the block points o + q (relative to the centre) in the ball
+    |v|^2 < s; root[D] = isqrt(D - 1), the largest |z| with z^2 < D."""
+    m = ti.cast(0, ti.i64)
+    fx, fy, fz = ti.max(ti.abs(ox), ti.abs(ox + 3)), ti.max(ti.abs(oy), ti.abs(oy + 3)), ti.max(ti.abs(oz), ti.abs(oz + 3))
+    if fx * fx + fy * fy + fz * fz < s:
+        m = ti.cast(-1, ti.i64)  # the whole block
+    else:
+        for col in range(16):
+            x, y = ox + (col >> 2), oy + (col & 3)
+            room = s - x * x - y * y
+            if room > 0:
+                reach = root[room]
+                lo, hi = ti.max(-reach - oz, 0), ti.min(reach - oz, 3)
+                if lo <= hi:
+                    m |= ti.cast(((1 << (hi - lo + 1)) - 1) << lo, ti.i64) << (4 * col)
+    return m
+
+
+@ti.kernel
+def _level_table(s: ti.i32, reach: ti.i32, root: ti.types.ndarray(), table: ti.types.ndarray()):
+    """table[ox + reach + 3, oy + ..., oz + ...] = `_ball_in_block(s, ox, oy, oz)` for the blocks a
+    ball of squared radius s (largest offset reach) can touch."""
+    w = 2 * reach + 4
+    for p, q, r in ti.ndrange(w, w, w):
+        table[p, q, r] = _ball_in_block(s, p - reach - 3, q - reach - 3, r - reach - 3, root)
+
+
+@ti.func
+def _piece(x0: ti.i32, x_end: ti.i32, n: ti.i32, periodic: ti.i32):
+    """The run [x0, x1) of unwrapped coordinates that lies in one block: x1, the wrapped x0 and
+    the block index."""
+    xx = x0
+    if periodic:
+        xx = (x0 % n + n) % n
+    length = ti.min(ti.min((xx // BLOCK + 1) * BLOCK, n) - xx, x_end - x0)
+    return x0 + length, xx, xx // BLOCK
+
+
+@ti.kernel
+def _cover_level(centres: ti.types.ndarray(), s: ti.i32, start: ti.i32, end: ti.i32, periodic: ti.i32,
+                 thickness: ti.types.ndarray(), mask: ti.types.ndarray(), column: ti.types.ndarray(),
+                 root: ti.types.ndarray(), table: ti.types.ndarray(), tabled: ti.template()):
+    """The balls of squared radius s about centres[start:end] (flat indices) set thickness = s on
+    the points they cover first."""
+    nx, ny, nz = thickness.shape[0], thickness.shape[1], thickness.shape[2]
+    reach = root[s]
+    for t in range(start, end):
+        flat = centres[t]
+        i = ti.cast(flat // (ny * nz), ti.i32)
+        j, k = ti.cast((flat // nz) % ny, ti.i32), ti.cast(flat % nz, ti.i32)
+        xa, xe = i - reach, i + reach + 1
+        if not periodic:
+            xa, xe = ti.max(xa, 0), ti.min(xe, nx)
+        x0 = xa
+        while x0 < xe:
+            x1, xw, bx = _piece(x0, xe, nx, periodic)
+            ox = x0 - xw % BLOCK - i  # the block's first point relative to the centre
+            gx = ti.max(ti.max(x0 - i, i - (x1 - 1)), 0)
+            ry = root[s - gx * gx]
+            ya, ye = j - ry, j + ry + 1
+            if not periodic:
+                ya, ye = ti.max(ya, 0), ti.min(ye, ny)
+            y0 = ya
+            while y0 < ye:
+                y1, yw, by = _piece(y0, ye, ny, periodic)
+                oy = y0 - yw % BLOCK - j
+                gy = ti.max(ti.max(y0 - j, j - (y1 - 1)), 0)
+                rz = root[s - gx * gx - gy * gy]
+                bz_lo, bz_hi = ti.max(k - rz, 0) // BLOCK, ti.min(k + rz, nz - 1) // BLOCK
+                for w in range(bz_lo // 64, bz_hi // 64 + 1):
+                    lo, hi = ti.max(bz_lo - 64 * w, 0), ti.min(bz_hi - 64 * w, 63)
+                    span = ti.cast(-1, ti.i64)
+                    if hi - lo < 63:
+                        span = ((ti.cast(1, ti.i64) << (hi - lo + 1)) - 1) << lo
+                    word = column[bx, by, w] & span
+                    while word != 0:
+                        low = word & (-word)
+                        word ^= low
+                        bz = 64 * w + 63 - ti.math.clz(low)
+                        inside = ti.cast(0, ti.i64)
+                        if ti.static(tabled):
+                            inside = table[ox + reach + 3, oy + reach + 3, BLOCK * bz - k + reach + 3]
+                        else:
+                            inside = _ball_in_block(s, ox, oy, BLOCK * bz - k, root)
+                        new = mask[bx, by, bz] & inside
+                        if new != 0:
+                            old = ti.atomic_and(mask[bx, by, bz], ~new)
+                            mine = old & new  # the points this ball covers first
+                            if mine != 0 and (old & ~new) == 0:
+                                ti.atomic_and(column[bx, by, w], ~low)  # the block is done
+                            while mine != 0:
+                                bit = mine & (-mine)
+                                mine ^= bit
+                                q = 63 - ti.math.clz(bit)
+                                thickness[BLOCK * bx + (q >> 4), BLOCK * by + ((q >> 2) & 3), BLOCK * bz + (q & 3)] = s
+                y0 = y1
+            x0 = x1
+
+
+def cover(d2: np.ndarray, periodic_xy: bool = True) -> np.ndarray:
+    """Squared local thickness (int32, grid spacings^2) from the squared distances d2 (int32):
+    at every pore point the largest s(c) of the lattice balls {|v - c|^2 < s(c)} holding it."""
+    s_max = int(d2.max(initial=0))
+    thickness = np.zeros_like(d2)
+    if s_max == 0:
+        return thickness
+    flag = np.empty(d2.shape, np.uint8)
+    _ridge(d2, int(periodic_xy), containing_ball(s_max), flag)
+    centres = np.flatnonzero(flag)
+    del flag
+    s = d2.ravel()[centres]
+    order = np.argsort(s_max - s.astype(np.uint16 if s_max < 2**16 else np.int32), kind="stable")  # largest first
+    centres, s = np.ascontiguousarray(centres[order]), s[order]
+    starts = np.flatnonzero(np.r_[True, s[1:] != s[:-1]])
+    ends = np.append(starts[1:], len(s))
+    blocks = tuple(-(-n // BLOCK) for n in d2.shape)
+    mask = np.empty(blocks, np.int64)
+    column = np.empty((blocks[0], blocks[1], -(-blocks[2] // 64)), np.int64)
+    _uncovered(d2, mask, column)
+    root = np.zeros(s_max + 1, np.int32)
+    root[1:] = np.floor(np.sqrt(np.arange(s_max))).astype(np.int32)  # isqrt(D - 1): float64 is exact here
+    width = 2 * int(root[s_max]) + 4
+    table = np.zeros((width, width, width), np.int64)
+    for a, b in zip(starts, ends):
+        sq = int(s[a])
+        reach = int(root[sq])
+        tabled = (b - a) * 3 > (2 * reach + 4) ** 3  # a table pays where the level has many balls
+        if tabled:
+            _level_table(sq, reach, root, table)
+        _cover_level(centres, sq, int(a), int(b), int(periodic_xy), thickness, mask, column, root, table, tabled)
+    return thickness
 
 
 def local_thickness(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
-    """Radius (grid spacings) of the largest inscribed sphere covering each pore point, 0 in the
-    solid. pore: bool (nx, ny, nz)."""
-    dist = np.ascontiguousarray(distance_to_solid(pore, periodic_xy, solid_below))
-    out = np.zeros_like(dist)
-    _cover(dist, out, int(periodic_xy))
-    return out
+    """Radius (grid spacings, float32) of the largest inscribed lattice ball covering each pore
+    point, 0 in the solid. pore: bool (nx, ny, nz)."""
+    return np.sqrt(cover(squared_distance(pore, periodic_xy, solid_below), periodic_xy), dtype=np.float32)
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ h = 1 nm within 8 GB, resistance of the 600k-particle network <= 10 s. Each meas
 own process (peak memory = its maximum resident set). Prints a table and writes
 benchmarks/results/analysis.json.
 
-usage: python benchmarks/analysis.py [--count 14500] [--spacings 1.0 0.5] [--skip-porespy]
+usage: python benchmarks/analysis.py [--count 14500] [--spacings 1.0 0.5] [--skip-porespy] [--tasks ...]
 """
 from __future__ import annotations
 
@@ -65,20 +65,29 @@ def worker(task: str, arg: str) -> list[dict]:
 
     backend = init_backend("cpu", "f64")
     row = {"task": task, "arch": backend.arch, "precision": "f64", "threads": backend.threads, "machine": machine()}
-    if task in ("psd256", "porespy256"):
+    if task in ("psd256", "porespy256", "scipy_edt256"):
         image = _image256()
         t0 = time.perf_counter()
         if task == "psd256":
-            from analysis.pores import local_thickness
+            from analysis.distance import squared_distance
+            from analysis.pores import cover, local_thickness
 
-            local_thickness(image, periodic_xy=False, solid_below=False)
-            local_thickness(image, periodic_xy=False, solid_below=False)  # the first call compiles
+            local_thickness(image[:64, :64, :64], periodic_xy=False, solid_below=False)  # compiles
             t0 = time.perf_counter()
-            local_thickness(image, periodic_xy=False, solid_below=False)
+            d2 = squared_distance(image, periodic_xy=False, solid_below=False)
+            t1 = time.perf_counter()
+            radius = np.sqrt(cover(d2, periodic_xy=False), dtype=np.float32)
+            row.update({"distance_transform_s": t1 - t0, "covering_s": time.perf_counter() - t1,
+                        "mean_diameter": float(2 * radius[image].mean())})
+        elif task == "scipy_edt256":
+            from scipy import ndimage
+
+            ndimage.distance_transform_edt(image)
         else:
             import porespy as ps
 
-            ps.filters.local_thickness(image)
+            radius = ps.filters.local_thickness(image)
+            row["mean_diameter"] = float(2 * radius[image].mean())
         row.update({"points": int(image.size), "wall_s": time.perf_counter() - t0})
     elif task.startswith("film_h="):
         from analysis.report import analyze
@@ -124,14 +133,17 @@ def main() -> None:
     parser.add_argument("--count", type=int, default=14500, help="aggregates of the thesis film")
     parser.add_argument("--spacings", type=float, nargs="+", default=[1.0, 0.5])
     parser.add_argument("--skip-porespy", action="store_true")
+    parser.add_argument("--tasks", nargs="+", metavar="TASK",
+                        help="only these rows (psd256 scipy_edt256 porespy256 film_h=H resistance_amg resistance_direct)")
     parser.add_argument("--worker", nargs=2, metavar=("TASK", "ARG"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         print(json.dumps(worker(*args.worker)))
         return
-    film = str(_film(args.count))
-    tasks = ["psd256"] + ([] if args.skip_porespy else ["porespy256"]) + \
+    tasks = ["psd256", "scipy_edt256"] + ([] if args.skip_porespy else ["porespy256"]) + \
         [f"film_h={h}" for h in args.spacings] + ["resistance_amg", "resistance_direct"]
+    tasks = args.tasks or tasks
+    film = str(_film(args.count)) if any(not t.endswith("256") for t in tasks) else ""
     rows = []
     for task in tasks:
         rows += run_worker(__file__, [task, film], task)
@@ -139,12 +151,17 @@ def main() -> None:
     print(f"{'task':>18} {'points or particles':>20} {'wall s':>8} {'peak GB':>8}  notes")
     for r in rows:
         size = r.get("points") or r.get("particles")
-        note = {k: r[k] for k in ("porosity", "pore_sizes", "resistance_ohm", "relative_residual") if k in r}
+        note = {k: (round(r[k], 4) if isinstance(r[k], float) else r[k]) for k in
+                ("distance_transform_s", "covering_s", "mean_diameter", "porosity", "pore_sizes", "resistance_ohm",
+                 "relative_residual") if k in r}
         print(f"{r['task']:>18} {size:>20} {r['wall_s']:>8.2f} {r['peak_memory_GB']:>8.2f}  {note}")
     psd = {r["task"]: r["wall_s"] for r in rows if r["task"] in ("psd256", "porespy256")}
     if len(psd) == 2:
         print(f"# PSD 256^3: {psd['porespy256'] / psd['psd256']:.1f}x PoreSpy")
-    write_results("analysis", rows)
+    done = {r["task"] for r in rows}
+    old = RESULTS_DIR / "analysis.json"
+    kept = [r for r in json.loads(old.read_text()) if r["task"] not in done] if old.exists() else []
+    write_results("analysis", kept + rows)  # rows not rerun (--tasks) stay as they were
 
 
 if __name__ == "__main__":
