@@ -24,6 +24,7 @@ spacing) and number and volume distributions. Periodic in x and y like the dista
 """
 import math
 from dataclasses import dataclass
+from typing import Callable, Iterator
 
 import numpy as np
 import taichi as ti
@@ -140,6 +141,15 @@ def _piece(x0: ti.i32, x_end: ti.i32, n: ti.i32, periodic: ti.i32):
     return x0 + length, xx, xx // BLOCK
 
 
+@ti.func
+def _span(lo: ti.i32, hi: ti.i32) -> ti.i64:
+    """Bits lo..hi of a 64-bit word."""
+    span = ti.cast(-1, ti.i64)
+    if hi - lo < 63:
+        span = ((ti.cast(1, ti.i64) << (hi - lo + 1)) - 1) << lo
+    return span
+
+
 @ti.kernel
 def _cover_level(centres: ti.types.ndarray(), s: ti.i32, start: ti.i32, end: ti.i32, periodic: ti.i32,
                  thickness: ti.types.ndarray(), mask: ti.types.ndarray(), column: ti.types.ndarray(),
@@ -172,11 +182,7 @@ def _cover_level(centres: ti.types.ndarray(), s: ti.i32, start: ti.i32, end: ti.
                 rz = root[s - gx * gx - gy * gy]
                 bz_lo, bz_hi = ti.max(k - rz, 0) // BLOCK, ti.min(k + rz, nz - 1) // BLOCK
                 for w in range(bz_lo // 64, bz_hi // 64 + 1):
-                    lo, hi = ti.max(bz_lo - 64 * w, 0), ti.min(bz_hi - 64 * w, 63)
-                    span = ti.cast(-1, ti.i64)
-                    if hi - lo < 63:
-                        span = ((ti.cast(1, ti.i64) << (hi - lo + 1)) - 1) << lo
-                    word = column[bx, by, w] & span
+                    word = column[bx, by, w] & _span(ti.max(bz_lo - 64 * w, 0), ti.min(bz_hi - 64 * w, 63))
                     while word != 0:
                         low = word & (-word)
                         word ^= low
@@ -241,6 +247,67 @@ def local_thickness(pore: np.ndarray, periodic_xy: bool = True, solid_below: boo
     return np.sqrt(cover(squared_distance(pore, periodic_xy, solid_below), periodic_xy), dtype=np.float32)
 
 
+def _reach(largest: int) -> int:
+    """Slices a ball of squared radius up to `largest` reaches past its centre's, plus one."""
+    return math.isqrt(max(largest, 1) - 1) + 1
+
+
+def _largest_squared_distance(pore_slab: Callable[[int, int], np.ndarray], nz: int, slices: int,
+                              periodic_xy: bool, solid_below: bool) -> int:
+    """An upper bound of the largest squared distance to the solid over the grid, from slabs of at
+    most `slices` slices: the core of each slab with half its slices as halo. Cutting a slab only
+    removes solid, so its distances bound the true ones from above (and equal them where they do
+    not exceed the halo). Stops at the first slab whose pores are too large for chunks of
+    `slices` slices."""
+    halo = slices // 4
+    core = max(1, slices - 2 * halo)
+    largest = 0
+    for k0 in range(0, nz, core):
+        k1 = min(nz, k0 + core)
+        a, b = max(0, k0 - halo), min(nz, k1 + halo)
+        slab = pore_slab(a, b)
+        if slab.all() and not (solid_below and a == 0):
+            raise ValueError(f"slices {a}..{b - 1} hold no solid: the pores are too large for chunks of "
+                             f"{slices * slab.shape[0] * slab.shape[1]} points")
+        d2 = squared_distance(slab, periodic_xy, solid_below and a == 0)
+        largest = max(largest, int(d2[:, :, k0 - a:k1 - a].max()))
+        _check_chunk(_reach(largest), slices, slab.shape[0] * slab.shape[1])
+    return largest
+
+
+def _check_chunk(reach: int, slices: int, points_per_slice: int) -> None:
+    if slices < 4 * reach + 1:
+        raise ValueError(f"pores up to {reach} grid spacings in radius need chunks of at least {4 * reach + 1} "
+                         f"slices ({(4 * reach + 1) * points_per_slice} points), more than {slices * points_per_slice}")
+
+
+def thickness_chunks(pore_slab: Callable[[int, int], np.ndarray], nz: int, points_per_slice: int, max_points: int,
+                     periodic_xy: bool = True, solid_below: bool = True) -> Iterator[tuple[int, int, np.ndarray]]:
+    """(k0, k1, squared local thickness of the slices k0..k1-1) over a grid of nz slices whose pore
+    space `pore_slab(a, b)` (bool, nx x ny x (b - a)) gives slab by slab, holding at most
+    `max_points` grid points at once. A grid that fits comes whole. Otherwise each chunk is
+    computed on its slab with a halo of 2 R slices on each side, R >= the largest radius (bounded
+    first, slab by slab), and is exact: a chunk point's thickness comes from balls centred within
+    R of it, whose radii come from the solid within 2 R. A centre nearer the cut than that may see
+    too large a radius rho (its solid was cut off), but its ball cannot reach the chunk: the point
+    of the ball halfway between it and the cut solid lies (rho + e) / 2 from any solid, e its
+    distance from the cut, and that is at most R, so rho + e < 2 R, short of the chunk."""
+    slices = max_points // points_per_slice
+    if nz <= slices:
+        yield 0, nz, cover(squared_distance(pore_slab(0, nz), periodic_xy, solid_below), periodic_xy)
+        return
+    if slices < 5:
+        raise ValueError(f"{max_points} points hold {slices} slices of {points_per_slice} points: too few for "
+                         "pore sizes in chunks")
+    reach = _reach(_largest_squared_distance(pore_slab, nz, slices, periodic_xy, solid_below))
+    core = slices - 4 * reach
+    for k0 in range(0, nz, core):
+        k1 = min(nz, k0 + core)
+        a, b = max(0, k0 - 2 * reach), min(nz, k1 + 2 * reach)
+        d2 = squared_distance(pore_slab(a, b), periodic_xy, solid_below and a == 0)
+        yield k0, k1, cover(d2, periodic_xy)[:, :, k0 - a:k1 - a]
+
+
 @dataclass(frozen=True)
 class PoreSizes:
     """Pore diameters: bin edges (log-spaced), the fraction of pore points per bin (number
@@ -260,16 +327,32 @@ class PoreSizes:
                 "space covering each pore point; mode and median by pore volume"}
 
 
-def pore_size_distribution(radius: np.ndarray, h: float, bins: int = 40) -> PoreSizes:
-    """Distributions of the local-thickness diameters 2 r h of the pore points (radius > 0)."""
-    d = 2.0 * radius[radius > 0].astype(np.float64) * h
-    if not len(d):
+def squared_thickness_counts(thickness: np.ndarray) -> np.ndarray:
+    """counts[s]: the pore points of squared local thickness s (grid spacings^2), from `cover`."""
+    return np.bincount(thickness.ravel())
+
+
+def distribution_from_counts(counts: np.ndarray, h: float, bins: int = 40) -> PoreSizes:
+    """Distributions of the local-thickness diameters d = 2 h sqrt(s) of the pore points, counts[s]
+    of them of squared thickness s (s > 0; every pore point is one grid volume, so its count is its
+    volume). The median is the diameter where the cumulative point fraction reaches one half."""
+    counts = np.asarray(counts, np.int64).copy()
+    counts[:1] = 0  # the solid
+    s = np.flatnonzero(counts)
+    if not len(s):
         raise ValueError("no pore points: the grid is solid")
-    edges = np.geomspace(max(d.min() * 0.999, 1e-12), d.max() * 1.001, bins + 1)
-    counts = np.histogram(d, edges)[0]
-    # every pore point is one grid volume, so its count is its volume
-    number = counts / counts.sum()  # fraction of the pore points per bin
-    volume_density = number / np.diff(np.log10(edges))  # every point is one grid volume
+    d, n = 2.0 * h * np.sqrt(s), counts[s]
+    edges = np.geomspace(d[0] * 0.999, d[-1] * 1.001, bins + 1)
+    number = np.histogram(d, edges, weights=n)[0] / n.sum()  # fraction of the pore points per bin
+    volume_density = number / np.diff(np.log10(edges))
     k = int(np.argmax(volume_density))
-    return PoreSizes(edges, number, volume_density, float(np.sqrt(edges[k] * edges[k + 1])),
-                     float(np.median(d)), float(d.mean()))
+    median = float(d[np.searchsorted(np.cumsum(n), 0.5 * n.sum())])
+    return PoreSizes(edges, number, volume_density, float(np.sqrt(edges[k] * edges[k + 1])), median,
+                     float((d * n).sum() / n.sum()))
+
+
+def pore_size_distribution(radius: np.ndarray, h: float, bins: int = 40) -> PoreSizes:
+    """Distributions of the local-thickness diameters 2 r h of the pore points (radius > 0, grid
+    spacings, as `local_thickness` gives them)."""
+    return distribution_from_counts(squared_thickness_counts(np.rint(radius.astype(np.float64) ** 2).astype(np.int64)),
+                                    h, bins)

@@ -11,9 +11,9 @@ from analysis.contacts import KINDS, coordination, histogram
 from analysis.network import Electrical, film_resistance
 from analysis.plots import pore_size_distribution as plot_pore_sizes
 from analysis.plots import porosity_profile
-from analysis.pores import local_thickness, pore_size_distribution
+from analysis.pores import distribution_from_counts, squared_thickness_counts, thickness_chunks
 from analysis.porosity import PorosityResult, film_porosity
-from analysis.voxels import solid_grid
+from analysis.voxels import solid_chunk
 from analysis.vtk_io import write_image, write_particles
 from taichi_dem.config import AnalysisSection
 from taichi_dem.files import write_csv
@@ -54,25 +54,37 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path) -> dict:
 
 
 def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folder: Path) -> dict:
-    """Local thickness on the porosity grid (whole, in memory), its distributions, CSV, plot and
-    `vtk/pore_size.vti`; skipped with the reason above cfg.max_pore_grid_points."""
+    """Local thickness on the porosity grid, chunk by chunk along z with at most
+    cfg.max_pore_grid_points points held at once; its distributions, CSV, plot and (when the grid
+    was held whole) `vtk/pore_size.vti`. Skipped, and said so, where the pores need chunks larger
+    than the limit."""
     grid = por.grid
-    points = grid.nx * grid.ny * grid.nz
-    if points > cfg.max_pore_grid_points:
-        why = (f"the grid has {points} points, above analysis.max_pore_grid_points = {cfg.max_pore_grid_points}; "
-               "use a coarser analysis.grid_spacing or raise the limit (about 25 bytes per point)")
+    pos, radius, box = snap.pos * 1e9, snap.radius * 1e9, tuple(snap.box[:2] * 1e9)
+    h = float(np.cbrt(grid.hx * grid.hy * grid.hz))  # the spacings differ by less than h / n
+    whole = grid.nz * grid.points_per_slice <= cfg.max_pore_grid_points
+    counts, chunks, field = np.zeros(1, np.int64), 0, None
+    try:
+        for _, _, thickness in thickness_chunks(lambda a, b: solid_chunk(pos, radius, box, grid, a, b) == 0, grid.nz,
+                                                grid.points_per_slice, cfg.max_pore_grid_points):
+            part = squared_thickness_counts(thickness)
+            counts = np.pad(counts, (0, max(0, len(part) - len(counts))))
+            counts[:len(part)] += part
+            chunks += 1
+            field = thickness if whole else None
+    except ValueError as err:
+        why = f"{err}; raise analysis.max_pore_grid_points (about 20 bytes per point) or coarsen analysis.grid_spacing"
         log.warning("pore sizes left out: %s", why)
         return {"skipped": why}
-    pore = solid_grid(snap.pos * 1e9, snap.radius * 1e9, tuple(snap.box[:2] * 1e9), grid) == 0
-    h = float(np.cbrt(grid.hx * grid.hy * grid.hz))  # the spacings differ by less than h / n
-    radius = local_thickness(pore)
-    sizes = pore_size_distribution(radius, h, cfg.pore_size_bins)
+    sizes = distribution_from_counts(counts, h, cfg.pore_size_bins)
     write_csv(folder / "pore_sizes.csv", {"diameter_low_m": sizes.edges[:-1] * 1e-9,
                                           "diameter_high_m": sizes.edges[1:] * 1e-9,
                                           "pore_point_fraction": sizes.number, "dV_dlog10d": sizes.volume_density})
     plot_pore_sizes(folder / "plots" / "pore_sizes.png", sizes.edges, sizes.volume_density, sizes.mode)
-    if cfg.vtk:
-        write_image(folder / "vtk" / "pore_size.vti", {"pore_diameter": (2e-9 * h * radius).astype(np.float32)},
+    out = {**sizes.to_dict(), "grid_spacing_m": h * 1e-9, "chunks": chunks}
+    if cfg.vtk and field is not None:
+        write_image(folder / "vtk" / "pore_size.vti", {"pore_diameter": (2e-9 * h * np.sqrt(field)).astype(np.float32)},
                     (grid.hx * 1e-9, grid.hy * 1e-9, grid.hz * 1e-9),
                     (0.5 * grid.hx * 1e-9, 0.5 * grid.hy * 1e-9, (grid.z0 + 0.5 * grid.hz) * 1e-9))
-    return {**sizes.to_dict(), "grid_spacing_m": h * 1e-9}
+    elif cfg.vtk:
+        out["vtk"] = "pore_size.vti left out: the grid was analysed in chunks (above analysis.max_pore_grid_points)"
+    return out

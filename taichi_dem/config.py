@@ -339,17 +339,17 @@ class AnalysisSection(Section):
     """Film analysis (DESIGN.md section 6): grid porosity between the substrate and the film
     height (the `height_quantile` of the particle tops) minus `top_skin`, on a grid of spacing
     `grid_spacing` filled in chunks of at most `max_chunk_points` points; contacts by the
-    `contact_factor` rule on nominal radii; the pore size distribution (local thickness) on the
-    same grid, held whole in memory, so it is left out (and said so) above
-    `max_pore_grid_points` points."""
+    `contact_factor` rule on nominal radii; the pore size distribution (local thickness, exact on
+    the grid) on the same grid, whole up to `max_pore_grid_points` points and in chunks along z
+    with halos above (left out, and said so, only where the pores are too large for such chunks)."""
 
     grid_spacing: Annotated[Length, Field(gt=0)] = 1e-9
     top_skin: Annotated[Length, Field(ge=0)] = 0.0
     height_quantile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.99
     max_chunk_points: Annotated[int, Field(ge=1000, le=4_000_000_000)] = 64_000_000
     contact_factor: Annotated[float, Field(gt=1.0, le=1.5)] = 1.01
-    pore_sizes: bool = False  # opt-in: the covering pass is slow for large pores (see README)
-    max_pore_grid_points: Annotated[int, Field(ge=1000, le=10_000_000_000)] = 100_000_000
+    pore_sizes: bool = True
+    max_pore_grid_points: Annotated[int, Field(ge=1000, le=10_000_000_000)] = 100_000_000  # held at once, ~20 B each
     pore_size_bins: Annotated[int, Field(ge=2, le=1000)] = 40
     vtk: bool = True  # vtk/pore_size.vti and vtk/particles_analysis.vtp
     resistance: ResistanceSection = ResistanceSection()

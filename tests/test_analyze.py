@@ -53,3 +53,28 @@ def test_analyze_a_state_file(backend, tmp_path):
     assert main(args) == 1  # an existing results folder is not replaced silently
     assert main([*args, "--overwrite"]) == 0
     assert main(["analyze", str(state), "--set", "analysis.grid_spacin=1"]) == 2
+
+
+def test_pore_sizes_in_chunks_equal_the_whole_grid(backend, tmp_path):
+    """A simple cubic stack of touching spheres, 5 layers: pore sizes chunk by chunk along z with
+    a small analysis.max_pore_grid_points are those of the whole grid, and the VTK image is left
+    out (and said so) only then."""
+    r = 2.0
+    g = np.arange(4) * 2 * r + r
+    pos = np.stack(np.meshgrid(g, g, np.arange(5) * 2 * r + r, indexing="ij"), -1).reshape(-1, 3)
+    state = save_snapshot(Snapshot(pos=pos * 1e-9, radius=np.full(len(pos), r) * 1e-9, box=[16e-9, 16e-9, 30e-9],
+                                   component=np.zeros(len(pos), int)), tmp_path / "stack.npz")
+    base = ["analyze", str(state), "--set", "analysis.grid_spacing='0.25 nm'", "--set", "analysis.height_quantile=1.0",
+            "--set", "analysis.pore_sizes=true", "--set", "analysis.resistance.enabled=false"]
+    results = {}
+    for name, limit in (("whole", 10**8), ("chunks", 64 * 64 * 40)):
+        assert main([*base, "--out", str(tmp_path / name), "--set", f"analysis.max_pore_grid_points={limit}"]) == 0
+        results[name] = json.loads((tmp_path / name / "results.json").read_text())["pore_sizes"]
+    whole, chunks = results["whole"], results["chunks"]
+    assert whole["chunks"] == 1 and chunks["chunks"] > 2 and "vtk" in chunks and "vtk" not in whole
+    for key in ("diameter_mode_m", "diameter_median_m", "diameter_mean_m"):
+        assert chunks[key] == whole[key]
+    # the largest sphere in the cubic cell's pore: radius (sqrt(3) - 1) r
+    assert whole["diameter_mode_m"] == pytest.approx(2 * (np.sqrt(3) - 1) * r * 1e-9, rel=0.15)
+    assert (tmp_path / "whole" / "vtk" / "pore_size.vti").is_file()
+    assert not (tmp_path / "chunks" / "vtk" / "pore_size.vti").exists()

@@ -2,12 +2,135 @@
 import numpy as np
 import pytest
 
-from analysis.pores import local_thickness, pore_size_distribution
+from scipy import ndimage
+
+from analysis.distance import squared_distance
+from analysis.pores import (containing_ball, cover, distribution_from_counts, local_thickness, pore_size_distribution,
+                            squared_thickness_counts, thickness_chunks)
 
 
 def ball(n, radius, centre=None):
     g = np.indices((n, n, n)) - (np.array(centre)[:, None, None, None] if centre is not None else n // 2)
     return (g**2).sum(0) <= radius**2
+
+
+def scipy_squared_distance(pore, periodic_xy, solid_below):
+    """scipy's exact EDT with periodic images laid out by padding and the substrate as a solid plane."""
+    nx, ny, _ = pore.shape
+    padded = np.pad(pore, ((nx, nx), (ny, ny), (0, 0)), mode="wrap") if periodic_xy else pore
+    if solid_below:
+        padded = np.concatenate([np.zeros((*padded.shape[:2], 1), bool), padded], axis=2)
+    d2 = np.rint(ndimage.distance_transform_edt(padded) ** 2).astype(np.int64)
+    d2 = d2[:, :, 1:] if solid_below else d2
+    return d2[nx:2 * nx, ny:2 * ny] if periodic_xy else d2
+
+
+def brute_force_cover(d2, periodic_xy):
+    """Squared local thickness by definition: every pore point c is the centre of the lattice ball
+    |v - c|^2 < d2[c] (with all its periodic images); a point takes the largest d2[c] covering it."""
+    shape = np.array(d2.shape)
+    v = np.indices(d2.shape).reshape(3, -1).T
+    reach = int(np.ceil(np.sqrt(d2.max())))
+    shifts = [(0, 0)]
+    if periodic_xy:
+        mx, my = (-(-reach // n) for n in shape[:2])
+        shifts = [(a, b) for a in range(-mx, mx + 1) for b in range(-my, my + 1)]
+    best = np.zeros(len(v), np.int64)
+    flat = d2.ravel()
+    for c in np.flatnonzero(flat):
+        for a, b in shifts:
+            inside = ((v - v[c] - np.array([a * shape[0], b * shape[1], 0])) ** 2).sum(1) < flat[c]
+            best[inside] = np.maximum(best[inside], flat[c])
+    return best.reshape(d2.shape)
+
+
+@pytest.mark.parametrize("shape, periodic, below, solid", [((13, 11, 9), False, False, 0.02), ((12, 9, 14), True, True, 0.03),
+                                                         ((7, 10, 12), True, False, 0.004), ((5, 6, 30), False, True, 0.01)])
+def test_distance_and_covering_are_exact(backend, shape, periodic, below, solid):
+    """The Taichi EDT equals scipy's exactly; the covering equals the covering by every ball
+    (solid points stay 0), including balls wider than the periodic box."""
+    pore = np.random.default_rng(sum(shape)).random(shape) > solid
+    d2 = squared_distance(pore, periodic, below)
+    assert np.array_equal(d2, scipy_squared_distance(pore, periodic, below))
+    thickness = cover(d2, periodic)
+    assert np.array_equal(thickness, brute_force_cover(d2, periodic))
+    assert np.all(thickness[~pore] == 0) and np.all(thickness[pore] >= d2[pore])
+
+
+@pytest.mark.parametrize("shape", [(9, 8, 5), (10, 7, 4)])
+def test_distance_to_the_nearest_periodic_image(backend, shape):
+    """One solid point in a periodic box: every distance is to its nearest image, up to half a period."""
+    pore = np.ones(shape, bool)
+    pore[1, 2, 3] = False
+    d2 = squared_distance(pore, periodic_xy=True, solid_below=False)
+    g = np.indices(shape)
+    dx, dy = ((g[a] - c + n // 2) % n - n // 2 for a, c, n in ((0, 1, shape[0]), (1, 2, shape[1])))
+    assert np.array_equal(d2, dx**2 + dy**2 + (g[2] - 3) ** 2)
+    assert np.array_equal(cover(d2, True), brute_force_cover(d2, True))
+
+
+def spheres_pore(shape, count, radius_range, seed):
+    """Pore space (bool) of random spheres in a grid, laterally periodic."""
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(0, 1, (count, 3)) * shape
+    radii = rng.uniform(*radius_range, count)
+    g = np.indices(shape).reshape(3, -1).T + 0.5
+    solid = np.zeros(len(g), bool)
+    for c, r in zip(centres, radii):
+        d = g - c
+        d[:, :2] -= np.round(d[:, :2] / shape[:2]) * shape[:2]
+        solid |= (d**2).sum(1) <= r * r
+    return ~solid.reshape(shape)
+
+
+def slits_pore(shape, widths, wall):
+    """Horizontal slits of the given widths (slices) between solid walls `wall` slices thick: the
+    distances run along z, so a chunk that cut a wall off would see the next one."""
+    pore = np.zeros(shape, bool)
+    z0 = wall
+    for width in widths:
+        pore[:, :, z0:z0 + width] = True
+        z0 += width + wall
+    return pore
+
+
+@pytest.mark.parametrize("pore", [spheres_pore(np.array([18, 16, 90]), 60, (2.0, 4.0), 3),
+                                  slits_pore((6, 7, 90), [13, 9, 13, 11, 13, 8, 13], 2)], ids=["spheres", "slits"])
+def test_chunks_with_halos_equal_the_whole_grid(backend, pore):
+    """Pore sizes chunk by chunk along z (bounded memory) are the whole grid's, point by point."""
+    nx, ny, nz = pore.shape
+    whole = cover(squared_distance(pore, True, True), True)
+    for slices in (40, 45, 52, 59):  # chunk boundaries at different depths in the pores
+        parts = list(thickness_chunks(lambda a, b: pore[:, :, a:b], nz, nx * ny, nx * ny * slices, True, True))
+        assert len(parts) > 2
+        assert [k0 for k0, _, _ in parts] == sorted(k0 for k0, _, _ in parts) and parts[-1][1] == nz
+        assert np.array_equal(np.concatenate([t for _, _, t in parts], axis=2), whole)
+    with pytest.raises(ValueError, match="too large for chunks|need chunks of at least"):
+        list(thickness_chunks(lambda a, b: pore[:, :, a:b], nz, nx * ny, nx * ny * 12, True, True))
+
+
+def test_distribution_from_counts_is_exact():
+    """Counts per squared thickness: the median, mean and point fractions of the diameters themselves."""
+    thickness = np.array([0, 0, 1, 1, 1, 4, 4, 9, 16, 16, 16, 16])
+    sizes = distribution_from_counts(squared_thickness_counts(thickness), h=0.5, bins=8)
+    d = 2 * 0.5 * np.sqrt(thickness[thickness > 0])
+    assert sizes.mean == pytest.approx(d.mean()) and sizes.median == np.sort(d)[(len(d) - 1) // 2]
+    assert sizes.number.sum() == pytest.approx(1.0) and sizes.mode == pytest.approx(4.0, rel=0.1)
+
+
+def test_containing_ball_table_against_enumeration():
+    """smin[t - 1, s]: the least s' whose lattice ball about a neighbour holds the ball of s."""
+    smin = containing_ball(60)
+    g = np.indices((17, 17, 17)).reshape(3, -1).T - 8
+    for s in range(1, 61):
+        ball = g[(g**2).sum(1) < s]
+        for t, delta in enumerate([(1, 0, 0), (1, 1, 0), (1, 1, 1)]):
+            assert smin[t, s] == ((ball - np.array(delta)) ** 2).sum(1).max() + 1
+
+
+def test_a_grid_without_solid_is_refused(backend):
+    with pytest.raises(ValueError, match="no solid"):
+        local_thickness(np.ones((6, 6, 6), bool), periodic_xy=True, solid_below=False)
 
 
 @pytest.mark.parametrize("width", [4, 9])
