@@ -142,6 +142,21 @@ def _piece(x0: ti.i32, x_end: ti.i32, n: ti.i32, periodic: ti.i32):
 
 
 @ti.func
+def _extent(c: ti.i32, r: ti.i32, n: ti.i32, periodic: ti.i32):
+    """The unwrapped coordinates c - r .. c + r (end exclusive), clipped to the grid unless periodic."""
+    lo, hi = c - r, c + r + 1
+    if not periodic:
+        lo, hi = ti.max(lo, 0), ti.min(hi, n)
+    return lo, hi
+
+
+@ti.func
+def _gap(x0: ti.i32, x1: ti.i32, c: ti.i32) -> ti.i32:
+    """Distance from c to the nearest of the points x0 .. x1 - 1 (0 when c is among them)."""
+    return ti.max(ti.max(x0 - c, c - (x1 - 1)), 0)
+
+
+@ti.func
 def _span(lo: ti.i32, hi: ti.i32) -> ti.i64:
     """Bits lo..hi of a 64-bit word."""
     span = ti.cast(-1, ti.i64)
@@ -162,23 +177,16 @@ def _cover_level(centres: ti.types.ndarray(), s: ti.i32, start: ti.i32, end: ti.
         flat = centres[t]
         i = ti.cast(flat // (ny * nz), ti.i32)
         j, k = ti.cast((flat // nz) % ny, ti.i32), ti.cast(flat % nz, ti.i32)
-        xa, xe = i - reach, i + reach + 1
-        if not periodic:
-            xa, xe = ti.max(xa, 0), ti.min(xe, nx)
-        x0 = xa
+        x0, xe = _extent(i, reach, nx, periodic)
         while x0 < xe:
             x1, xw, bx = _piece(x0, xe, nx, periodic)
             ox = x0 - xw % BLOCK - i  # the block's first point relative to the centre
-            gx = ti.max(ti.max(x0 - i, i - (x1 - 1)), 0)
-            ry = root[s - gx * gx]
-            ya, ye = j - ry, j + ry + 1
-            if not periodic:
-                ya, ye = ti.max(ya, 0), ti.min(ye, ny)
-            y0 = ya
+            gx = _gap(x0, x1, i)
+            y0, ye = _extent(j, root[s - gx * gx], ny, periodic)
             while y0 < ye:
                 y1, yw, by = _piece(y0, ye, ny, periodic)
                 oy = y0 - yw % BLOCK - j
-                gy = ti.max(ti.max(y0 - j, j - (y1 - 1)), 0)
+                gy = _gap(y0, y1, j)
                 rz = root[s - gx * gx - gy * gy]
                 bz_lo, bz_hi = ti.max(k - rz, 0) // BLOCK, ti.min(k + rz, nz - 1) // BLOCK
                 for w in range(bz_lo // 64, bz_hi // 64 + 1):
@@ -277,8 +285,9 @@ def _largest_squared_distance(pore_slab: Callable[[int, int], np.ndarray], nz: i
 
 def _check_chunk(reach: int, slices: int, points_per_slice: int) -> None:
     if slices < 4 * reach + 1:
-        raise ValueError(f"pores up to {reach} grid spacings in radius need chunks of at least {4 * reach + 1} "
-                         f"slices ({(4 * reach + 1) * points_per_slice} points), more than {slices * points_per_slice}")
+        raise ValueError(f"pores of {reach} grid spacings in radius (or more) need chunks of at least "
+                         f"{4 * reach + 1} slices ({(4 * reach + 1) * points_per_slice} points), more than "
+                         f"{slices * points_per_slice}")
 
 
 def thickness_chunks(pore_slab: Callable[[int, int], np.ndarray], nz: int, points_per_slice: int, max_points: int,

@@ -35,6 +35,11 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _peak_gb() -> float:
+    """This process's peak resident memory (VmHWM: reset by exec, unlike ru_maxrss, which a
+    worker would inherit from the script that built the film)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1e6  # kB
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB on Linux
 
 
@@ -103,6 +108,8 @@ def worker(task: str, arg: str) -> list[dict]:
         row.update({"particles": snap.n, "grid_spacing_nm": h, "points": int(np.prod(out["porosity"]["grid_points"])),
                     "porosity": out["porosity"]["porosity"], "pore_sizes": "skipped" not in out["pore_sizes"],
                     "wall_s": time.perf_counter() - t0})
+        pores = out["pore_sizes"]
+        row.update({k: pores[k] for k in ("diameter_mode_m", "diameter_median_m", "chunks", "skipped") if k in pores})
     elif task in ("resistance_amg", "resistance_direct"):
         from analysis.network import Electrical, film_resistance
         from taichi_dem.snapshot import load_snapshot
@@ -151,9 +158,9 @@ def main() -> None:
     print(f"{'task':>18} {'points or particles':>20} {'wall s':>8} {'peak GB':>8}  notes")
     for r in rows:
         size = r.get("points") or r.get("particles")
-        note = {k: (round(r[k], 4) if isinstance(r[k], float) else r[k]) for k in
-                ("distance_transform_s", "covering_s", "mean_diameter", "porosity", "pore_sizes", "resistance_ohm",
-                 "relative_residual") if k in r}
+        note = {k: (float(f"{r[k]:.4g}") if isinstance(r[k], float) else r[k]) for k in
+                ("distance_transform_s", "covering_s", "mean_diameter", "porosity", "pore_sizes", "diameter_mode_m",
+                 "chunks", "resistance_ohm", "relative_residual") if k in r}
         print(f"{r['task']:>18} {size:>20} {r['wall_s']:>8.2f} {r['peak_memory_GB']:>8.2f}  {note}")
     psd = {r["task"]: r["wall_s"] for r in rows if r["task"] in ("psd256", "porespy256")}
     if len(psd) == 2:

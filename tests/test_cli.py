@@ -169,13 +169,13 @@ def test_default_main_job(backend, tmp_path):
     same density in a smaller box, a faster plate and a lower pressure keep the test quick (the
     full job takes about 2.5 minutes on 2 cores)."""
     out = tmp_path / "quickstart"
-    assert main(["run", "--out", str(out), "--precision", PRECISION, "--set", "aggregates.count=20", "--set",
+    assert main(["run", "--out", str(out), "--precision", PRECISION, "--set", "aggregates.count=10", "--set",
                  "film.width=[\"250 nm\", \"250 nm\"]", "--set", "compaction.plate_speed=50 m/s", "--set",
                  "compaction.pressures=[\"0.3 MPa\"]"]) == 0
     manifest = json.loads((out / "manifest.json").read_text())
     assert [s["name"] for s in manifest["stages"]] == ["aggregates", "film", "compaction", "analysis", "export"]
     results = json.loads((out / "results.json").read_text())
-    assert results["aggregates"]["aggregates"] == 20
+    assert results["aggregates"]["aggregates"] == 10
     assert 0.9 < results["film"]["porosity"] < 0.995
     run = results["compaction"]["runs"][0]
     assert run["reached"] and run["relaxed"] and run["hold_stress_relative_error"] < 0.05
