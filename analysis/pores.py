@@ -237,12 +237,12 @@ def cover(d2: np.ndarray, periodic_xy: bool = True) -> np.ndarray:
     _uncovered(d2, mask, column)
     root = np.zeros(s_max + 1, np.int32)
     root[1:] = np.floor(np.sqrt(np.arange(s_max))).astype(np.int32)  # isqrt(D - 1): float64 is exact here
-    width = 2 * int(root[s_max]) + 4
+    reaches = root[s[starts]].astype(np.int64)
+    tabled_levels = (ends - starts) * 3 > (2 * reaches + 4) ** 3  # a table pays where a level has many balls
+    width = 2 * int(reaches[tabled_levels].max(initial=0)) + 4
     table = np.zeros((width, width, width), np.int64)
-    for a, b in zip(starts, ends):
+    for a, b, reach, tabled in zip(starts, ends, reaches.tolist(), tabled_levels.tolist()):
         sq = int(s[a])
-        reach = int(root[sq])
-        tabled = (b - a) * 3 > (2 * reach + 4) ** 3  # a table pays where the level has many balls
         if tabled:
             _level_table(sq, reach, root, table)
         _cover_level(centres, sq, int(a), int(b), int(periodic_xy), thickness, mask, column, root, table, tabled)
@@ -305,9 +305,6 @@ def thickness_chunks(pore_slab: Callable[[int, int], np.ndarray], nz: int, point
     if nz <= slices:
         yield 0, nz, cover(squared_distance(pore_slab(0, nz), periodic_xy, solid_below), periodic_xy)
         return
-    if slices < 5:
-        raise ValueError(f"{max_points} points hold {slices} slices of {points_per_slice} points: too few for "
-                         "pore sizes in chunks")
     reach = _reach(_largest_squared_distance(pore_slab, nz, slices, periodic_xy, solid_below))
     core = slices - 4 * reach
     for k0 in range(0, nz, core):
