@@ -32,6 +32,7 @@ import taichi as ti
 from analysis.distance import squared_distance
 
 BLOCK = 4  # points per block edge: 4^3 = 64 bits of a mask word
+_SLABS = 16  # x-slabs of the ridge pass: counts per slab make its sort parallel and deterministic
 _NEIGHBOURS = sorted(((a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if a or b or c),
                      key=lambda o: abs(o[0]) + abs(o[1]) + abs(o[2]))  # faces first: they prune most
 
@@ -40,42 +41,110 @@ def containing_ball(s_max: int) -> np.ndarray:
     """smin[t - 1, s] (s = 0..s_max): the least squared radius s' such that the lattice ball
     {|v - delta|^2 < s'} holds the lattice ball {|v|^2 < s}, for a neighbour offset delta with t
     unit components. smin = 1 + max over the ball of |v - delta|^2; by symmetry the maximum is
-    taken in the octant with delta on the largest components of v."""
+    taken in the octant v0 >= v1 >= v2 >= 0 with delta on the largest components of v: a running
+    maximum over the octant's points in order of |v|^2."""
     edge = math.isqrt(max(s_max, 1)) + 1
-    g = np.arange(edge + 1)
-    v = -np.sort(-np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3), axis=1)
+    g = np.arange(edge + 1, dtype=np.int64)
+    a, b, c = np.meshgrid(g, g, g, indexing="ij", sparse=True)
+    inside = (a >= b) & (b >= c) & (a * a + b * b + c * c < s_max)
+    v = np.stack([np.broadcast_to(x, inside.shape)[inside] for x in (a, b, c)], 1)
     n2 = (v**2).sum(1)
-    v, n2 = v[n2 < s_max], n2[n2 < s_max]
-    smin = np.zeros((3, s_max + 1), np.int64)
+    order = np.argsort(n2, kind="stable")
+    v, n2 = v[order], n2[order]
+    last = np.searchsorted(n2, np.arange(s_max + 1)) - 1  # the last point with |v|^2 < s
+    smin = np.empty((3, s_max + 1), np.int32)
     for t in (1, 2, 3):
-        far = np.zeros(s_max + 1, np.int64)
-        np.maximum.at(far, n2 + 1, n2 + (2 * v[:, :t] + 1).sum(1))  # the ball of s holds v for s > n2
-        smin[t - 1] = np.maximum.accumulate(far) + 1
-    return smin.astype(np.int32)
+        far = np.maximum.accumulate(n2 + (2 * v[:, :t] + 1).sum(1))  # |v + delta|^2
+        smin[t - 1] = np.where(last >= 0, far[np.maximum(last, 0)], 0) + 1
+    return smin
+
+
+@ti.func
+def _on_ridge(d2: ti.template(), i: ti.i32, j: ti.i32, k: ti.i32, periodic: ti.i32, smin: ti.template()) -> ti.i32:
+    """1 at a pore point whose ball no neighbour's ball holds."""
+    nx, ny, nz = d2.shape[0], d2.shape[1], d2.shape[2]
+    s = d2[i, j, k]
+    keep = 0
+    if s > 0:
+        keep = 1
+        inner = 0 < i < nx - 1 and 0 < j < ny - 1 and 0 < k < nz - 1
+        for q in ti.static(range(len(_NEIGHBOURS))):
+            a, b, c = ti.static(_NEIGHBOURS[q])
+            if keep:
+                ii, jj, kk = i + a, j + b, k + c
+                inside = True
+                if not inner:
+                    if periodic:
+                        ii, jj = (ii + nx) % nx, (jj + ny) % ny
+                    inside = 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz
+                if inside and d2[ii, jj, kk] >= smin[ti.static(abs(a) + abs(b) + abs(c) - 1), s]:
+                    keep = 0
+    return keep
 
 
 @ti.kernel
-def _ridge(d2: ti.types.ndarray(), periodic: ti.i32, smin: ti.types.ndarray(), ridge: ti.types.ndarray()):
-    """ridge = 1 at the pore points whose ball no neighbour's ball holds."""
-    nx, ny, nz = d2.shape[0], d2.shape[1], d2.shape[2]
-    for i, j, k in ti.ndrange(nx, ny, nz):
-        s = d2[i, j, k]
-        keep = 0
-        if s > 0:
-            keep = 1
-            inner = 0 < i < nx - 1 and 0 < j < ny - 1 and 0 < k < nz - 1
-            for q in ti.static(range(len(_NEIGHBOURS))):
-                a, b, c = ti.static(_NEIGHBOURS[q])
-                if keep:
-                    ii, jj, kk = i + a, j + b, k + c
-                    inside = True
-                    if not inner:
-                        if periodic:
-                            ii, jj = (ii + nx) % nx, (jj + ny) % ny
-                        inside = 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz
-                    if inside and d2[ii, jj, kk] >= smin[ti.static(abs(a) + abs(b) + abs(c) - 1), s]:
-                        keep = 0
-        ridge[i, j, k] = ti.cast(keep, ti.u8)
+def _ridge(d2: ti.types.ndarray(), periodic: ti.i32, smin: ti.types.ndarray(), ridge: ti.types.ndarray(),
+           count: ti.types.ndarray()):
+    """ridge = 1 at the ridge points (`_on_ridge`), 0 elsewhere; count[p, s]: the ridge points of
+    squared distance s in slab p (x-slices p * nx // P .. ) of P = count.shape[0]."""
+    nx, slabs = d2.shape[0], count.shape[0]
+    for p in range(slabs):
+        for i in range(p * nx // slabs, (p + 1) * nx // slabs):
+            for j in range(d2.shape[1]):
+                for k in range(d2.shape[2]):
+                    keep = _on_ridge(d2, i, j, k, periodic, smin)
+                    ridge[i, j, k] = ti.cast(keep, ti.u8)
+                    if keep:
+                        count[p, d2[i, j, k]] = count[p, d2[i, j, k]] + 1  # slab p is this thread's
+
+
+@ti.func
+def _face_bound(d2: ti.template(), c: ti.template(), axis: ti.template(), sign: ti.template(),
+                periodic: ti.i32) -> ti.i32:
+    """The bound b on u.e (u = v - c, e = sign e_axis) beyond which the ball B(c) covers nothing
+    first, from the face neighbour n = c + e when s(n) >= s(c): a point v of B(c) with
+    2 u.e > s(c) - s(n) lies in B(n) (|v - n|^2 = |u|^2 - 2 u.e + 1 < s(n)), so b =
+    floor((s(c) - s(n)) / 2); no bound (32767) otherwise. Exact: from any ball holding v whose
+    box leaves v out, step to that neighbour; s grows, or stays and the distance to v shrinks,
+    so the steps end at a ball (a ridge ball, as a ball inside a neighbour's is inside a larger
+    one) whose box holds v, and the largest value reaches v first."""
+    m = c
+    m[axis] += sign
+    inside = 0 <= m[2] < d2.shape[2]
+    if ti.static(axis < 2):
+        if periodic:
+            m[axis] = (m[axis] + d2.shape[axis]) % d2.shape[axis]
+        else:
+            inside = 0 <= m[axis] < d2.shape[axis]
+    bound = 32767
+    if inside:
+        s, sn = d2[c[0], c[1], c[2]], d2[m[0], m[1], m[2]]
+        if sn >= s:
+            bound = (s - sn) // 2  # floor division: s - sn <= 0
+    return bound
+
+
+@ti.kernel
+def _sort_ridge(d2: ti.types.ndarray(), ridge: ti.types.ndarray(), periodic: ti.i32, slot: ti.types.ndarray(),
+                centres: ti.types.ndarray(), box: ti.types.ndarray()):
+    """A counting sort of the ridge by level (slot[p, s]: the first place of slab p's points of
+    level s), each level in grid order, and the useful box of each centre: box[t] = (lo_x, hi_x,
+    lo_y, hi_y, lo_z, hi_z), offsets from the centre outside which its ball covers nothing first
+    (`_face_bound`). Deterministic: each slab writes its own places in grid order."""
+    nx, ny, nz, slabs = d2.shape[0], d2.shape[1], d2.shape[2], slot.shape[0]
+    for p in range(slabs):
+        for i in range(p * nx // slabs, (p + 1) * nx // slabs):
+            for j in range(ny):
+                for k in range(nz):
+                    if ridge[i, j, k]:
+                        s = d2[i, j, k]
+                        t = slot[p, s]
+                        slot[p, s] = t + 1
+                        centres[t] = (ti.cast(i, ti.i64) * ny + j) * nz + k
+                        c = ti.Vector([i, j, k])
+                        for q in ti.static(range(6)):
+                            axis, sign = ti.static(q // 2, 2 * (q % 2) - 1)  # -x (lo_x), +x (hi_x), -y, ...
+                            box[t, q] = ti.cast(sign * _face_bound(d2, c, axis, sign, periodic), ti.i16)
 
 
 @ti.kernel
@@ -142,12 +211,13 @@ def _piece(x0: ti.i32, x_end: ti.i32, n: ti.i32, periodic: ti.i32):
 
 
 @ti.func
-def _extent(c: ti.i32, r: ti.i32, n: ti.i32, periodic: ti.i32):
-    """The unwrapped coordinates c - r .. c + r (end exclusive), clipped to the grid unless periodic."""
-    lo, hi = c - r, c + r + 1
+def _extent(c: ti.i32, r: ti.i32, lo: ti.i32, hi: ti.i32, n: ti.i32, periodic: ti.i32):
+    """The unwrapped coordinates c + max(-r, lo) .. c + min(r, hi) (end exclusive), clipped to the
+    grid unless periodic."""
+    x0, x1 = c + ti.max(-r, lo), c + ti.min(r, hi) + 1
     if not periodic:
-        lo, hi = ti.max(lo, 0), ti.min(hi, n)
-    return lo, hi
+        x0, x1 = ti.max(x0, 0), ti.min(x1, n)
+    return x0, x1
 
 
 @ti.func
@@ -166,30 +236,33 @@ def _span(lo: ti.i32, hi: ti.i32) -> ti.i64:
 
 
 @ti.kernel
-def _cover_level(centres: ti.types.ndarray(), s: ti.i32, start: ti.i32, end: ti.i32, periodic: ti.i32,
-                 thickness: ti.types.ndarray(), mask: ti.types.ndarray(), column: ti.types.ndarray(),
-                 root: ti.types.ndarray(), table: ti.types.ndarray(), tabled: ti.template()):
-    """The balls of squared radius s about centres[start:end] (flat indices) set thickness = s on
-    the points they cover first."""
+def _cover_level(centres: ti.types.ndarray(), box: ti.types.ndarray(), s: ti.i32, start: ti.i32, end: ti.i32,
+                 periodic: ti.i32, thickness: ti.types.ndarray(), mask: ti.types.ndarray(),
+                 column: ti.types.ndarray(), root: ti.types.ndarray(), table: ti.types.ndarray(),
+                 tabled: ti.template()):
+    """The balls of squared radius s about centres[start:end] (flat indices), within their useful
+    boxes, set thickness = s on the points they cover first."""
     nx, ny, nz = thickness.shape[0], thickness.shape[1], thickness.shape[2]
     reach = root[s]
     for t in range(start, end):
         flat = centres[t]
         i = ti.cast(flat // (ny * nz), ti.i32)
         j, k = ti.cast((flat // nz) % ny, ti.i32), ti.cast(flat % nz, ti.i32)
-        x0, xe = _extent(i, reach, nx, periodic)
+        x0, xe = _extent(i, reach, box[t, 0], box[t, 1], nx, periodic)
         while x0 < xe:
             x1, xw, bx = _piece(x0, xe, nx, periodic)
             ox = x0 - xw % BLOCK - i  # the block's first point relative to the centre
             gx = _gap(x0, x1, i)
-            y0, ye = _extent(j, root[s - gx * gx], ny, periodic)
+            y0, ye = _extent(j, root[s - gx * gx], box[t, 2], box[t, 3], ny, periodic)
             while y0 < ye:
                 y1, yw, by = _piece(y0, ye, ny, periodic)
                 oy = y0 - yw % BLOCK - j
                 gy = _gap(y0, y1, j)
                 rz = root[s - gx * gx - gy * gy]
-                bz_lo, bz_hi = ti.max(k - rz, 0) // BLOCK, ti.min(k + rz, nz - 1) // BLOCK
-                for w in range(bz_lo // 64, bz_hi // 64 + 1):
+                z_lo = ti.max(k + ti.max(-rz, ti.cast(box[t, 4], ti.i32)), 0)
+                z_hi = ti.min(k + ti.min(rz, ti.cast(box[t, 5], ti.i32)), nz - 1)
+                bz_lo, bz_hi = z_lo // BLOCK, z_hi // BLOCK
+                for w in range(bz_lo // 64, bz_hi // 64 + 1 if z_lo <= z_hi else 0):
                     word = column[bx, by, w] & _span(ti.max(bz_lo - 64 * w, 0), ti.min(bz_hi - 64 * w, 63))
                     while word != 0:
                         low = word & (-word)
@@ -215,44 +288,52 @@ def _cover_level(centres: ti.types.ndarray(), s: ti.i32, start: ti.i32, end: ti.
             x0 = x1
 
 
-def cover(d2: np.ndarray, periodic_xy: bool = True) -> np.ndarray:
+def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> np.ndarray:
     """Squared local thickness (int32, grid spacings^2) from the squared distances d2 (int32):
-    at every pore point the largest s(c) of the lattice balls {|v - c|^2 < s(c)} holding it."""
+    at every pore point the largest s(c) of the lattice balls {|v - c|^2 < s(c)} holding it.
+    overwrite: write the result into d2 (which every pore point's own ball makes safe: the
+    thickness is never below the distance), saving a grid of memory."""
     s_max = int(d2.max(initial=0))
-    thickness = np.zeros_like(d2)
+    thickness = d2 if overwrite else d2.copy()
     if s_max == 0:
         return thickness
-    flag = np.empty(d2.shape, np.uint8)
-    _ridge(d2, int(periodic_xy), containing_ball(s_max), flag)
-    centres = np.flatnonzero(flag)
-    del flag
-    s = d2.ravel()[centres]
-    order = np.argsort(s_max - s.astype(np.uint16 if s_max < 2**16 else np.int32), kind="stable")  # largest first
-    centres, s = np.ascontiguousarray(centres[order]), s[order]
-    starts = np.flatnonzero(np.r_[True, s[1:] != s[:-1]])
-    ends = np.append(starts[1:], len(s))
+    if s_max > 32767**2:
+        raise ValueError(f"pores of {math.isqrt(s_max)} grid spacings in radius: more than 32767")
+    ridge = np.empty(d2.shape, np.uint8)
+    count = np.zeros((min(d2.shape[0], _SLABS), s_max + 1), np.int64)
+    _ridge(d2, int(periodic_xy), containing_ball(s_max), ridge, count)
+    per_level = count.sum(0)
+    levels = np.flatnonzero(per_level)[::-1]  # largest first
+    ends = np.cumsum(per_level[levels])
+    starts = ends - per_level[levels]
+    slot = np.zeros_like(count)
+    slot[:, levels] = starts + np.cumsum(count[:, levels], 0) - count[:, levels]
+    centres = np.empty(int(ends[-1]), np.int64)
+    box = np.empty((len(centres), 6), np.int16)
+    _sort_ridge(d2, ridge, int(periodic_xy), slot, centres, box)
+    del ridge, count, slot
     blocks = tuple(-(-n // BLOCK) for n in d2.shape)
     mask = np.empty(blocks, np.int64)
     column = np.empty((blocks[0], blocks[1], -(-blocks[2] // 64)), np.int64)
     _uncovered(d2, mask, column)
     root = np.zeros(s_max + 1, np.int32)
     root[1:] = np.floor(np.sqrt(np.arange(s_max))).astype(np.int32)  # isqrt(D - 1): float64 is exact here
-    reaches = root[s[starts]].astype(np.int64)
+    reaches = root[levels].astype(np.int64)
     tabled_levels = (ends - starts) * 3 > (2 * reaches + 4) ** 3  # a table pays where a level has many balls
     width = 2 * int(reaches[tabled_levels].max(initial=0)) + 4
     table = np.zeros((width, width, width), np.int64)
-    for a, b, reach, tabled in zip(starts, ends, reaches.tolist(), tabled_levels.tolist()):
-        sq = int(s[a])
+    for sq, a, b, reach, tabled in zip(levels.tolist(), starts.tolist(), ends.tolist(), reaches.tolist(),
+                                       tabled_levels.tolist()):
         if tabled:
             _level_table(sq, reach, root, table)
-        _cover_level(centres, sq, int(a), int(b), int(periodic_xy), thickness, mask, column, root, table, tabled)
+        _cover_level(centres, box, sq, a, b, int(periodic_xy), thickness, mask, column, root, table, tabled)
     return thickness
 
 
 def local_thickness(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
     """Radius (grid spacings, float32) of the largest inscribed lattice ball covering each pore
     point, 0 in the solid. pore: bool (nx, ny, nz)."""
-    return np.sqrt(cover(squared_distance(pore, periodic_xy, solid_below), periodic_xy), dtype=np.float32)
+    return np.sqrt(cover(squared_distance(pore, periodic_xy, solid_below), periodic_xy, overwrite=True), dtype=np.float32)
 
 
 def _reach(largest: int) -> int:
@@ -303,7 +384,7 @@ def thickness_chunks(pore_slab: Callable[[int, int], np.ndarray], nz: int, point
     distance from the cut, and that is at most R, so rho + e < 2 R, short of the chunk."""
     slices = max_points // points_per_slice
     if nz <= slices:
-        yield 0, nz, cover(squared_distance(pore_slab(0, nz), periodic_xy, solid_below), periodic_xy)
+        yield 0, nz, cover(squared_distance(pore_slab(0, nz), periodic_xy, solid_below), periodic_xy, overwrite=True)
         return
     reach = _reach(_largest_squared_distance(pore_slab, nz, slices, periodic_xy, solid_below))
     core = slices - 4 * reach
@@ -311,7 +392,7 @@ def thickness_chunks(pore_slab: Callable[[int, int], np.ndarray], nz: int, point
         k1 = min(nz, k0 + core)
         a, b = max(0, k0 - 2 * reach), min(nz, k1 + 2 * reach)
         d2 = squared_distance(pore_slab(a, b), periodic_xy, solid_below and a == 0)
-        yield k0, k1, cover(d2, periodic_xy)[:, :, k0 - a:k1 - a]
+        yield k0, k1, cover(d2, periodic_xy, overwrite=True)[:, :, k0 - a:k1 - a]
 
 
 @dataclass(frozen=True)

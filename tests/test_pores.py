@@ -57,6 +57,21 @@ def test_distance_and_covering_are_exact(backend, shape, periodic, below, solid)
     assert np.all(thickness[~pore] == 0) and np.all(thickness[pore] >= d2[pore])
 
 
+@pytest.mark.parametrize("periodic", [True, False])
+@pytest.mark.parametrize("pore", [lambda: slits_pore((5, 6, 24), [7, 4, 6], 1),
+                                  lambda: spheres_pore(np.array([14, 12, 16]), 6, (2.0, 3.5), 5),
+                                  lambda: np.random.default_rng(7).random((1, 9, 11)) > 0.05,
+                                  lambda: np.random.default_rng(8).random((2, 2, 13)) > 0.1],
+                         ids=["slits", "spheres", "one-slice", "two-by-two"])
+def test_covering_with_ties_and_thin_periodic_boxes(backend, pore, periodic):
+    """Equal distances along a slit's mid-plane, sphere pores, and periodic boxes one or two
+    points wide (a face neighbour is the point itself, or the same point on both sides): the
+    covering, which lets a ball skip the half-space its later neighbours cover, stays exact."""
+    pore = pore()
+    d2 = squared_distance(pore, periodic, True)
+    assert np.array_equal(cover(d2, periodic), brute_force_cover(d2, periodic))
+
+
 @pytest.mark.parametrize("shape", [(9, 8, 5), (10, 7, 4)])
 def test_distance_to_the_nearest_periodic_image(backend, shape):
     """One solid point in a periodic box: every distance is to its nearest image, up to half a period."""
