@@ -15,6 +15,7 @@ import numpy as np
 import taichi as ti
 
 UNREACHED = 2**31 - 1  # squared distance of a point no solid point reaches (a grid without solid)
+_ENVELOPE_INF = 1e30  # beyond any bound (a representable f32 too)
 _SCRATCH_BYTES = 64 << 20  # per line pass: envelope scratch of the lines processed at once
 
 
@@ -61,22 +62,13 @@ def _write(d2: ti.template(), axis: ti.template(), a: ti.i32, b: ti.i32, q: ti.i
         d2[a, q, b] = value
 
 
-@ti.func
-def _meet(vertex: ti.template(), value: ti.template(), line: ti.i32, a: ti.i32, b: ti.i32):
-    """Where the parabolas a < b of the envelope (value + (q - vertex)^2) meet: the abscissa as a
-    fraction num / den, den > 0, in integers (exact)."""
-    va, vb = ti.cast(vertex[line, a], ti.i64), ti.cast(vertex[line, b], ti.i64)
-    num = (ti.cast(value[line, b], ti.i64) + vb * vb) - (ti.cast(value[line, a], ti.i64) + va * va)
-    return num, 2 * (vb - va)
-
-
 @ti.kernel
 def _along_line(d2: ti.types.ndarray(), axis: ti.template(), periodic: ti.i32, first: ti.i32, count: ti.i32,
-                vertex: ti.types.ndarray(), value: ti.types.ndarray()):
+                vertex: ti.types.ndarray(), value: ti.types.ndarray(), bound: ti.types.ndarray()):
     """d2 <- min over p of d2[p] + (q - p)^2 along the lines first..first+count-1 of `axis` (0: x,
     1: y), line l = (other lateral index) * nz + k. The lower envelope of the parabolas rooted at p
-    (vertex and value at the vertex) lives in scratch rows; where neighbours on it meet is worked
-    out when needed, as integer fractions, so no division and no rounding."""
+    (vertex, value at the vertex, and the left bound of each parabola's part) lives in scratch rows
+    (f64: the bounds are rationals with denominators up to twice the line length)."""
     n, nz = d2.shape[axis], d2.shape[2]
     ext = 0
     if periodic:
@@ -85,27 +77,32 @@ def _along_line(d2: ti.types.ndarray(), axis: ti.template(), periodic: ti.i32, f
         a, b = (first + line) // nz, (first + line) % nz
         top = -1  # index of the last parabola of the envelope
         for p in range(-ext, n + ext):
-            f = _read(d2, axis, a, b, (p + n) % n)
-            if f < UNREACHED:
-                top += 1
-                vertex[line, top], value[line, top] = p, f
-                while top > 1:  # the new parabola hides the one below it from where they meet on
-                    num1, den1 = _meet(vertex, value, line, top - 1, top)
-                    num0, den0 = _meet(vertex, value, line, top - 2, top - 1)
-                    if num1 * den0 > num0 * den1:
-                        break
-                    top -= 1
-                    vertex[line, top], value[line, top] = p, f
+            fp = _read(d2, axis, a, b, (p + n) % n)
+            if fp < UNREACHED:
+                f = ti.cast(fp, ti.f64)
+                placed = False
+                while not placed:
+                    if top < 0:
+                        top = 0
+                        vertex[line, 0], value[line, 0], bound[line, 0] = p, f, -_ENVELOPE_INF
+                        placed = True
+                    else:
+                        v = ti.cast(vertex[line, top], ti.f64)
+                        s = ((f + p * p) - (value[line, top] + v * v)) / (2.0 * (p - v))
+                        if s <= bound[line, top]:
+                            top -= 1
+                        else:
+                            top += 1
+                            vertex[line, top], value[line, top], bound[line, top] = p, f, s
+                            placed = True
         if top >= 0:
+            bound[line, top + 1] = _ENVELOPE_INF
             m = 0
             for q in range(n):
-                while m < top:
-                    num, den = _meet(vertex, value, line, m, m + 1)
-                    if num >= q * den:
-                        break
+                while bound[line, m + 1] < q:
                     m += 1
                 dq = q - vertex[line, m]
-                _write(d2, axis, a, b, q, dq * dq + value[line, m])
+                _write(d2, axis, a, b, q, ti.cast(dq * dq + value[line, m], ti.i32))
 
 
 def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
@@ -117,11 +114,12 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
     _along_z(np.ascontiguousarray(pore, dtype=np.uint8), d2, int(solid_below))
     for axis, lines in ((1, nx * nz), (0, ny * nz)):
         n = pore.shape[axis]
-        length = n + 2 * (n // 2 + 1)
-        batch = max(1, min(lines, _SCRATCH_BYTES // (8 * length)))
-        vertex, value = np.empty((batch, length), np.int32), np.empty((batch, length), np.int32)
+        length = n + 2 * (n // 2 + 1) + 2
+        batch = max(1, min(lines, _SCRATCH_BYTES // (20 * length)))
+        vertex = np.empty((batch, length), np.int32)
+        value, bound = np.empty((batch, length)), np.empty((batch, length))
         for first in range(0, lines, batch):
-            _along_line(d2, axis, int(periodic_xy), first, min(batch, lines - first), vertex, value)
+            _along_line(d2, axis, int(periodic_xy), first, min(batch, lines - first), vertex, value, bound)
     if pore.size and d2.max() == UNREACHED:
         raise ValueError("the grid holds no solid point: every pore is unbounded")
     return d2
