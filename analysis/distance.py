@@ -16,93 +16,79 @@ import taichi as ti
 
 UNREACHED = 2**31 - 1  # squared distance of a point no solid point reaches (a grid without solid)
 _ENVELOPE_INF = 1e30  # beyond any bound (a representable f32 too)
-_SCRATCH_BYTES = 64 << 20  # per line pass: envelope scratch of the lines processed at once
+_SCRATCH_BYTES = 8 << 20  # per line pass: envelope scratch of the lines processed at once
 
 
 @ti.kernel
-def _along_z(pore: ti.types.ndarray(), d2: ti.types.ndarray(), solid_below: ti.i32):
-    """d2[i, j, k] = squared distance to the nearest solid point of the column (i, j)."""
-    nx, ny, nz = pore.shape[0], pore.shape[1], pore.shape[2]
-    for i, j in ti.ndrange(nx, ny):
+def _along_z(pore: ti.types.ndarray(), d2: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32,
+             solid_below: ti.i32):
+    """d2 = squared distance to the nearest solid point of the column (i, j). Grids are flat (C
+    order) in the kernels: Taichi's multi-index costs more than the work here."""
+    for column in range(nx * ny):
+        base = column * nz
         gap = UNREACHED
         if solid_below:
             gap = 0
         for k in range(nz):
-            if pore[i, j, k] == 0:
+            if pore[base + k] == 0:
                 gap = 0
             elif gap < UNREACHED:
                 gap += 1
-            d2[i, j, k] = gap
+            d2[base + k] = gap
         gap = UNREACHED
         for kk in range(nz):
             k = nz - 1 - kk
-            if pore[i, j, k] == 0:
+            if pore[base + k] == 0:
                 gap = 0
             elif gap < UNREACHED:
                 gap += 1
-            g = ti.min(gap, d2[i, j, k])
-            d2[i, j, k] = g * g if g < 46341 else UNREACHED  # 46341^2 > 2^31
-
-
-@ti.func
-def _read(d2: ti.template(), axis: ti.template(), a: ti.i32, b: ti.i32, q: ti.i32) -> ti.i32:
-    v = 0
-    if ti.static(axis == 0):
-        v = d2[q, a, b]
-    else:
-        v = d2[a, q, b]
-    return v
-
-
-@ti.func
-def _write(d2: ti.template(), axis: ti.template(), a: ti.i32, b: ti.i32, q: ti.i32, value: ti.i32):
-    if ti.static(axis == 0):
-        d2[q, a, b] = value
-    else:
-        d2[a, q, b] = value
+            g = ti.min(gap, d2[base + k])
+            d2[base + k] = g * g if g < 46341 else UNREACHED  # 46341^2 > 2^31
 
 
 @ti.kernel
-def _along_line(d2: ti.types.ndarray(), axis: ti.template(), periodic: ti.i32, first: ti.i32, count: ti.i32,
-                vertex: ti.types.ndarray(), value: ti.types.ndarray(), bound: ti.types.ndarray()):
-    """d2 <- min over p of d2[p] + (q - p)^2 along the lines first..first+count-1 of `axis` (0: x,
-    1: y), line l = (other lateral index) * nz + k. The lower envelope of the parabolas rooted at p
-    (vertex, value at the vertex, and the left bound of each parabola's part) lives in scratch rows
-    (f64: the bounds are rationals with denominators up to twice the line length)."""
-    n, nz = d2.shape[axis], d2.shape[2]
+def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32, nz: ti.i32, periodic: ti.i32,
+                first: ti.i32, count: ti.i32, length: ti.i32, vertex: ti.types.ndarray(),
+                value: ti.types.ndarray(), bound: ti.types.ndarray()):
+    """d2 <- min over p of d2[p] + (q - p)^2 along the lines first..first+count-1 of n points
+    `stride` apart (x: stride ny nz, outer nz; y: stride nz, outer ny nz), line l starting at
+    (l // nz) outer + l % nz. The lower envelope of the parabolas rooted at p (vertex, value at
+    the vertex, and the left bound of each parabola's part) lives in scratch rows of `length` (f64: the bounds
+    are rationals with denominators up to twice the line length)."""
     ext = 0
     if periodic:
         ext = n // 2 + 1
     for line in range(count):
-        a, b = (first + line) // nz, (first + line) % nz
+        start = ((first + line) // nz) * outer + (first + line) % nz
+        row = line * length
         top = -1  # index of the last parabola of the envelope
         for p in range(-ext, n + ext):
-            fp = _read(d2, axis, a, b, (p + n) % n)
+            fp = d2[start + ((p + n) % n) * stride]
             if fp < UNREACHED:
                 f = ti.cast(fp, ti.f64)
                 placed = False
                 while not placed:
                     if top < 0:
                         top = 0
-                        vertex[line, 0], value[line, 0], bound[line, 0] = p, f, -_ENVELOPE_INF
+                        vertex[row], value[row], bound[row] = p, f, -_ENVELOPE_INF
                         placed = True
                     else:
-                        v = ti.cast(vertex[line, top], ti.f64)
-                        s = ((f + p * p) - (value[line, top] + v * v)) / (2.0 * (p - v))
-                        if s <= bound[line, top]:
+                        v = ti.cast(vertex[row + top], ti.f64)
+                        s = ((f + p * p) - (value[row + top] + v * v)) / (2.0 * (p - v))
+                        if s <= bound[row + top]:
                             top -= 1
                         else:
                             top += 1
-                            vertex[line, top], value[line, top], bound[line, top] = p, f, s
+                            vertex[row + top], value[row + top], bound[row + top] = p, f, s
                             placed = True
         if top >= 0:
-            bound[line, top + 1] = _ENVELOPE_INF
+            bound[row + top + 1] = _ENVELOPE_INF
             m = 0
             for q in range(n):
-                while bound[line, m + 1] < q:
+                while bound[row + m + 1] < q:
                     m += 1
-                dq = q - vertex[line, m]
-                _write(d2, axis, a, b, q, ti.cast(dq * dq + value[line, m], ti.i32))
+                dq = q - vertex[row + m]
+                d2[start + q * stride] = ti.cast(dq * dq + value[row + m], ti.i32)
 
 
 def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
@@ -110,16 +96,19 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
     (nx, ny, nz) to the nearest solid point; 0 in the solid. Raises ValueError when no solid bounds
     the pores."""
     nx, ny, nz = pore.shape
+    if pore.size >= 2**31:
+        raise ValueError(f"a grid of {pore.shape} points: at most 2^31 are supported")
     d2 = np.empty(pore.shape, np.int32)
-    _along_z(np.ascontiguousarray(pore, dtype=np.uint8), d2, int(solid_below))
-    for axis, lines in ((1, nx * nz), (0, ny * nz)):
-        n = pore.shape[axis]
+    flat = d2.reshape(-1)
+    _along_z(np.ascontiguousarray(pore, dtype=np.uint8).reshape(-1), flat, nx, ny, nz, int(solid_below))
+    for n, stride, outer, lines in ((ny, nz, ny * nz, nx * nz), (nx, ny * nz, nz, ny * nz)):  # y, then x
         length = n + 2 * (n // 2 + 1) + 2
         batch = max(1, min(lines, _SCRATCH_BYTES // (20 * length)))
-        vertex = np.empty((batch, length), np.int32)
-        value, bound = np.empty((batch, length)), np.empty((batch, length))
+        vertex = np.empty(batch * length, np.int32)
+        value, bound = np.empty(batch * length), np.empty(batch * length)
         for first in range(0, lines, batch):
-            _along_line(d2, axis, int(periodic_xy), first, min(batch, lines - first), vertex, value, bound)
+            _along_line(flat, n, stride, outer, nz, int(periodic_xy), first, min(batch, lines - first), length, vertex,
+                        value, bound)
     if pore.size and d2.max() == UNREACHED:
         raise ValueError("the grid holds no solid point: every pore is unbounded")
     return d2

@@ -32,6 +32,8 @@ import taichi as ti
 from analysis.distance import squared_distance
 
 BLOCK = 4  # points per block edge: 4^3 = 64 bits of a mask word
+_FIELD = (1 << 21) - 1  # a centre packs its i, j, k in 21 bits each
+_GROUP = 8  # levels per launch of the covering (a launch costs about 0.3 ms of Python)
 _SLABS = 16  # x-slabs of the ridge pass: counts per slab make its sort parallel and deterministic
 _NEIGHBOURS = sorted(((a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if a or b or c),
                      key=lambda o: abs(o[0]) + abs(o[1]) + abs(o[2]))  # faces first: they prune most
@@ -60,114 +62,129 @@ def containing_ball(s_max: int) -> np.ndarray:
 
 
 @ti.func
-def _on_ridge(d2: ti.template(), i: ti.i32, j: ti.i32, k: ti.i32, periodic: ti.i32, smin: ti.template()) -> ti.i32:
-    """1 at a pore point whose ball no neighbour's ball holds."""
-    nx, ny, nz = d2.shape[0], d2.shape[1], d2.shape[2]
-    s = d2[i, j, k]
+def _on_ridge(d: ti.template(), f: ti.i32, i: ti.i32, j: ti.i32, k: ti.i32, nx: ti.i32, ny: ti.i32, nz: ti.i32,
+              periodic: ti.i32, smin: ti.template()) -> ti.i32:
+    """1 at a pore point (flat index f = (i ny + j) nz + k) whose ball no neighbour's ball holds."""
+    s = d[f]
     keep = 0
     if s > 0:
         keep = 1
         inner = 0 < i < nx - 1 and 0 < j < ny - 1 and 0 < k < nz - 1
+        least = ti.Vector([smin[0, s], smin[1, s], smin[2, s]])
         for q in ti.static(range(len(_NEIGHBOURS))):
             a, b, c = ti.static(_NEIGHBOURS[q])
             if keep:
-                ii, jj, kk = i + a, j + b, k + c
+                g = f + (a * ny + b) * nz + c
                 inside = True
                 if not inner:
+                    ii, jj, kk = i + a, j + b, k + c
                     if periodic:
                         ii, jj = (ii + nx) % nx, (jj + ny) % ny
                     inside = 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz
-                if inside and d2[ii, jj, kk] >= smin[ti.static(abs(a) + abs(b) + abs(c) - 1), s]:
-                    keep = 0
+                    g = (ii * ny + jj) * nz + kk
+                if inside:
+                    if d[g] >= least[ti.static(abs(a) + abs(b) + abs(c) - 1)]:
+                        keep = 0
     return keep
 
 
 @ti.kernel
-def _ridge(d2: ti.types.ndarray(), periodic: ti.i32, smin: ti.types.ndarray(), ridge: ti.types.ndarray(),
-           count: ti.types.ndarray()):
+def _ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, smin: ti.types.ndarray(),
+           ridge: ti.types.ndarray(), count: ti.types.ndarray()):
     """ridge = 1 at the ridge points (`_on_ridge`), 0 elsewhere; count[p, s]: the ridge points of
-    squared distance s in slab p (x-slices p * nx // P .. ) of P = count.shape[0]."""
-    nx, slabs = d2.shape[0], count.shape[0]
+    squared distance s in slab p (x-slices p * nx // P .. ) of P = count.shape[0]. Grids are flat
+    (C order) in the kernels: Taichi's multi-index costs more than the work here."""
+    slabs = count.shape[0]
     for p in range(slabs):
         for i in range(p * nx // slabs, (p + 1) * nx // slabs):
-            for j in range(d2.shape[1]):
-                for k in range(d2.shape[2]):
-                    keep = _on_ridge(d2, i, j, k, periodic, smin)
-                    ridge[i, j, k] = ti.cast(keep, ti.u8)
+            for j in range(ny):
+                base = (i * ny + j) * nz
+                for k in range(nz):
+                    keep = _on_ridge(d, base + k, i, j, k, nx, ny, nz, periodic, smin)
+                    ridge[base + k] = ti.cast(keep, ti.u8)
                     if keep:
-                        count[p, d2[i, j, k]] = count[p, d2[i, j, k]] + 1  # slab p is this thread's
+                        s = d[base + k]
+                        count[p, s] = count[p, s] + 1  # slab p is this thread's
 
 
 @ti.func
-def _face_bound(d2: ti.template(), c: ti.template(), axis: ti.template(), sign: ti.template(),
-                periodic: ti.i32) -> ti.i32:
+def _face_bound(d: ti.template(), f: ti.i32, c: ti.template(), n: ti.template(), axis: ti.template(),
+                sign: ti.template(), periodic: ti.i32) -> ti.i32:
     """The bound b on u.e (u = v - c, e = sign e_axis) beyond which the ball B(c) covers nothing
-    first, from the face neighbour n = c + e when s(n) >= s(c): a point v of B(c) with
-    2 u.e > s(c) - s(n) lies in B(n) (|v - n|^2 = |u|^2 - 2 u.e + 1 < s(n)), so b =
-    floor((s(c) - s(n)) / 2); no bound (32767) otherwise. Exact: from any ball holding v whose
+    first, from the face neighbour m = c + e when s(m) >= s(c): a point v of B(c) with
+    2 u.e > s(c) - s(m) lies in B(m) (|v - m|^2 = |u|^2 - 2 u.e + 1 < s(m)), so b =
+    floor((s(c) - s(m)) / 2); no bound (32767) otherwise. Exact: from any ball holding v whose
     box leaves v out, step to that neighbour; s grows, or stays and the distance to v shrinks,
     so the steps end at a ball (a ridge ball, as a ball inside a neighbour's is inside a larger
-    one) whose box holds v, and the largest value reaches v first."""
-    m = c
-    m[axis] += sign
-    inside = 0 <= m[2] < d2.shape[2]
-    if ti.static(axis < 2):
-        if periodic:
-            m[axis] = (m[axis] + d2.shape[axis]) % d2.shape[axis]
-        else:
-            inside = 0 <= m[axis] < d2.shape[axis]
+    one) whose box holds v, and the largest value reaches v first. n: the grid shape; f: c's
+    flat index."""
+    stride = ti.Vector([n[1] * n[2], n[2], 1])[axis]
+    g = f + sign * stride
+    inside = True
+    if c[axis] + sign < 0 or c[axis] + sign >= n[axis]:
+        inside = False
+        if ti.static(axis < 2):
+            if periodic:
+                g -= sign * n[axis] * stride
+                inside = True
     bound = 32767
     if inside:
-        s, sn = d2[c[0], c[1], c[2]], d2[m[0], m[1], m[2]]
-        if sn >= s:
-            bound = (s - sn) // 2  # floor division: s - sn <= 0
+        s, sm = d[f], d[g]
+        if sm >= s:
+            bound = (s - sm) // 2  # floor division: s - sm <= 0
     return bound
 
 
 @ti.kernel
-def _sort_ridge(d2: ti.types.ndarray(), ridge: ti.types.ndarray(), periodic: ti.i32, slot: ti.types.ndarray(),
-                centres: ti.types.ndarray(), box: ti.types.ndarray()):
+def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, ridge: ti.types.ndarray(),
+                periodic: ti.i32, slot: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti.types.ndarray()):
     """A counting sort of the ridge by level (slot[p, s]: the first place of slab p's points of
-    level s), each level in grid order, and the useful box of each centre: box[t] = (lo_x, hi_x,
-    lo_y, hi_y, lo_z, hi_z), offsets from the centre outside which its ball covers nothing first
-    (`_face_bound`). Deterministic: each slab writes its own places in grid order."""
-    nx, ny, nz, slabs = d2.shape[0], d2.shape[1], d2.shape[2], slot.shape[0]
+    level s), each level in grid order, with centres packed as (i << 42) | (j << 21) | k, and the
+    useful box of each centre: box[t] = (lo_x, hi_x, lo_y, hi_y, lo_z, hi_z), offsets from the
+    centre outside which its ball covers nothing first (`_face_bound`). Deterministic: each slab
+    writes its own places in grid order."""
+    slabs = slot.shape[0]
+    n = ti.Vector([nx, ny, nz])
     for p in range(slabs):
         for i in range(p * nx // slabs, (p + 1) * nx // slabs):
             for j in range(ny):
+                base = (i * ny + j) * nz
                 for k in range(nz):
-                    if ridge[i, j, k]:
-                        s = d2[i, j, k]
+                    f = base + k
+                    if ridge[f]:
+                        s = d[f]
                         t = slot[p, s]
                         slot[p, s] = t + 1
-                        centres[t] = (ti.cast(i, ti.i64) * ny + j) * nz + k
+                        centres[t] = (ti.cast(i, ti.i64) << 42) | (ti.cast(j, ti.i64) << 21) | k
                         c = ti.Vector([i, j, k])
                         for q in ti.static(range(6)):
                             axis, sign = ti.static(q // 2, 2 * (q % 2) - 1)  # -x (lo_x), +x (hi_x), -y, ...
-                            box[t, q] = ti.cast(sign * _face_bound(d2, c, axis, sign, periodic), ti.i16)
+                            box[t, q] = ti.cast(sign * _face_bound(d, f, c, n, axis, sign, periodic), ti.i16)
 
 
 @ti.kernel
-def _uncovered(d2: ti.types.ndarray(), mask: ti.types.ndarray(), column: ti.types.ndarray()):
-    """mask: bit 16 qx + 4 qy + qz of block (bx, by, bz) = pore point (4 bx + qx, ...);
-    column[bx, by, w]: bit q = block (bx, by, 64 w + q) has a pore point."""
-    nx, ny, nz = d2.shape[0], d2.shape[1], d2.shape[2]
-    for bx, by in ti.ndrange(mask.shape[0], mask.shape[1]):
-        for w in range(column.shape[2]):
+def _uncovered(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, mask: ti.types.ndarray(),
+               column: ti.types.ndarray()):
+    """mask[(bx nby + by) nbz + bz], bit 16 qx + 4 qy + qz: pore point (4 bx + qx, ...) of block
+    (bx, by, bz); column[(bx nby + by) nw + w], bit q: block (bx, by, 64 w + q) has a pore point."""
+    nbx, nby, nbz = (nx + BLOCK - 1) // BLOCK, (ny + BLOCK - 1) // BLOCK, (nz + BLOCK - 1) // BLOCK
+    nw = (nbz + 63) // 64
+    for bx, by in ti.ndrange(nbx, nby):
+        for w in range(nw):
             word = ti.cast(0, ti.i64)
             for q in range(64):
                 bz = 64 * w + q
-                if bz < mask.shape[2]:
+                if bz < nbz:
                     m = ti.cast(0, ti.i64)
                     for bit in range(64):
                         x, y, z = BLOCK * bx + (bit >> 4), BLOCK * by + ((bit >> 2) & 3), BLOCK * bz + (bit & 3)
                         if x < nx and y < ny and z < nz:
-                            if d2[x, y, z] > 0:
+                            if d[(x * ny + y) * nz + z] > 0:
                                 m |= ti.cast(1, ti.i64) << bit
-                    mask[bx, by, bz] = m
+                    mask[(bx * nby + by) * nbz + bz] = m
                     if m != 0:
                         word |= ti.cast(1, ti.i64) << q
-            column[bx, by, w] = word
+            column[(bx * nby + by) * nw + w] = word
 
 
 @ti.func
@@ -191,12 +208,15 @@ def _ball_in_block(s: ti.i32, ox: ti.i32, oy: ti.i32, oz: ti.i32, root: ti.templ
 
 
 @ti.kernel
-def _level_table(s: ti.i32, reach: ti.i32, root: ti.types.ndarray(), table: ti.types.ndarray()):
-    """table[ox + reach + 3, oy + ..., oz + ...] = `_ball_in_block(s, ox, oy, oz)` for the blocks a
-    ball of squared radius s (largest offset reach) can touch."""
-    w = 2 * reach + 4
-    for p, q, r in ti.ndrange(w, w, w):
-        table[p, q, r] = _ball_in_block(s, p - reach - 3, q - reach - 3, r - reach - 3, root)
+def _level_tables(info: ti.types.ndarray(), root: ti.types.ndarray(), table: ti.types.ndarray()):
+    """For each level g of a group (`_cover_levels`) with a table (info[g, 4] = its offset >= 0):
+    table[offset + (p w + q) w + r] (w = 2 reach + 4) = `_ball_in_block(s, p - reach - 3, ...)`
+    for the blocks a ball of squared radius s (largest offset reach) can touch."""
+    for g in ti.static(range(_GROUP)):
+        s, reach, offset = info[g, 0], info[g, 3], info[g, 4]
+        w = 2 * reach + 4 if offset >= 0 else 0
+        for p, q, r in ti.ndrange(w, w, w):
+            table[offset + (p * w + q) * w + r] = _ball_in_block(s, p - reach - 3, q - reach - 3, r - reach - 3, root)
 
 
 @ti.func
@@ -235,57 +255,72 @@ def _span(lo: ti.i32, hi: ti.i32) -> ti.i64:
     return span
 
 
+@ti.func
+def _cover_ball(t: ti.i32, s: ti.i32, reach: ti.i32, offset: ti.i32, centres: ti.template(), box: ti.template(),
+                nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, thickness: ti.template(), mask: ti.template(),
+                column: ti.template(), root: ti.template(), table: ti.template()):
+    """The ball of squared radius s about centres[t] (packed i, j, k), within its useful box, sets
+    thickness = s on the points it covers first (flat grids as in `_uncovered`). Block masks of
+    the ball from the level's table at `offset`, or worked out (offset < 0)."""
+    nby, nbz = (ny + BLOCK - 1) // BLOCK, (nz + BLOCK - 1) // BLOCK
+    nw = (nbz + 63) // 64
+    w_table = 2 * reach + 4
+    packed = centres[t]
+    i, j, k = ti.cast(packed >> 42, ti.i32), ti.cast((packed >> 21) & _FIELD, ti.i32), ti.cast(packed & _FIELD, ti.i32)
+    x0, xe = _extent(i, reach, box[t, 0], box[t, 1], nx, periodic)
+    while x0 < xe:
+        x1, xw, bx = _piece(x0, xe, nx, periodic)
+        ox = x0 - xw % BLOCK - i  # the block's first point relative to the centre
+        gx = _gap(x0, x1, i)
+        y0, ye = _extent(j, root[s - gx * gx], box[t, 2], box[t, 3], ny, periodic)
+        while y0 < ye:
+            y1, yw, by = _piece(y0, ye, ny, periodic)
+            oy = y0 - yw % BLOCK - j
+            gy = _gap(y0, y1, j)
+            rz = root[s - gx * gx - gy * gy]
+            z_lo = ti.max(k + ti.max(-rz, ti.cast(box[t, 4], ti.i32)), 0)
+            z_hi = ti.min(k + ti.min(rz, ti.cast(box[t, 5], ti.i32)), nz - 1)
+            bz_lo, bz_hi = z_lo // BLOCK, z_hi // BLOCK
+            row = bx * nby + by
+            for w in range(bz_lo // 64, bz_hi // 64 + 1 if z_lo <= z_hi else 0):
+                word = column[row * nw + w] & _span(ti.max(bz_lo - 64 * w, 0), ti.min(bz_hi - 64 * w, 63))
+                while word != 0:
+                    low = word & (-word)
+                    word ^= low
+                    bz = 64 * w + 63 - ti.math.clz(low)
+                    inside = ti.cast(0, ti.i64)
+                    if offset >= 0:
+                        inside = table[offset + ((ox + reach + 3) * w_table + oy + reach + 3) * w_table
+                                       + BLOCK * bz - k + reach + 3]
+                    else:
+                        inside = _ball_in_block(s, ox, oy, BLOCK * bz - k, root)
+                    b = row * nbz + bz
+                    new = mask[b] & inside
+                    if new != 0:
+                        old = ti.atomic_and(mask[b], ~new)
+                        mine = old & new  # the points this ball covers first
+                        if mine != 0 and (old & ~new) == 0:
+                            ti.atomic_and(column[row * nw + w], ~low)  # the block is done
+                        first = ((BLOCK * bx * ny) + BLOCK * by) * nz + BLOCK * bz
+                        while mine != 0:
+                            bit = mine & (-mine)
+                            mine ^= bit
+                            q = 63 - ti.math.clz(bit)
+                            thickness[first + ((q >> 4) * ny + ((q >> 2) & 3)) * nz + (q & 3)] = s
+            y0 = y1
+        x0 = x1
+
+
 @ti.kernel
-def _cover_level(centres: ti.types.ndarray(), box: ti.types.ndarray(), s: ti.i32, start: ti.i32, end: ti.i32,
-                 periodic: ti.i32, thickness: ti.types.ndarray(), mask: ti.types.ndarray(),
-                 column: ti.types.ndarray(), root: ti.types.ndarray(), table: ti.types.ndarray(),
-                 tabled: ti.template()):
-    """The balls of squared radius s about centres[start:end] (flat indices), within their useful
-    boxes, set thickness = s on the points they cover first."""
-    nx, ny, nz = thickness.shape[0], thickness.shape[1], thickness.shape[2]
-    reach = root[s]
-    for t in range(start, end):
-        flat = centres[t]
-        i = ti.cast(flat // (ny * nz), ti.i32)
-        j, k = ti.cast((flat // nz) % ny, ti.i32), ti.cast(flat % nz, ti.i32)
-        x0, xe = _extent(i, reach, box[t, 0], box[t, 1], nx, periodic)
-        while x0 < xe:
-            x1, xw, bx = _piece(x0, xe, nx, periodic)
-            ox = x0 - xw % BLOCK - i  # the block's first point relative to the centre
-            gx = _gap(x0, x1, i)
-            y0, ye = _extent(j, root[s - gx * gx], box[t, 2], box[t, 3], ny, periodic)
-            while y0 < ye:
-                y1, yw, by = _piece(y0, ye, ny, periodic)
-                oy = y0 - yw % BLOCK - j
-                gy = _gap(y0, y1, j)
-                rz = root[s - gx * gx - gy * gy]
-                z_lo = ti.max(k + ti.max(-rz, ti.cast(box[t, 4], ti.i32)), 0)
-                z_hi = ti.min(k + ti.min(rz, ti.cast(box[t, 5], ti.i32)), nz - 1)
-                bz_lo, bz_hi = z_lo // BLOCK, z_hi // BLOCK
-                for w in range(bz_lo // 64, bz_hi // 64 + 1 if z_lo <= z_hi else 0):
-                    word = column[bx, by, w] & _span(ti.max(bz_lo - 64 * w, 0), ti.min(bz_hi - 64 * w, 63))
-                    while word != 0:
-                        low = word & (-word)
-                        word ^= low
-                        bz = 64 * w + 63 - ti.math.clz(low)
-                        inside = ti.cast(0, ti.i64)
-                        if ti.static(tabled):
-                            inside = table[ox + reach + 3, oy + reach + 3, BLOCK * bz - k + reach + 3]
-                        else:
-                            inside = _ball_in_block(s, ox, oy, BLOCK * bz - k, root)
-                        new = mask[bx, by, bz] & inside
-                        if new != 0:
-                            old = ti.atomic_and(mask[bx, by, bz], ~new)
-                            mine = old & new  # the points this ball covers first
-                            if mine != 0 and (old & ~new) == 0:
-                                ti.atomic_and(column[bx, by, w], ~low)  # the block is done
-                            while mine != 0:
-                                bit = mine & (-mine)
-                                mine ^= bit
-                                q = 63 - ti.math.clz(bit)
-                                thickness[BLOCK * bx + (q >> 4), BLOCK * by + ((q >> 2) & 3), BLOCK * bz + (q & 3)] = s
-                y0 = y1
-            x0 = x1
+def _cover_levels(info: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti.types.ndarray(), nx: ti.i32,
+                  ny: ti.i32, nz: ti.i32, periodic: ti.i32, thickness: ti.types.ndarray(), mask: ti.types.ndarray(),
+                  column: ti.types.ndarray(), root: ti.types.ndarray(), table: ti.types.ndarray()):
+    """A group of levels, largest first, one parallel loop each (so one level ends before the next
+    begins), in one launch: info[g] = (s, first centre, end, reach, table offset or -1)."""
+    for g in ti.static(range(_GROUP)):
+        for t in range(info[g, 1], info[g, 2]):
+            _cover_ball(t, info[g, 0], info[g, 3], info[g, 4], centres, box, nx, ny, nz, periodic, thickness, mask,
+                        column, root, table)
 
 
 def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> np.ndarray:
@@ -294,14 +329,17 @@ def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> 
     overwrite: write the result into d2 (which every pore point's own ball makes safe: the
     thickness is never below the distance), saving a grid of memory."""
     s_max = int(d2.max(initial=0))
-    thickness = d2 if overwrite else d2.copy()
+    thickness = d2 if overwrite and d2.flags.c_contiguous else np.array(d2, order="C")
     if s_max == 0:
         return thickness
-    if s_max > 32767**2:
-        raise ValueError(f"pores of {math.isqrt(s_max)} grid spacings in radius: more than 32767")
-    ridge = np.empty(d2.shape, np.uint8)
-    count = np.zeros((min(d2.shape[0], _SLABS), s_max + 1), np.int64)
-    _ridge(d2, int(periodic_xy), containing_ball(s_max), ridge, count)
+    if s_max > 32767**2 or max(d2.shape) > _FIELD or d2.size >= 2**31:
+        raise ValueError(f"a grid of {d2.shape} points with pores of {math.isqrt(s_max)} grid spacings in radius: "
+                         f"at most 2^31 points, {_FIELD} along an axis, and radii up to 32767 are supported")
+    shape = d2.shape
+    d = np.ascontiguousarray(d2).reshape(-1)  # read before the covering writes (into d2 itself if overwrite)
+    ridge = np.empty(d.size, np.uint8)
+    count = np.zeros((min(shape[0], _SLABS), s_max + 1), np.int64)
+    _ridge(d, *shape, int(periodic_xy), containing_ball(s_max), ridge, count)
     per_level = count.sum(0)
     levels = np.flatnonzero(per_level)[::-1]  # largest first
     ends = np.cumsum(per_level[levels])
@@ -310,23 +348,30 @@ def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> 
     slot[:, levels] = starts + np.cumsum(count[:, levels], 0) - count[:, levels]
     centres = np.empty(int(ends[-1]), np.int64)
     box = np.empty((len(centres), 6), np.int16)
-    _sort_ridge(d2, ridge, int(periodic_xy), slot, centres, box)
+    _sort_ridge(d, *shape, ridge, int(periodic_xy), slot, centres, box)
     del ridge, count, slot
-    blocks = tuple(-(-n // BLOCK) for n in d2.shape)
-    mask = np.empty(blocks, np.int64)
-    column = np.empty((blocks[0], blocks[1], -(-blocks[2] // 64)), np.int64)
-    _uncovered(d2, mask, column)
+    blocks = [-(-n // BLOCK) for n in shape]
+    mask = np.empty(np.prod(blocks), np.int64)
+    column = np.empty(blocks[0] * blocks[1] * -(-blocks[2] // 64), np.int64)
+    _uncovered(d, *shape, mask, column)
     root = np.zeros(s_max + 1, np.int32)
     root[1:] = np.floor(np.sqrt(np.arange(s_max))).astype(np.int32)  # isqrt(D - 1): float64 is exact here
     reaches = root[levels].astype(np.int64)
-    tabled_levels = (ends - starts) * 3 > (2 * reaches + 4) ** 3  # a table pays where a level has many balls
-    width = 2 * int(reaches[tabled_levels].max(initial=0)) + 4
-    table = np.zeros((width, width, width), np.int64)
-    for sq, a, b, reach, tabled in zip(levels.tolist(), starts.tolist(), ends.tolist(), reaches.tolist(),
-                                       tabled_levels.tolist()):
-        if tabled:
-            _level_table(sq, reach, root, table)
-        _cover_level(centres, box, sq, a, b, int(periodic_xy), thickness, mask, column, root, table, tabled)
+    tabled = (ends - starts) * 3 > (2 * reaches + 4) ** 3  # a table pays where a level has many balls
+    sizes = np.where(tabled, (2 * reaches + 4) ** 3, 0)
+    groups = -(-len(levels) // _GROUP)
+    info = np.zeros((groups * _GROUP, 5), np.int32)  # the last group is padded with empty levels
+    info[:len(levels)] = np.stack([levels, starts, ends, reaches, np.zeros_like(levels)], 1)
+    info[len(levels):, 4] = -1
+    table = np.zeros(max(int(sizes[g:g + _GROUP].sum()) for g in range(0, len(levels), _GROUP)), np.int64)
+    out = thickness.reshape(-1)
+    for g in range(groups):
+        part = info[g * _GROUP:(g + 1) * _GROUP]
+        size = sizes[g * _GROUP:(g + 1) * _GROUP]
+        part[:len(size), 4] = np.where(size > 0, np.cumsum(size) - size, -1)
+        if size.any():
+            _level_tables(part, root, table)
+        _cover_levels(part, centres, box, *shape, int(periodic_xy), out, mask, column, root, table)
     return thickness
 
 
