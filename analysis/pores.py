@@ -64,8 +64,9 @@ def containing_ball(s_max: int) -> np.ndarray:
 @ti.func
 def _on_ridge(d: ti.template(), f: ti.i32, i: ti.i32, j: ti.i32, k: ti.i32, nx: ti.i32, ny: ti.i32, nz: ti.i32,
               periodic: ti.i32, smin: ti.template()) -> ti.i32:
-    """1 at a pore point (flat index f = (i ny + j) nz + k) whose ball no neighbour's ball holds."""
-    s = d[f]
+    """1 at a pore point (flat index f = (i ny + j) nz + k) whose ball no neighbour's ball holds
+    (d: squared distances, negative at the ridge points found so far)."""
+    s = ti.abs(d[f])
     keep = 0
     if s > 0:
         keep = 1
@@ -83,15 +84,16 @@ def _on_ridge(d: ti.template(), f: ti.i32, i: ti.i32, j: ti.i32, k: ti.i32, nx: 
                     inside = 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz
                     g = (ii * ny + jj) * nz + kk
                 if inside:
-                    if d[g] >= least[ti.static(abs(a) + abs(b) + abs(c) - 1)]:
+                    if ti.abs(d[g]) >= least[ti.static(abs(a) + abs(b) + abs(c) - 1)]:
                         keep = 0
     return keep
 
 
 @ti.kernel
 def _ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, smin: ti.types.ndarray(),
-           ridge: ti.types.ndarray(), count: ti.types.ndarray()):
-    """ridge = 1 at the ridge points (`_on_ridge`), 0 elsewhere; count[p, s]: the ridge points of
+           count: ti.types.ndarray()):
+    """Marks the ridge points (`_on_ridge`) by negating their squared distances s (so no grid of
+    flags is needed; every reader takes |d|); count[p, s]: the ridge points of
     squared distance s in slab p (x-slices p * nx // P .. ) of P = count.shape[0]. Grids are flat
     (C order) in the kernels: Taichi's multi-index costs more than the work here."""
     slabs = count.shape[0]
@@ -100,10 +102,9 @@ def _ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: 
             for j in range(ny):
                 base = (i * ny + j) * nz
                 for k in range(nz):
-                    keep = _on_ridge(d, base + k, i, j, k, nx, ny, nz, periodic, smin)
-                    ridge[base + k] = ti.cast(keep, ti.u8)
-                    if keep:
+                    if _on_ridge(d, base + k, i, j, k, nx, ny, nz, periodic, smin):
                         s = d[base + k]
+                        d[base + k] = -s
                         count[p, s] = count[p, s] + 1  # slab p is this thread's
 
 
@@ -129,19 +130,19 @@ def _face_bound(d: ti.template(), f: ti.i32, c: ti.template(), n: ti.template(),
                 inside = True
     bound = 32767
     if inside:
-        s, sm = d[f], d[g]
+        s, sm = ti.abs(d[f]), ti.abs(d[g])
         if sm >= s:
             bound = (s - sm) // 2  # floor division: s - sm <= 0
     return bound
 
 
 @ti.kernel
-def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, ridge: ti.types.ndarray(),
+def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32,
                 periodic: ti.i32, slot: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti.types.ndarray()):
     """A counting sort of the ridge by level (slot[p, s]: the first place of slab p's points of
     level s), each level in grid order, with centres packed as (i << 42) | (j << 21) | k, and the
-    useful box of each centre: box[t] = (lo_x, hi_x, lo_y, hi_y, lo_z, hi_z), offsets from the
-    centre outside which its ball covers nothing first (`_face_bound`). Deterministic: each slab
+    useful box of each centre: box[t, q] for the faces -x, +x, -y, +y, -z, +z, the bound b on
+    u.e outside which its ball covers nothing first (`_face_bound`), at least -127, or 127 for none. Deterministic: each slab
     writes its own places in grid order."""
     slabs = slot.shape[0]
     n = ti.Vector([nx, ny, nz])
@@ -151,15 +152,16 @@ def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, ridge
                 base = (i * ny + j) * nz
                 for k in range(nz):
                     f = base + k
-                    if ridge[f]:
-                        s = d[f]
+                    if d[f] < 0:  # a ridge point (`_ridge`)
+                        s = -d[f]
                         t = slot[p, s]
                         slot[p, s] = t + 1
                         centres[t] = (ti.cast(i, ti.i64) << 42) | (ti.cast(j, ti.i64) << 21) | k
                         c = ti.Vector([i, j, k])
                         for q in ti.static(range(6)):
                             axis, sign = ti.static(q // 2, 2 * (q % 2) - 1)  # -x (lo_x), +x (hi_x), -y, ...
-                            box[t, q] = ti.cast(sign * _face_bound(d, f, c, n, axis, sign, periodic), ti.i16)
+                            b = _face_bound(d, f, c, n, axis, sign, periodic)
+                            box[t, q] = ti.cast(ti.max(b, -127) if b <= 0 else 127, ti.i8)  # -127: a looser bound
 
 
 @ti.kernel
@@ -179,7 +181,7 @@ def _uncovered(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, mask: 
                     for bit in range(64):
                         x, y, z = BLOCK * bx + (bit >> 4), BLOCK * by + ((bit >> 2) & 3), BLOCK * bz + (bit & 3)
                         if x < nx and y < ny and z < nz:
-                            if d[(x * ny + y) * nz + z] > 0:
+                            if d[(x * ny + y) * nz + z] != 0:
                                 m |= ti.cast(1, ti.i64) << bit
                     mask[(bx * nby + by) * nbz + bz] = m
                     if m != 0:
@@ -247,6 +249,15 @@ def _gap(x0: ti.i32, x1: ti.i32, c: ti.i32) -> ti.i32:
 
 
 @ti.func
+def _limit(b: ti.i8, reach: ti.i32) -> ti.i32:
+    """A stored face bound b (`_sort_ridge`) as a limit on u.e: b, or the reach where there is none."""
+    limit = reach
+    if b <= 0:
+        limit = ti.cast(b, ti.i32)
+    return limit
+
+
+@ti.func
 def _span(lo: ti.i32, hi: ti.i32) -> ti.i64:
     """Bits lo..hi of a 64-bit word."""
     span = ti.cast(-1, ti.i64)
@@ -267,19 +278,19 @@ def _cover_ball(t: ti.i32, s: ti.i32, reach: ti.i32, offset: ti.i32, centres: ti
     w_table = 2 * reach + 4
     packed = centres[t]
     i, j, k = ti.cast(packed >> 42, ti.i32), ti.cast((packed >> 21) & _FIELD, ti.i32), ti.cast(packed & _FIELD, ti.i32)
-    x0, xe = _extent(i, reach, box[t, 0], box[t, 1], nx, periodic)
+    x0, xe = _extent(i, reach, -_limit(box[t, 0], reach), _limit(box[t, 1], reach), nx, periodic)
     while x0 < xe:
         x1, xw, bx = _piece(x0, xe, nx, periodic)
         ox = x0 - xw % BLOCK - i  # the block's first point relative to the centre
         gx = _gap(x0, x1, i)
-        y0, ye = _extent(j, root[s - gx * gx], box[t, 2], box[t, 3], ny, periodic)
+        y0, ye = _extent(j, root[s - gx * gx], -_limit(box[t, 2], reach), _limit(box[t, 3], reach), ny, periodic)
         while y0 < ye:
             y1, yw, by = _piece(y0, ye, ny, periodic)
             oy = y0 - yw % BLOCK - j
             gy = _gap(y0, y1, j)
             rz = root[s - gx * gx - gy * gy]
-            z_lo = ti.max(k + ti.max(-rz, ti.cast(box[t, 4], ti.i32)), 0)
-            z_hi = ti.min(k + ti.min(rz, ti.cast(box[t, 5], ti.i32)), nz - 1)
+            z_lo = ti.max(k + ti.max(-rz, -_limit(box[t, 4], reach)), 0)
+            z_hi = ti.min(k + ti.min(rz, _limit(box[t, 5], reach)), nz - 1)
             bz_lo, bz_hi = z_lo // BLOCK, z_hi // BLOCK
             row = bx * nby + by
             for w in range(bz_lo // 64, bz_hi // 64 + 1 if z_lo <= z_hi else 0):
@@ -336,10 +347,9 @@ def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> 
         raise ValueError(f"a grid of {d2.shape} points with pores of {math.isqrt(s_max)} grid spacings in radius: "
                          f"at most 2^31 points, {_FIELD} along an axis, and radii up to 32767 are supported")
     shape = d2.shape
-    d = np.ascontiguousarray(d2).reshape(-1)  # read before the covering writes (into d2 itself if overwrite)
-    ridge = np.empty(d.size, np.uint8)
+    d = thickness.reshape(-1)  # the distances, the ridge marked in them, then the thickness over them
     count = np.zeros((min(shape[0], _SLABS), s_max + 1), np.int64)
-    _ridge(d, *shape, int(periodic_xy), containing_ball(s_max), ridge, count)
+    _ridge(d, *shape, int(periodic_xy), containing_ball(s_max), count)
     per_level = count.sum(0)
     levels = np.flatnonzero(per_level)[::-1]  # largest first
     ends = np.cumsum(per_level[levels])
@@ -347,9 +357,9 @@ def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> 
     slot = np.zeros_like(count)
     slot[:, levels] = starts + np.cumsum(count[:, levels], 0) - count[:, levels]
     centres = np.empty(int(ends[-1]), np.int64)
-    box = np.empty((len(centres), 6), np.int16)
-    _sort_ridge(d, *shape, ridge, int(periodic_xy), slot, centres, box)
-    del ridge, count, slot
+    box = np.empty((len(centres), 6), np.int8)
+    _sort_ridge(d, *shape, int(periodic_xy), slot, centres, box)
+    del count, slot
     blocks = [-(-n // BLOCK) for n in shape]
     mask = np.empty(np.prod(blocks), np.int64)
     column = np.empty(blocks[0] * blocks[1] * -(-blocks[2] // 64), np.int64)
@@ -364,14 +374,13 @@ def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> 
     info[:len(levels)] = np.stack([levels, starts, ends, reaches, np.zeros_like(levels)], 1)
     info[len(levels):, 4] = -1
     table = np.zeros(max(int(sizes[g:g + _GROUP].sum()) for g in range(0, len(levels), _GROUP)), np.int64)
-    out = thickness.reshape(-1)
     for g in range(groups):
         part = info[g * _GROUP:(g + 1) * _GROUP]
         size = sizes[g * _GROUP:(g + 1) * _GROUP]
         part[:len(size), 4] = np.where(size > 0, np.cumsum(size) - size, -1)
         if size.any():
             _level_tables(part, root, table)
-        _cover_levels(part, centres, box, *shape, int(periodic_xy), out, mask, column, root, table)
+        _cover_levels(part, centres, box, *shape, int(periodic_xy), d, mask, column, root, table)
     return thickness
 
 
