@@ -2,6 +2,7 @@
 z-profile, film height), pore size distribution, coordination numbers by kind and the resistance
 of the particle network (in-plane and through-plane), as a results dict, CSV files, plots and VTK
 files in a folder (DESIGN.md section 6)."""
+import contextlib
 import logging
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from analysis.plots import porosity_profile
 from analysis.pores import distribution_from_counts, squared_thickness_counts, thickness_chunks
 from analysis.porosity import PorosityResult, film_porosity
 from analysis.voxels import solid_chunk
-from analysis.vtk_io import write_image, write_particles
+from analysis.vtk_io import ImageStream, write_particles
 from taichi_dem.config import AnalysisSection
 from taichi_dem.files import write_csv
 from taichi_dem.snapshot import Snapshot
@@ -55,24 +56,29 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path) -> dict:
 
 def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folder: Path) -> dict:
     """Local thickness on the porosity grid, chunk by chunk along z with at most
-    cfg.max_pore_grid_points points held at once; its distributions, CSV, plot and (when the grid
-    was held whole) `vtk/pore_size.vti`. Skipped, and said so, where the pores need chunks larger
-    than the limit."""
+    cfg.max_pore_grid_points points held at once; its distributions, CSV, plot and
+    `vtk/pore_size.vti` (streamed chunk by chunk). Skipped, and said so, where the pores need
+    chunks larger than the limit."""
     grid = por.grid
     pos, radius, box = snap.pos * 1e9, snap.radius * 1e9, tuple(snap.box[:2] * 1e9)
     h = float(np.cbrt(grid.hx * grid.hy * grid.hz))  # the spacings differ by less than h / n
-    whole = grid.nz * grid.points_per_slice <= cfg.max_pore_grid_points
-    counts, chunks, field = np.zeros(1, np.int64), 0, None
+    counts, chunks = np.zeros(1, np.int64), 0
     try:
-        for _, _, thickness in thickness_chunks(lambda a, b: solid_chunk(pos, radius, box, grid, a, b) == 0, grid.nz,
-                                                grid.points_per_slice, cfg.max_pore_grid_points):
-            part = squared_thickness_counts(thickness)
-            counts = np.pad(counts, (0, max(0, len(part) - len(counts))))
-            counts[:len(part)] += part
-            chunks += 1
-            field = thickness if whole else None
+        with contextlib.ExitStack() as files:
+            image = files.enter_context(ImageStream(
+                folder / "vtk" / "pore_size.vti", "pore_diameter", (grid.nx, grid.ny, grid.nz),
+                (grid.hx * 1e-9, grid.hy * 1e-9, grid.hz * 1e-9),
+                (0.5 * grid.hx * 1e-9, 0.5 * grid.hy * 1e-9, (grid.z0 + 0.5 * grid.hz) * 1e-9))) if cfg.vtk else None
+            for _, _, thickness in thickness_chunks(lambda a, b: solid_chunk(pos, radius, box, grid, a, b) == 0,
+                                                    grid.nz, grid.points_per_slice, cfg.max_pore_grid_points):
+                part = squared_thickness_counts(thickness)
+                counts = np.pad(counts, (0, max(0, len(part) - len(counts))))
+                counts[:len(part)] += part
+                chunks += 1
+                if image is not None:
+                    image.write(2e-9 * h * np.sqrt(thickness, dtype=np.float32))
     except ValueError as err:
-        why = f"{err}; raise analysis.max_pore_grid_points (about 20 bytes per point) or coarsen analysis.grid_spacing"
+        why = f"{err}; raise analysis.max_pore_grid_points (about 12 bytes per point) or coarsen analysis.grid_spacing"
         log.warning("pore sizes left out: %s", why)
         return {"skipped": why}
     sizes = distribution_from_counts(counts, h, cfg.pore_size_bins)
@@ -81,10 +87,4 @@ def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folde
                                           "pore_point_fraction": sizes.number, "dV_dlog10d": sizes.volume_density})
     plot_pore_sizes(folder / "plots" / "pore_sizes.png", sizes.edges, sizes.volume_density, sizes.mode)
     out = {**sizes.to_dict(), "grid_spacing_m": h * 1e-9, "chunks": chunks}
-    if cfg.vtk and field is not None:
-        write_image(folder / "vtk" / "pore_size.vti", {"pore_diameter": (2e-9 * h * np.sqrt(field)).astype(np.float32)},
-                    (grid.hx * 1e-9, grid.hy * 1e-9, grid.hz * 1e-9),
-                    (0.5 * grid.hx * 1e-9, 0.5 * grid.hy * 1e-9, (grid.z0 + 0.5 * grid.hz) * 1e-9))
-    elif cfg.vtk:
-        out["vtk"] = "pore_size.vti left out: the grid was analysed in chunks (above analysis.max_pore_grid_points)"
     return out

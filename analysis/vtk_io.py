@@ -11,6 +11,7 @@ plus any per-particle arrays the caller adds (`coordination`, potential, ...). B
 """
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 from typing import Mapping
 from xml.sax.saxutils import quoteattr
@@ -18,8 +19,8 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
 from vtkmodules.vtkCommonCore import vtkPoints
-from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkImageData, vtkPolyData
-from vtkmodules.vtkIOXML import vtkXMLImageDataWriter, vtkXMLPolyDataWriter
+from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
+from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
 
 from taichi_dem.files import atomic_path, write_text
 from taichi_dem.snapshot import Snapshot
@@ -51,9 +52,9 @@ def _cells(conn: np.ndarray) -> vtkCellArray:
     return cells
 
 
-def _write(poly: vtkPolyData | vtkImageData, path: Path) -> Path:
+def _write(poly: vtkPolyData, path: Path) -> Path:
     with atomic_path(path) as tmp:
-        writer = vtkXMLPolyDataWriter() if isinstance(poly, vtkPolyData) else vtkXMLImageDataWriter()
+        writer = vtkXMLPolyDataWriter()
         writer.SetFileName(str(tmp))
         writer.SetInputData(poly)
         writer.SetDataModeToAppended()
@@ -113,19 +114,80 @@ def write_pvd(path: str | Path, entries: list[tuple[float, str]]) -> Path:
     return write_text(path, text)
 
 
-def write_image(path: str | Path, fields: Mapping[str, np.ndarray], spacing: tuple[float, float, float],
-                origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Path:
-    """A `.vti` grid of point data arrays (nx, ny, nz) at points origin + (i, j, k) x spacing (m)."""
-    shape = next(iter(fields.values())).shape
-    image = vtkImageData()
-    image.SetDimensions(*shape)
-    image.SetSpacing(*spacing)
-    image.SetOrigin(*origin)
-    for name, values in fields.items():
-        if values.shape != shape:
-            raise ValueError(f"image array {name!r} has shape {values.shape}, expected {shape}")
-        image.GetPointData().AddArray(_array(name, np.ravel(values, order="F")))  # VTK: x fastest
-    return _write(image, Path(path))
+class ImageStream:
+    """A `.vti` grid of one float32 point array (nx, ny, nz) at points origin + (i, j, k) x spacing
+    (m), written slab by slab along z (VTK stores x fastest, so a slab of whole z-slices is one
+    contiguous run): a grid analysed in chunks never has to be held whole. Appended raw data in
+    zlib blocks, as VTK's own writer makes them (the block sizes are filled in at the end);
+    written to a temporary name and renamed when complete, discarded on error or when the slabs
+    do not add up to nz."""
+
+    def __init__(self, path: str | Path, name: str, shape: tuple[int, int, int],
+                 spacing: tuple[float, float, float], origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 block_bytes: int = 1 << 20):
+        self.path, self.name, self.shape = Path(path), name, tuple(int(n) for n in shape)
+        self.spacing, self.origin, self.block = spacing, origin, int(block_bytes)
+        self.total = 4 * self.shape[0] * self.shape[1] * self.shape[2]
+        self.blocks = max(1, -(-self.total // self.block))
+        self.slices = 0
+
+    def __enter__(self) -> "ImageStream":
+        self._atomic = atomic_path(self.path)
+        self._file = open(self._atomic.__enter__(), "wb")
+        nx, ny, nz = self.shape
+        extent = f"0 {nx - 1} 0 {ny - 1} 0 {nz - 1}"
+        head = ('<?xml version="1.0"?>\n<VTKFile type="ImageData" version="1.0" byte_order="LittleEndian" '
+                'header_type="UInt64" compressor="vtkZLibDataCompressor">\n'
+                f'  <ImageData WholeExtent="{extent}" Origin="{" ".join(map(repr, map(float, self.origin)))}" '
+                f'Spacing="{" ".join(map(repr, map(float, self.spacing)))}">\n'
+                f'    <Piece Extent="{extent}">\n      <PointData Scalars={quoteattr(self.name)}>\n'
+                f'        <DataArray type="Float32" Name={quoteattr(self.name)} format="appended" offset="0"/>\n'
+                '      </PointData>\n    </Piece>\n  </ImageData>\n  <AppendedData encoding="raw">\n   _')
+        self._file.write(head.encode())
+        self._sizes_at = self._file.tell() + 24  # after: blocks, block size, last block size
+        last = self.total - (self.blocks - 1) * self.block
+        self._file.write(np.array([self.blocks, self.block, last] + [0] * self.blocks, "<u8").tobytes())
+        self._pending, self._sizes = b"", []
+        return self
+
+    def write(self, slab: np.ndarray) -> None:
+        """The next slices: an (nx, ny, k) array."""
+        if slab.shape[:2] != self.shape[:2] or self.slices + slab.shape[2] > self.shape[2]:
+            raise ValueError(f"slab of shape {slab.shape} after {self.slices} slices does not fit {self.shape}")
+        self.slices += slab.shape[2]
+        data = memoryview(np.ravel(slab, order="F").astype("<f4").tobytes())  # x fastest
+        start = min(len(data), self.block - len(self._pending)) if self._pending else 0
+        self._pending += bytes(data[:start])
+        if len(self._pending) == self.block:
+            self._compress(self._pending)
+            self._pending = b""
+        while len(data) - start >= self.block:
+            self._compress(data[start:start + self.block])
+            start += self.block
+        if start < len(data):
+            self._pending += bytes(data[start:])
+
+    def _compress(self, data: bytes | memoryview) -> None:
+        packed = zlib.compress(data)
+        self._sizes.append(len(packed))
+        self._file.write(packed)
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is None:
+                if self.slices != self.shape[2]:
+                    raise ValueError(f"{self.path}: {self.slices} of {self.shape[2]} slices written")
+                if self._pending or not self._sizes:
+                    self._compress(self._pending)
+                self._file.write(b"\n  </AppendedData>\n</VTKFile>\n")
+                self._file.seek(self._sizes_at)
+                self._file.write(np.array(self._sizes, "<u8").tobytes())
+        except BaseException as err:
+            self._file.close()
+            self._atomic.__exit__(type(err), err, err.__traceback__)
+            raise
+        self._file.close()
+        self._atomic.__exit__(exc_type, exc, tb)
 
 
 def read_image(path: str | Path) -> dict[str, np.ndarray]:

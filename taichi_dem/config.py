@@ -349,7 +349,7 @@ class AnalysisSection(Section):
     max_chunk_points: Annotated[int, Field(ge=1000, le=4_000_000_000)] = 64_000_000
     contact_factor: Annotated[float, Field(gt=1.0, le=1.5)] = 1.01
     pore_sizes: bool = True
-    max_pore_grid_points: Annotated[int, Field(ge=1000, le=10_000_000_000)] = 100_000_000  # held at once, ~20 B each
+    max_pore_grid_points: Annotated[int, Field(ge=1000, le=2_000_000_000)] = 100_000_000  # held at once, ~12 B each
     pore_size_bins: Annotated[int, Field(ge=2, le=1000)] = 40
     vtk: bool = True  # vtk/pore_size.vti and vtk/particles_analysis.vtp
     resistance: ResistanceSection = ResistanceSection()

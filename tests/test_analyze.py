@@ -57,8 +57,8 @@ def test_analyze_a_state_file(backend, tmp_path):
 
 def test_pore_sizes_in_chunks_equal_the_whole_grid(backend, tmp_path):
     """A simple cubic stack of touching spheres, 5 layers: pore sizes chunk by chunk along z with
-    a small analysis.max_pore_grid_points are those of the whole grid, and the VTK image is left
-    out (and said so) only then."""
+    a small analysis.max_pore_grid_points are those of the whole grid, and so is the VTK image
+    (streamed chunk by chunk)."""
     r = 2.0
     g = np.arange(4) * 2 * r + r
     pos = np.stack(np.meshgrid(g, g, np.arange(5) * 2 * r + r, indexing="ij"), -1).reshape(-1, 3)
@@ -71,10 +71,13 @@ def test_pore_sizes_in_chunks_equal_the_whole_grid(backend, tmp_path):
         assert main([*base, "--out", str(tmp_path / name), "--set", f"analysis.max_pore_grid_points={limit}"]) == 0
         results[name] = json.loads((tmp_path / name / "results.json").read_text())["pore_sizes"]
     whole, chunks = results["whole"], results["chunks"]
-    assert whole["chunks"] == 1 and chunks["chunks"] > 2 and "vtk" in chunks and "vtk" not in whole
+    assert whole["chunks"] == 1 and chunks["chunks"] > 2
     for key in ("diameter_mode_m", "diameter_median_m", "diameter_mean_m"):
         assert chunks[key] == whole[key]
     # the largest sphere in the cubic cell's pore: radius (sqrt(3) - 1) r
     assert whole["diameter_mode_m"] == pytest.approx(2 * (np.sqrt(3) - 1) * r * 1e-9, rel=0.15)
-    assert (tmp_path / "whole" / "vtk" / "pore_size.vti").is_file()
-    assert not (tmp_path / "chunks" / "vtk" / "pore_size.vti").exists()
+    from analysis.vtk_io import read_image
+
+    images = [read_image(tmp_path / name / "vtk" / "pore_size.vti") for name in ("whole", "chunks")]
+    assert np.array_equal(images[0]["pore_diameter"], images[1]["pore_diameter"])
+    assert images[0]["pore_diameter"].max() == pytest.approx(2 * (np.sqrt(3) - 1) * r * 1e-9, rel=0.15)

@@ -2,8 +2,9 @@
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pytest
 
-from analysis.vtk_io import export_vtk, read_polydata, write_bonds, write_particles
+from analysis.vtk_io import ImageStream, export_vtk, read_image, read_polydata, write_bonds, write_particles
 from helpers import make_snapshot
 
 
@@ -50,3 +51,27 @@ def test_export_writes_a_series(tmp_path):
     assert [d.get("file") for d in sets] == ["particles.vtp", "particles_bonds.vtp"]
     assert float(sets[0].get("timestep")) == 2.5e-9
     assert sorted(p.name for p in (tmp_path / "vtk").iterdir()) == sorted(f.name for f in files)
+
+
+@pytest.mark.parametrize("block_bytes", [64, 100, 1 << 20])
+def test_image_streamed_in_slabs_reads_back(tmp_path, block_bytes):
+    """A .vti written slab by slab (slabs across compression blocks, a block size the data is not a
+    multiple of) reads back through VTK's reader equal to the whole array, with its geometry."""
+    field = np.random.default_rng(0).random((7, 5, 11)).astype(np.float32)
+    with ImageStream(tmp_path / "f.vti", "pore_diameter", field.shape, (1e-9, 2e-9, 3e-9), (5e-10, 1e-9, 0.0),
+                     block_bytes=block_bytes) as image:
+        for k0, k1 in ((0, 3), (3, 4), (4, 11)):
+            image.write(field[:, :, k0:k1])
+    back = read_image(tmp_path / "f.vti")
+    assert np.array_equal(back["pore_diameter"], field)
+    assert np.allclose(back["spacing"], (1e-9, 2e-9, 3e-9)) and np.allclose(back["origin"], (5e-10, 1e-9, 0.0))
+
+
+def test_an_incomplete_image_is_not_left_behind(tmp_path):
+    with pytest.raises(ValueError, match="3 of 4 slices"):
+        with ImageStream(tmp_path / "f.vti", "x", (2, 2, 4), (1.0, 1.0, 1.0)) as image:
+            image.write(np.zeros((2, 2, 3)))
+    with pytest.raises(ValueError, match="does not fit"):
+        with ImageStream(tmp_path / "f.vti", "x", (2, 2, 4), (1.0, 1.0, 1.0)) as image:
+            image.write(np.zeros((2, 3, 4)))
+    assert list(tmp_path.iterdir()) == []
