@@ -5,7 +5,8 @@ For every pore point, the squared distance (grid spacings squared, an integer) t
 point; 0 in the solid. Separable: one pass along z (1D distances, two sweeps per column), then the
 lower envelope of parabolas along y and along x, one line per thread. Periodic axes take the
 parabolas of the images within half a period on each side (the nearest image of every solid point
-is among them), so periodicity costs no padding. Boundary conditions: x and y periodic or open;
+is among them), and of those only the ones within the square root of the line's largest value
+(no other can be the minimum anywhere on the line), so periodicity costs no padding. Boundary conditions: x and y periodic or open;
 below z = 0 a solid plane (the substrate) or open; the top is open. "Open" means the outside holds
 no solid: a pore touching it is bounded only by the solid inside.
 
@@ -16,7 +17,12 @@ import taichi as ti
 
 UNREACHED = 2**31 - 1  # squared distance of a point no solid point reaches (a grid without solid)
 _ENVELOPE_INF = 1e30  # beyond any bound (a representable f32 too)
-_SCRATCH_BYTES = 8 << 20  # per line pass: envelope scratch of the lines processed at once
+
+
+def parallel_runs() -> int:
+    """Iterations an outer kernel loop needs to keep every CPU thread busy: Taichi's CPU backend
+    hands out at least 512 iterations a task, so 1024 per thread (two tasks each)."""
+    return 1024 * max(1, ti.lang.impl.current_cfg().cpu_max_num_threads)
 
 
 @ti.kernel
@@ -48,47 +54,54 @@ def _along_z(pore: ti.types.ndarray(), d2: ti.types.ndarray(), nx: ti.i32, ny: t
 
 @ti.kernel
 def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32, nz: ti.i32, periodic: ti.i32,
-                first: ti.i32, count: ti.i32, length: ti.i32, vertex: ti.types.ndarray(),
-                value: ti.types.ndarray(), bound: ti.types.ndarray()):
-    """d2 <- min over p of d2[p] + (q - p)^2 along the lines first..first+count-1 of n points
-    `stride` apart (x: stride ny nz, outer nz; y: stride nz, outer ny nz), line l starting at
-    (l // nz) outer + l % nz. The lower envelope of the parabolas rooted at p (vertex, value at
-    the vertex, and the left bound of each parabola's part) lives in scratch rows of `length` (f64: the bounds
-    are rationals with denominators up to twice the line length)."""
-    ext = 0
-    if periodic:
-        ext = n // 2 + 1
-    for line in range(count):
-        start = ((first + line) // nz) * outer + (first + line) % nz
-        row = line * length
-        top = -1  # index of the last parabola of the envelope
-        for p in range(-ext, n + ext):
-            fp = d2[start + ((p + n) % n) * stride]
-            if fp < UNREACHED:
-                f = ti.cast(fp, ti.f64)
-                placed = False
-                while not placed:
-                    if top < 0:
-                        top = 0
-                        vertex[row], value[row], bound[row] = p, f, -_ENVELOPE_INF
-                        placed = True
-                    else:
-                        v = ti.cast(vertex[row + top], ti.f64)
-                        s = ((f + p * p) - (value[row + top] + v * v)) / (2.0 * (p - v))
-                        if s <= bound[row + top]:
-                            top -= 1
-                        else:
-                            top += 1
-                            vertex[row + top], value[row + top], bound[row + top] = p, f, s
+                lines: ti.i32, length: ti.i32, vertex: ti.types.ndarray(), value: ti.types.ndarray(),
+                bound: ti.types.ndarray()):
+    """d2 <- min over p of d2[p] + (q - p)^2 along the lines of n points `stride` apart (x: stride
+    ny nz, outer nz; y: stride nz, outer ny nz), line l starting at (l // nz) outer + l % nz, in
+    runs of consecutive lines, each run with its scratch row (of `length`) for the lower
+    envelope of the parabolas rooted at p: vertex, value at the vertex, and the left bound of
+    each parabola's part (f64: the bounds are rationals with denominators up to twice the line
+    length)."""
+    runs = vertex.shape[0] // length
+    for w in range(runs):
+        first, end = ti.cast(ti.cast(w, ti.i64) * lines // runs, ti.i32), ti.cast(ti.cast(w + 1, ti.i64) * lines // runs, ti.i32)
+        for line in range(first, end):
+            start = (line // nz) * outer + line % nz
+            row = w * length
+            ext = 0
+            if periodic:  # images within half a period, and only those a parabola of the line can reach
+                largest = 0
+                for q in range(n):
+                    largest = ti.max(largest, d2[start + q * stride])
+                ext = ti.min(n // 2 + 1, ti.cast(ti.sqrt(ti.cast(largest, ti.f64)), ti.i32) + 1)
+            top = -1  # index of the last parabola of the envelope
+            for p in range(-ext, n + ext):
+                fp = d2[start + ((p + n) % n) * stride]
+                if fp < UNREACHED:
+                    f = ti.cast(fp, ti.f64)
+                    placed = False
+                    while not placed:
+                        if top < 0:
+                            top = 0
+                            vertex[row], value[row], bound[row] = p, f, -_ENVELOPE_INF
                             placed = True
-        if top >= 0:
-            bound[row + top + 1] = _ENVELOPE_INF
-            m = 0
-            for q in range(n):
-                while bound[row + m + 1] < q:
-                    m += 1
-                dq = q - vertex[row + m]
-                d2[start + q * stride] = ti.cast(dq * dq + value[row + m], ti.i32)
+                        else:
+                            v = ti.cast(vertex[row + top], ti.f64)
+                            s = ((f + p * p) - (value[row + top] + v * v)) / (2.0 * (p - v))
+                            if s <= bound[row + top]:
+                                top -= 1
+                            else:
+                                top += 1
+                                vertex[row + top], value[row + top], bound[row + top] = p, f, s
+                                placed = True
+            if top >= 0:
+                bound[row + top + 1] = _ENVELOPE_INF
+                m = 0
+                for q in range(n):
+                    while bound[row + m + 1] < q:
+                        m += 1
+                    dq = q - vertex[row + m]
+                    d2[start + q * stride] = ti.cast(dq * dq + value[row + m], ti.i32)
 
 
 def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
@@ -103,12 +116,10 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
     _along_z(np.ascontiguousarray(pore, dtype=np.uint8).reshape(-1), flat, nx, ny, nz, int(solid_below))
     for n, stride, outer, lines in ((ny, nz, ny * nz, nx * nz), (nx, ny * nz, nz, ny * nz)):  # y, then x
         length = n + 2 * (n // 2 + 1) + 2
-        batch = max(1, min(lines, _SCRATCH_BYTES // (20 * length)))
-        vertex = np.empty(batch * length, np.int32)
-        value, bound = np.empty(batch * length), np.empty(batch * length)
-        for first in range(0, lines, batch):
-            _along_line(flat, n, stride, outer, nz, int(periodic_xy), first, min(batch, lines - first), length, vertex,
-                        value, bound)
+        runs = min(lines, parallel_runs())
+        vertex = np.empty(runs * length, np.int32)
+        value, bound = np.empty(runs * length), np.empty(runs * length)
+        _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound)
     if pore.size and d2.max() == UNREACHED:
         raise ValueError("the grid holds no solid point: every pore is unbounded")
     return d2

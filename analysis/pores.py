@@ -35,12 +35,14 @@ from typing import Callable, Iterator
 import numpy as np
 import taichi as ti
 
-from analysis.distance import squared_distance
+from analysis.distance import parallel_runs, squared_distance
 
 BLOCK = 4  # points per block edge: 4^3 = 64 bits of a mask word
 _FIELD = (1 << 21) - 1  # a centre packs its i, j, k in 21 bits each
 _GROUP = 8  # levels per launch of the covering (a launch costs about 0.3 ms of Python)
-_SLABS = 16  # x-slabs of the ridge pass: counts per slab make its sort parallel and deterministic
+_SLABS = 1024  # runs of (i, j) columns in the ridge passes: counts per run make the sort parallel and deterministic
+_COUNT_BYTES = 32 << 20  # at most, for those counts (int32 per run and level); Taichi's CPU backend runs a loop of
+# fewer than about a thousand iterations on one thread, so the runs are many
 _NEIGHBOURS = sorted(((a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if a or b or c),
                      key=lambda o: abs(o[0]) + abs(o[1]) + abs(o[2]))  # faces first: they prune most
 
@@ -100,18 +102,18 @@ def _ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: 
            count: ti.types.ndarray()):
     """Marks the ridge points (`_on_ridge`) by negating their squared distances s (so no grid of
     flags is needed; every reader takes |d|); count[p, s]: the ridge points of
-    squared distance s in slab p (x-slices p * nx // P .. ) of P = count.shape[0]. Grids are flat
+    squared distance s in run p of the P = count.shape[0] runs of (i, j) columns. Grids are flat
     (C order) in the kernels: Taichi's multi-index costs more than the work here."""
-    slabs = count.shape[0]
+    slabs, columns = count.shape[0], ti.cast(nx, ti.i64) * ny
     for p in range(slabs):
-        for i in range(p * nx // slabs, (p + 1) * nx // slabs):
-            for j in range(ny):
-                base = (i * ny + j) * nz
-                for k in range(nz):
-                    if _on_ridge(d, base + k, i, j, k, nx, ny, nz, periodic, smin):
-                        s = d[base + k]
-                        d[base + k] = -s
-                        count[p, s] = count[p, s] + 1  # slab p is this thread's
+        for column in range(ti.cast(p * columns // slabs, ti.i32), ti.cast((p + 1) * columns // slabs, ti.i32)):
+            i, j = column // ny, column % ny
+            base = column * nz
+            for k in range(nz):
+                if _on_ridge(d, base + k, i, j, k, nx, ny, nz, periodic, smin):
+                    s = d[base + k]
+                    d[base + k] = -s
+                    count[p, s] = count[p, s] + 1  # run p is this thread's
 
 
 @ti.func
@@ -145,29 +147,28 @@ def _face_bound(d: ti.template(), f: ti.i32, c: ti.template(), n: ti.template(),
 @ti.kernel
 def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32,
                 periodic: ti.i32, slot: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti.types.ndarray()):
-    """A counting sort of the ridge by level (slot[p, s]: the first place of slab p's points of
+    """A counting sort of the ridge by level (slot[p, s]: the first place of run p's points of
     level s), each level in grid order, with centres packed as (i << 42) | (j << 21) | k, and the
     useful box of each centre: box[t, q] for the faces -x, +x, -y, +y, -z, +z, the bound b on
-    u.e outside which its ball covers nothing first (`_face_bound`), at least -127, or 127 for none. Deterministic: each slab
+    u.e outside which its ball covers nothing first (`_face_bound`), at least -127, or 127 for none. Deterministic: each run
     writes its own places in grid order."""
-    slabs = slot.shape[0]
+    slabs, columns = slot.shape[0], ti.cast(nx, ti.i64) * ny
     n = ti.Vector([nx, ny, nz])
     for p in range(slabs):
-        for i in range(p * nx // slabs, (p + 1) * nx // slabs):
-            for j in range(ny):
-                base = (i * ny + j) * nz
-                for k in range(nz):
-                    f = base + k
-                    if d[f] < 0:  # a ridge point (`_ridge`)
-                        s = -d[f]
-                        t = slot[p, s]
-                        slot[p, s] = t + 1
-                        centres[t] = (ti.cast(i, ti.i64) << 42) | (ti.cast(j, ti.i64) << 21) | k
-                        c = ti.Vector([i, j, k])
-                        for q in ti.static(range(6)):
-                            axis, sign = ti.static(q // 2, 2 * (q % 2) - 1)  # -x (lo_x), +x (hi_x), -y, ...
-                            b = _face_bound(d, f, c, n, axis, sign, periodic)
-                            box[t, q] = ti.cast(ti.max(b, -127) if b <= 0 else 127, ti.i8)  # -127: a looser bound
+        for column in range(ti.cast(p * columns // slabs, ti.i32), ti.cast((p + 1) * columns // slabs, ti.i32)):
+            i, j = column // ny, column % ny
+            for k in range(nz):
+                f = column * nz + k
+                if d[f] < 0:  # a ridge point (`_ridge`)
+                    s = -d[f]
+                    t = slot[p, s]
+                    slot[p, s] = t + 1
+                    centres[t] = (ti.cast(i, ti.i64) << 42) | (ti.cast(j, ti.i64) << 21) | k
+                    c = ti.Vector([i, j, k])
+                    for q in ti.static(range(6)):
+                        axis, sign = ti.static(q // 2, 2 * (q % 2) - 1)  # -x (lo_x), +x (hi_x), -y, ...
+                        b = _face_bound(d, f, c, n, axis, sign, periodic)
+                        box[t, q] = ti.cast(ti.max(b, -127) if b <= 0 else 127, ti.i8)  # -127: a looser bound
 
 
 @ti.kernel
@@ -333,11 +334,48 @@ def _cover_levels(info: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti
                   ny: ti.i32, nz: ti.i32, periodic: ti.i32, thickness: ti.types.ndarray(), mask: ti.types.ndarray(),
                   column: ti.types.ndarray(), root: ti.types.ndarray(), table: ti.types.ndarray()):
     """A group of levels, largest first, one parallel loop each (so one level ends before the next
-    begins), in one launch: info[g] = (s, first centre, end, reach, table offset or -1)."""
+    begins), in one launch: info[g] = (s, first centre, end, reach, table offset or -1, spread).
+    Every spread-th iteration takes a ball: a level of few (large) balls still makes the many
+    iterations Taichi's CPU backend wants before it uses a second thread (`parallel_runs`)."""
     for g in ti.static(range(_GROUP)):
-        for t in range(info[g, 1], info[g, 2]):
-            _cover_ball(t, info[g, 0], info[g, 3], info[g, 4], centres, box, nx, ny, nz, periodic, thickness, mask,
-                        column, root, table)
+        for it in range((info[g, 2] - info[g, 1]) * info[g, 5]):
+            if it % info[g, 5] == 0:
+                _cover_ball(info[g, 1] + it // info[g, 5], info[g, 0], info[g, 3], info[g, 4], centres, box, nx, ny,
+                            nz, periodic, thickness, mask, column, root, table)
+
+
+def _ridge_by_level(d: np.ndarray, shape: tuple[int, int, int], periodic: int, s_max: int):
+    """The ridge of the flat distances d (marked in d), sorted by level, largest first: levels,
+    their first and end places, the packed centres and their useful boxes."""
+    slabs = max(1, min(_SLABS, shape[0] * shape[1], _COUNT_BYTES // (4 * (s_max + 1))))
+    count = np.zeros((slabs, s_max + 1), np.int32)
+    _ridge(d, *shape, periodic, containing_ball(s_max), count)
+    per_level = count.sum(0)
+    levels = np.flatnonzero(per_level)[::-1]
+    ends = np.cumsum(per_level[levels])
+    starts = ends - per_level[levels]
+    slot = np.zeros_like(count)
+    slot[:, levels] = starts + np.cumsum(count[:, levels], 0) - count[:, levels]
+    centres = np.empty(int(ends[-1]), np.int64)
+    box = np.empty((len(centres), 6), np.int8)
+    _sort_ridge(d, *shape, periodic, slot, centres, box)
+    return levels, starts, ends, centres, box
+
+
+def _level_groups(levels: np.ndarray, starts: np.ndarray, ends: np.ndarray, root: np.ndarray):
+    """Launch groups of `_GROUP` levels: info rows (s, first, end, reach, table offset, spread; the
+    last group padded with empty levels) and the table entries each level needs (0: no table; a table
+    pays where a level has many balls)."""
+    reaches = root[levels].astype(np.int64)
+    sizes = np.where((ends - starts) * 3 > (2 * reaches + 4) ** 3, (2 * reaches + 4) ** 3, 0)
+    groups = -(-len(levels) // _GROUP)
+    info = np.zeros((groups * _GROUP, 6), np.int32)
+    info[:len(levels), :4] = np.stack([levels, starts, ends, reaches], 1)
+    info[:, 5] = 1
+    info[:len(levels), 5] = -(-parallel_runs() // (ends - starts))
+    sizes = np.pad(sizes, (0, len(info) - len(sizes))).reshape(groups, _GROUP)
+    info[:, 4] = np.where(sizes > 0, np.cumsum(sizes, 1) - sizes, -1).ravel()
+    return info.reshape(groups, _GROUP, 6), sizes
 
 
 def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> np.ndarray:
@@ -352,41 +390,21 @@ def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> 
     if s_max > 32767**2 or max(d2.shape) > _FIELD or d2.size >= 2**31:
         raise ValueError(f"a grid of {d2.shape} points with pores of {math.isqrt(s_max)} grid spacings in radius: "
                          f"at most 2^31 points, {_FIELD} along an axis, and radii up to 32767 are supported")
-    shape = d2.shape
+    shape, periodic = d2.shape, int(periodic_xy)
     d = thickness.reshape(-1)  # the distances, the ridge marked in them, then the thickness over them
-    count = np.zeros((min(shape[0], _SLABS), s_max + 1), np.int64)
-    _ridge(d, *shape, int(periodic_xy), containing_ball(s_max), count)
-    per_level = count.sum(0)
-    levels = np.flatnonzero(per_level)[::-1]  # largest first
-    ends = np.cumsum(per_level[levels])
-    starts = ends - per_level[levels]
-    slot = np.zeros_like(count)
-    slot[:, levels] = starts + np.cumsum(count[:, levels], 0) - count[:, levels]
-    centres = np.empty(int(ends[-1]), np.int64)
-    box = np.empty((len(centres), 6), np.int8)
-    _sort_ridge(d, *shape, int(periodic_xy), slot, centres, box)
-    del count, slot
+    levels, starts, ends, centres, box = _ridge_by_level(d, shape, periodic, s_max)
     blocks = [-(-n // BLOCK) for n in shape]
     mask = np.empty(np.prod(blocks), np.int64)
     column = np.empty(blocks[0] * blocks[1] * -(-blocks[2] // 64), np.int64)
     _uncovered(d, *shape, mask, column)
     root = np.zeros(s_max + 1, np.int32)
     root[1:] = np.floor(np.sqrt(np.arange(s_max))).astype(np.int32)  # isqrt(D - 1): float64 is exact here
-    reaches = root[levels].astype(np.int64)
-    tabled = (ends - starts) * 3 > (2 * reaches + 4) ** 3  # a table pays where a level has many balls
-    sizes = np.where(tabled, (2 * reaches + 4) ** 3, 0)
-    groups = -(-len(levels) // _GROUP)
-    info = np.zeros((groups * _GROUP, 5), np.int32)  # the last group is padded with empty levels
-    info[:len(levels)] = np.stack([levels, starts, ends, reaches, np.zeros_like(levels)], 1)
-    info[len(levels):, 4] = -1
-    table = np.zeros(max(int(sizes[g:g + _GROUP].sum()) for g in range(0, len(levels), _GROUP)), np.int64)
-    for g in range(groups):
-        part = info[g * _GROUP:(g + 1) * _GROUP]
-        size = sizes[g * _GROUP:(g + 1) * _GROUP]
-        part[:len(size), 4] = np.where(size > 0, np.cumsum(size) - size, -1)
+    info, sizes = _level_groups(levels, starts, ends, root)
+    table = np.zeros(int(sizes.sum(1).max()), np.int64)
+    for part, size in zip(info, sizes):
         if size.any():
             _level_tables(part, root, table)
-        _cover_levels(part, centres, box, *shape, int(periodic_xy), d, mask, column, root, table)
+        _cover_levels(part, centres, box, *shape, periodic, d, mask, column, root, table)
     return thickness
 
 
