@@ -372,7 +372,7 @@ def _level_groups(levels: np.ndarray, starts: np.ndarray, ends: np.ndarray, root
     info = np.zeros((groups * _GROUP, 6), np.int32)
     info[:len(levels), :4] = np.stack([levels, starts, ends, reaches], 1)
     info[:, 5] = 1
-    info[:len(levels), 5] = -(-parallel_runs() // (ends - starts))
+    info[:len(levels), 5] = -(-4 * parallel_runs() // (ends - starts))  # eight tasks a thread, for balance
     sizes = np.pad(sizes, (0, len(info) - len(sizes))).reshape(groups, _GROUP)
     info[:, 4] = np.where(sizes > 0, np.cumsum(sizes, 1) - sizes, -1).ravel()
     return info.reshape(groups, _GROUP, 6), sizes

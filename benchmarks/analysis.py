@@ -70,21 +70,12 @@ def worker(task: str, arg: str) -> list[dict]:
 
     backend = init_backend("cpu", "f64")
     row = {"task": task, "arch": backend.arch, "precision": "f64", "threads": backend.threads, "machine": machine()}
-    if task in ("psd256", "porespy256", "scipy_edt256"):
+    if task == "psd256":
+        row.update(_our_pore_sizes(_image256()))
+    elif task in ("porespy256", "scipy_edt256"):
         image = _image256()
         t0 = time.perf_counter()
-        if task == "psd256":
-            from analysis.distance import squared_distance
-            from analysis.pores import cover, local_thickness
-
-            local_thickness(image[:64, :64, :64], periodic_xy=False, solid_below=False)  # compiles
-            t0 = time.perf_counter()
-            d2 = squared_distance(image, periodic_xy=False, solid_below=False)
-            t1 = time.perf_counter()
-            radius = np.sqrt(cover(d2, periodic_xy=False), dtype=np.float32)
-            row.update({"distance_transform_s": t1 - t0, "covering_s": time.perf_counter() - t1,
-                        "mean_diameter": float(2 * radius[image].mean())})
-        elif task == "scipy_edt256":
+        if task == "scipy_edt256":
             from scipy import ndimage
 
             ndimage.distance_transform_edt(image)
@@ -124,6 +115,26 @@ def worker(task: str, arg: str) -> list[dict]:
     return [row]
 
 
+def _our_pore_sizes(image: np.ndarray) -> dict:
+    """Our local thickness of the image three times after compiling on a corner: the row's wall
+    time is the first run's (it pays for fresh memory, as a user's one run does), with the best."""
+    from analysis.distance import squared_distance
+    from analysis.pores import cover, local_thickness
+
+    local_thickness(image[:64, :64, :64], periodic_xy=False, solid_below=False)  # compiles
+    runs = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        d2 = squared_distance(image, periodic_xy=False, solid_below=False)
+        t1 = time.perf_counter()
+        thickness = cover(d2, periodic_xy=False, overwrite=True)
+        runs.append((t1 - t0, time.perf_counter() - t1))
+    radius = np.sqrt(thickness, dtype=np.float32)
+    return {"points": int(image.size), "wall_s": sum(runs[0]), "distance_transform_s": runs[0][0],
+            "covering_s": runs[0][1], "best_of_3_s": min(a + b for a, b in runs),
+            "mean_diameter": float(2 * radius[image].mean())}
+
+
 def _image256() -> np.ndarray:
     """A 256^3 pore image: a ballistic-like random packing of spheres (radius 4-8 points)."""
     rng = np.random.default_rng(0)
@@ -159,7 +170,7 @@ def main() -> None:
     for r in rows:
         size = r.get("points") or r.get("particles")
         note = {k: (float(f"{r[k]:.4g}") if isinstance(r[k], float) else r[k]) for k in
-                ("distance_transform_s", "covering_s", "mean_diameter", "porosity", "pore_sizes", "diameter_mode_m",
+                ("distance_transform_s", "covering_s", "best_of_3_s", "mean_diameter", "porosity", "pore_sizes", "diameter_mode_m",
                  "chunks", "resistance_ohm", "relative_residual") if k in r}
         print(f"{r['task']:>18} {size:>20} {r['wall_s']:>8.2f} {r['peak_memory_GB']:>8.2f}  {note}")
     psd = {r["task"]: r["wall_s"] for r in rows if r["task"] in ("psd256", "porespy256")}
