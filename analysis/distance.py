@@ -17,12 +17,20 @@ import taichi as ti
 
 UNREACHED = 2**31 - 1  # squared distance of a point no solid point reaches (a grid without solid)
 _ENVELOPE_INF = 1e30  # beyond any bound (a representable f32 too)
+_RUNS_PER_THREAD = 32  # runs of consecutive lines in a line pass, each with its envelope scratch row
+
+
+def threads() -> int:
+    """The CPU threads Taichi runs kernels on."""
+    return max(1, ti.lang.impl.current_cfg().cpu_max_num_threads)
 
 
 def parallel_runs() -> int:
     """Iterations an outer kernel loop needs to keep every CPU thread busy: Taichi's CPU backend
-    hands out at least 512 iterations a task, so 1024 per thread (two tasks each)."""
-    return 1024 * max(1, ti.lang.impl.current_cfg().cpu_max_num_threads)
+    hands out at least 512 iterations a task (a loop of fewer runs on one thread), so 1024 per
+    thread, two tasks each. A loop of fewer items of work spreads them: every k-th iteration
+    takes one (`analysis.pores`)."""
+    return 1024 * threads()
 
 
 @ti.kernel
@@ -55,7 +63,7 @@ def _along_z(pore: ti.types.ndarray(), d2: ti.types.ndarray(), nx: ti.i32, ny: t
 @ti.kernel
 def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32, nz: ti.i32, periodic: ti.i32,
                 lines: ti.i32, length: ti.i32, vertex: ti.types.ndarray(), value: ti.types.ndarray(),
-                bound: ti.types.ndarray()):
+                bound: ti.types.ndarray(), spread: ti.i32):
     """d2 <- min over p of d2[p] + (q - p)^2 along the lines of n points `stride` apart (x: stride
     ny nz, outer nz; y: stride nz, outer ny nz), line l starting at (l // nz) outer + l % nz, in
     runs of consecutive lines, each run with its scratch row (of `length`) for the lower
@@ -63,8 +71,11 @@ def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32
     each parabola's part (f64: the bounds are rationals with denominators up to twice the line
     length)."""
     runs = vertex.shape[0] // length
-    for w in range(runs):
+    for it in range(runs * spread):
+        w = it // spread  # every spread-th iteration takes a run (`parallel_runs`)
         first, end = ti.cast(ti.cast(w, ti.i64) * lines // runs, ti.i32), ti.cast(ti.cast(w + 1, ti.i64) * lines // runs, ti.i32)
+        if it % spread != 0:
+            end = first
         for line in range(first, end):
             start = (line // nz) * outer + line % nz
             row = w * length
@@ -116,10 +127,11 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
     _along_z(np.ascontiguousarray(pore, dtype=np.uint8).reshape(-1), flat, nx, ny, nz, int(solid_below))
     for n, stride, outer, lines in ((ny, nz, ny * nz, nx * nz), (nx, ny * nz, nz, ny * nz)):  # y, then x
         length = n + 2 * (n // 2 + 1) + 2
-        runs = min(lines, parallel_runs())
+        runs = min(lines, _RUNS_PER_THREAD * threads())
         vertex = np.empty(runs * length, np.int32)
         value, bound = np.empty(runs * length), np.empty(runs * length)
-        _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound)
+        _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound,
+                    -(-4 * parallel_runs() // runs))
     if pore.size and d2.max() == UNREACHED:
         raise ValueError("the grid holds no solid point: every pore is unbounded")
     return d2

@@ -35,14 +35,13 @@ from typing import Callable, Iterator
 import numpy as np
 import taichi as ti
 
-from analysis.distance import parallel_runs, squared_distance
+from analysis.distance import parallel_runs, squared_distance, threads
 
 BLOCK = 4  # points per block edge: 4^3 = 64 bits of a mask word
 _FIELD = (1 << 21) - 1  # a centre packs its i, j, k in 21 bits each
 _GROUP = 8  # levels per launch of the covering (a launch costs about 0.3 ms of Python)
-_SLABS = 1024  # runs of (i, j) columns in the ridge passes: counts per run make the sort parallel and deterministic
-_COUNT_BYTES = 32 << 20  # at most, for those counts (int32 per run and level); Taichi's CPU backend runs a loop of
-# fewer than about a thousand iterations on one thread, so the runs are many
+_RUNS_PER_THREAD = 32  # runs of (i, j) columns in the ridge passes: counts per run make the sort parallel and
+# deterministic
 _NEIGHBOURS = sorted(((a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if a or b or c),
                      key=lambda o: abs(o[0]) + abs(o[1]) + abs(o[2]))  # faces first: they prune most
 
@@ -99,21 +98,23 @@ def _on_ridge(d: ti.template(), f: ti.i32, i: ti.i32, j: ti.i32, k: ti.i32, nx: 
 
 @ti.kernel
 def _ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, smin: ti.types.ndarray(),
-           count: ti.types.ndarray()):
+           count: ti.types.ndarray(), spread: ti.i32):
     """Marks the ridge points (`_on_ridge`) by negating their squared distances s (so no grid of
     flags is needed; every reader takes |d|); count[p, s]: the ridge points of
     squared distance s in run p of the P = count.shape[0] runs of (i, j) columns. Grids are flat
     (C order) in the kernels: Taichi's multi-index costs more than the work here."""
     slabs, columns = count.shape[0], ti.cast(nx, ti.i64) * ny
-    for p in range(slabs):
-        for column in range(ti.cast(p * columns // slabs, ti.i32), ti.cast((p + 1) * columns // slabs, ti.i32)):
-            i, j = column // ny, column % ny
-            base = column * nz
-            for k in range(nz):
-                if _on_ridge(d, base + k, i, j, k, nx, ny, nz, periodic, smin):
-                    s = d[base + k]
-                    d[base + k] = -s
-                    count[p, s] = count[p, s] + 1  # run p is this thread's
+    for it in range(slabs * spread):
+        if it % spread == 0:  # run p = it / spread (`_cover_levels` says why)
+            p = it // spread
+            for column in range(ti.cast(p * columns // slabs, ti.i32), ti.cast((p + 1) * columns // slabs, ti.i32)):
+                i, j = column // ny, column % ny
+                base = column * nz
+                for k in range(nz):
+                    if _on_ridge(d, base + k, i, j, k, nx, ny, nz, periodic, smin):
+                        s = d[base + k]
+                        d[base + k] = -s
+                        count[p, s] = count[p, s] + 1  # run p is this thread's
 
 
 @ti.func
@@ -145,8 +146,8 @@ def _face_bound(d: ti.template(), f: ti.i32, c: ti.template(), n: ti.template(),
 
 
 @ti.kernel
-def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32,
-                periodic: ti.i32, slot: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti.types.ndarray()):
+def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, slot: ti.types.ndarray(),
+                centres: ti.types.ndarray(), box: ti.types.ndarray(), spread: ti.i32):
     """A counting sort of the ridge by level (slot[p, s]: the first place of run p's points of
     level s), each level in grid order, with centres packed as (i << 42) | (j << 21) | k, and the
     useful box of each centre: box[t, q] for the faces -x, +x, -y, +y, -z, +z, the bound b on
@@ -154,21 +155,23 @@ def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32,
     writes its own places in grid order."""
     slabs, columns = slot.shape[0], ti.cast(nx, ti.i64) * ny
     n = ti.Vector([nx, ny, nz])
-    for p in range(slabs):
-        for column in range(ti.cast(p * columns // slabs, ti.i32), ti.cast((p + 1) * columns // slabs, ti.i32)):
-            i, j = column // ny, column % ny
-            for k in range(nz):
-                f = column * nz + k
-                if d[f] < 0:  # a ridge point (`_ridge`)
-                    s = -d[f]
-                    t = slot[p, s]
-                    slot[p, s] = t + 1
-                    centres[t] = (ti.cast(i, ti.i64) << 42) | (ti.cast(j, ti.i64) << 21) | k
-                    c = ti.Vector([i, j, k])
-                    for q in ti.static(range(6)):
-                        axis, sign = ti.static(q // 2, 2 * (q % 2) - 1)  # -x (lo_x), +x (hi_x), -y, ...
-                        b = _face_bound(d, f, c, n, axis, sign, periodic)
-                        box[t, q] = ti.cast(ti.max(b, -127) if b <= 0 else 127, ti.i8)  # -127: a looser bound
+    for it in range(slabs * spread):
+        if it % spread == 0:  # run p = it / spread
+            p = it // spread
+            for column in range(ti.cast(p * columns // slabs, ti.i32), ti.cast((p + 1) * columns // slabs, ti.i32)):
+                i, j = column // ny, column % ny
+                for k in range(nz):
+                    f = column * nz + k
+                    if d[f] < 0:  # a ridge point (`_ridge`)
+                        s = -d[f]
+                        t = slot[p, s]
+                        slot[p, s] = t + 1
+                        centres[t] = (ti.cast(i, ti.i64) << 42) | (ti.cast(j, ti.i64) << 21) | k
+                        c = ti.Vector([i, j, k])
+                        for q in ti.static(range(6)):
+                            axis, sign = ti.static(q // 2, 2 * (q % 2) - 1)  # -x (lo_x), +x (hi_x), -y, ...
+                            b = _face_bound(d, f, c, n, axis, sign, periodic)
+                            box[t, q] = ti.cast(ti.max(b, -127) if b <= 0 else 127, ti.i8)  # -127: looser
 
 
 @ti.kernel
@@ -335,8 +338,8 @@ def _cover_levels(info: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti
                   column: ti.types.ndarray(), root: ti.types.ndarray(), table: ti.types.ndarray()):
     """A group of levels, largest first, one parallel loop each (so one level ends before the next
     begins), in one launch: info[g] = (s, first centre, end, reach, table offset or -1, spread).
-    Every spread-th iteration takes a ball: a level of few (large) balls still makes the many
-    iterations Taichi's CPU backend wants before it uses a second thread (`parallel_runs`)."""
+    Every spread-th iteration takes a ball: a level of few (large) balls still makes the
+    iterations Taichi's CPU backend wants for eight tasks a thread (`parallel_runs`)."""
     for g in ti.static(range(_GROUP)):
         for it in range((info[g, 2] - info[g, 1]) * info[g, 5]):
             if it % info[g, 5] == 0:
@@ -347,9 +350,10 @@ def _cover_levels(info: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti
 def _ridge_by_level(d: np.ndarray, shape: tuple[int, int, int], periodic: int, s_max: int):
     """The ridge of the flat distances d (marked in d), sorted by level, largest first: levels,
     their first and end places, the packed centres and their useful boxes."""
-    slabs = max(1, min(_SLABS, shape[0] * shape[1], _COUNT_BYTES // (4 * (s_max + 1))))
+    slabs = min(shape[0] * shape[1], _RUNS_PER_THREAD * threads())
+    spread = -(-4 * parallel_runs() // slabs)
     count = np.zeros((slabs, s_max + 1), np.int32)
-    _ridge(d, *shape, periodic, containing_ball(s_max), count)
+    _ridge(d, *shape, periodic, containing_ball(s_max), count, spread)
     per_level = count.sum(0)
     levels = np.flatnonzero(per_level)[::-1]
     ends = np.cumsum(per_level[levels])
@@ -358,7 +362,7 @@ def _ridge_by_level(d: np.ndarray, shape: tuple[int, int, int], periodic: int, s
     slot[:, levels] = starts + np.cumsum(count[:, levels], 0) - count[:, levels]
     centres = np.empty(int(ends[-1]), np.int64)
     box = np.empty((len(centres), 6), np.int8)
-    _sort_ridge(d, *shape, periodic, slot, centres, box)
+    _sort_ridge(d, *shape, periodic, slot, centres, box, spread)
     return levels, starts, ends, centres, box
 
 
@@ -372,7 +376,7 @@ def _level_groups(levels: np.ndarray, starts: np.ndarray, ends: np.ndarray, root
     info = np.zeros((groups * _GROUP, 6), np.int32)
     info[:len(levels), :4] = np.stack([levels, starts, ends, reaches], 1)
     info[:, 5] = 1
-    info[:len(levels), 5] = -(-4 * parallel_runs() // (ends - starts))  # eight tasks a thread, for balance
+    info[:len(levels), 5] = -(-4 * parallel_runs() // (ends - starts))
     sizes = np.pad(sizes, (0, len(info) - len(sizes))).reshape(groups, _GROUP)
     info[:, 4] = np.where(sizes > 0, np.cumsum(sizes, 1) - sizes, -1).ravel()
     return info.reshape(groups, _GROUP, 6), sizes
