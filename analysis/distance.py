@@ -124,7 +124,9 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
         raise ValueError(f"a grid of {pore.shape} points: at most 2^31 are supported")
     d2 = np.empty(pore.shape, np.int32)
     flat = d2.reshape(-1)
-    _along_z(np.ascontiguousarray(pore, dtype=np.uint8).reshape(-1), flat, nx, ny, nz, int(solid_below))
+    flags = np.ascontiguousarray(pore)
+    flags = flags.view(np.uint8) if flags.dtype == np.bool_ else flags.astype(np.uint8)  # a bool grid is not copied
+    _along_z(flags.reshape(-1), flat, nx, ny, nz, int(solid_below))
     for n, stride, outer, lines in ((ny, nz, ny * nz, nx * nz), (nx, ny * nz, nz, ny * nz)):  # y, then x
         length = n + 2 * (n // 2 + 1) + 2
         runs = min(lines, _RUNS_PER_THREAD * threads())
