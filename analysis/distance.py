@@ -3,12 +3,13 @@ Huttenlocher, "Distance transforms of sampled functions", Theory of Computing 8,
 
 For every pore point, the squared distance (grid spacings squared, an integer) to the nearest solid
 point; 0 in the solid. Separable: one pass along z (1D distances, two sweeps per column), then the
-lower envelope of parabolas along y and along x, one line per thread. Periodic axes take the
-parabolas of the images within half a period on each side (the nearest image of every solid point
-is among them), and of those only the ones within the square root of the line's largest value
-(no other can be the minimum anywhere on the line), so periodicity costs no padding. Boundary conditions: x and y periodic or open;
-below z = 0 a solid plane (the substrate) or open; the top is open. "Open" means the outside holds
-no solid: a pore touching it is bounded only by the solid inside.
+lower envelope of parabolas along y and along x, in runs of consecutive lines. Periodic axes take
+the parabolas of the images within half a period on each side (the nearest image of every solid
+point is among them), and of those only the ones within the square root of the line's largest
+value (no other can be the minimum anywhere on the line), so periodicity costs no padding.
+Boundary conditions: x and y periodic or open; below z = 0 a solid plane (the substrate) or open;
+the top is open. "Open" means the outside holds no solid: a pore touching it is bounded only by
+the solid inside.
 
 Kernels take ndarrays, so they compile once per process whatever the grid.
 """
@@ -73,7 +74,8 @@ def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32
     runs = vertex.shape[0] // length
     for it in range(runs * spread):
         w = it // spread  # every spread-th iteration takes a run (`parallel_runs`)
-        first, end = ti.cast(ti.cast(w, ti.i64) * lines // runs, ti.i32), ti.cast(ti.cast(w + 1, ti.i64) * lines // runs, ti.i32)
+        first = ti.cast(ti.cast(w, ti.i64) * lines // runs, ti.i32)
+        end = ti.cast(ti.cast(w + 1, ti.i64) * lines // runs, ti.i32)
         if it % spread != 0:
             end = first
         for line in range(first, end):

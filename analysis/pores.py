@@ -151,8 +151,8 @@ def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, perio
     """A counting sort of the ridge by level (slot[p, s]: the first place of run p's points of
     level s), each level in grid order, with centres packed as (i << 42) | (j << 21) | k, and the
     useful box of each centre: box[t, q] for the faces -x, +x, -y, +y, -z, +z, the bound b on
-    u.e outside which its ball covers nothing first (`_face_bound`), at least -127, or 127 for none. Deterministic: each run
-    writes its own places in grid order."""
+    u.e outside which its ball covers nothing first (`_face_bound`), at least -127, or 127 for
+    none. Deterministic: each run writes its own places in grid order."""
     slabs, columns = slot.shape[0], ti.cast(nx, ti.i64) * ny
     n = ti.Vector([nx, ny, nz])
     for it in range(slabs * spread):
@@ -415,7 +415,8 @@ def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> 
 def local_thickness(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
     """Radius (grid spacings, float32) of the largest inscribed lattice ball covering each pore
     point, 0 in the solid. pore: bool (nx, ny, nz)."""
-    return np.sqrt(cover(squared_distance(pore, periodic_xy, solid_below), periodic_xy, overwrite=True), dtype=np.float32)
+    thickness = cover(squared_distance(pore, periodic_xy, solid_below), periodic_xy, overwrite=True)
+    return np.sqrt(thickness, dtype=np.float32)
 
 
 def _reach(largest: int) -> int:
