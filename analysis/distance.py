@@ -18,7 +18,7 @@ import taichi as ti
 
 UNREACHED = 2**31 - 1  # squared distance of a point no solid point reaches (a grid without solid)
 _ENVELOPE_INF = 1e30  # beyond any bound (a representable f32 too)
-_RUNS_PER_THREAD = 32  # runs of consecutive lines in a line pass, each with its envelope scratch row
+_RUNS_PER_THREAD = 32  # runs of lines (columns) a thread in a pass, each with its own scratch row (counts)
 
 
 def threads() -> int:
@@ -29,9 +29,19 @@ def threads() -> int:
 def parallel_runs() -> int:
     """Iterations an outer kernel loop needs to keep every CPU thread busy: Taichi's CPU backend
     hands out at least 512 iterations a task (a loop of fewer runs on one thread), so 1024 per
-    thread, two tasks each. A loop of fewer items of work spreads them: every k-th iteration
-    takes one (`analysis.pores`)."""
+    thread, two tasks each."""
     return 1024 * threads()
+
+
+def worker_runs(items: int) -> int:
+    """Runs to cut `items` (lines, columns) into: a few per thread, each with its own scratch."""
+    return min(items, _RUNS_PER_THREAD * threads())
+
+
+def spread(items):
+    """Iterations per item of work (int or array of counts) so that a loop over `items` of them,
+    every spread-th iteration taking one, makes eight tasks a thread (`parallel_runs`)."""
+    return -(-4 * parallel_runs() // np.maximum(items, 1))
 
 
 @ti.kernel
@@ -64,7 +74,7 @@ def _along_z(pore: ti.types.ndarray(), d2: ti.types.ndarray(), nx: ti.i32, ny: t
 @ti.kernel
 def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32, nz: ti.i32, periodic: ti.i32,
                 lines: ti.i32, length: ti.i32, vertex: ti.types.ndarray(), value: ti.types.ndarray(),
-                bound: ti.types.ndarray(), spread: ti.i32):
+                bound: ti.types.ndarray(), every: ti.i32):
     """d2 <- min over p of d2[p] + (q - p)^2 along the lines of n points `stride` apart (x: stride
     ny nz, outer nz; y: stride nz, outer ny nz), line l starting at (l // nz) outer + l % nz, in
     runs of consecutive lines, each run with its scratch row (of `length`) for the lower
@@ -72,49 +82,48 @@ def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32
     each parabola's part (f64: the bounds are rationals with denominators up to twice the line
     length)."""
     runs = vertex.shape[0] // length
-    for it in range(runs * spread):
-        w = it // spread  # every spread-th iteration takes a run (`parallel_runs`)
-        first = ti.cast(ti.cast(w, ti.i64) * lines // runs, ti.i32)
-        end = ti.cast(ti.cast(w + 1, ti.i64) * lines // runs, ti.i32)
-        if it % spread != 0:
-            end = first
-        for line in range(first, end):
-            start = (line // nz) * outer + line % nz
-            row = w * length
-            ext = 0
-            if periodic:  # images within half a period, and only those a parabola of the line can reach
-                largest = 0
-                for q in range(n):
-                    largest = ti.max(largest, d2[start + q * stride])
-                ext = ti.min(n // 2 + 1, ti.cast(ti.sqrt(ti.cast(largest, ti.f64)), ti.i32) + 1)
-            top = -1  # index of the last parabola of the envelope
-            for p in range(-ext, n + ext):
-                fp = d2[start + ((p + n) % n) * stride]
-                if fp < UNREACHED:
-                    f = ti.cast(fp, ti.f64)
-                    placed = False
-                    while not placed:
-                        if top < 0:
-                            top = 0
-                            vertex[row], value[row], bound[row] = p, f, -_ENVELOPE_INF
-                            placed = True
-                        else:
-                            v = ti.cast(vertex[row + top], ti.f64)
-                            s = ((f + p * p) - (value[row + top] + v * v)) / (2.0 * (p - v))
-                            if s <= bound[row + top]:
-                                top -= 1
-                            else:
-                                top += 1
-                                vertex[row + top], value[row + top], bound[row + top] = p, f, s
+    for it in range(runs * every):
+        if it % every == 0:  # run w (`spread`)
+            w = it // every
+            first = ti.cast(ti.cast(w, ti.i64) * lines // runs, ti.i32)
+            end = ti.cast(ti.cast(w + 1, ti.i64) * lines // runs, ti.i32)
+            for line in range(first, end):
+                start = (line // nz) * outer + line % nz
+                row = w * length
+                ext = 0
+                if periodic:  # images within half a period, and only those a parabola of the line can reach
+                    largest = 0
+                    for q in range(n):
+                        largest = ti.max(largest, d2[start + q * stride])
+                    ext = ti.min(n // 2 + 1, ti.cast(ti.sqrt(ti.cast(largest, ti.f64)), ti.i32) + 1)
+                top = -1  # index of the last parabola of the envelope
+                for p in range(-ext, n + ext):
+                    fp = d2[start + ((p + n) % n) * stride]
+                    if fp < UNREACHED:
+                        f = ti.cast(fp, ti.f64)
+                        placed = False
+                        while not placed:
+                            if top < 0:
+                                top = 0
+                                vertex[row], value[row], bound[row] = p, f, -_ENVELOPE_INF
                                 placed = True
-            if top >= 0:
-                bound[row + top + 1] = _ENVELOPE_INF
-                m = 0
-                for q in range(n):
-                    while bound[row + m + 1] < q:
-                        m += 1
-                    dq = q - vertex[row + m]
-                    d2[start + q * stride] = ti.cast(dq * dq + value[row + m], ti.i32)
+                            else:
+                                v = ti.cast(vertex[row + top], ti.f64)
+                                s = ((f + p * p) - (value[row + top] + v * v)) / (2.0 * (p - v))
+                                if s <= bound[row + top]:
+                                    top -= 1
+                                else:
+                                    top += 1
+                                    vertex[row + top], value[row + top], bound[row + top] = p, f, s
+                                    placed = True
+                if top >= 0:
+                    bound[row + top + 1] = _ENVELOPE_INF
+                    m = 0
+                    for q in range(n):
+                        while bound[row + m + 1] < q:
+                            m += 1
+                        dq = q - vertex[row + m]
+                        d2[start + q * stride] = ti.cast(dq * dq + value[row + m], ti.i32)
 
 
 def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
@@ -131,11 +140,10 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
     _along_z(flags.reshape(-1), flat, nx, ny, nz, int(solid_below))
     for n, stride, outer, lines in ((ny, nz, ny * nz, nx * nz), (nx, ny * nz, nz, ny * nz)):  # y, then x
         length = n + 2 * (n // 2 + 1) + 2
-        runs = min(lines, _RUNS_PER_THREAD * threads())
+        runs = worker_runs(lines)
         vertex = np.empty(runs * length, np.int32)
         value, bound = np.empty(runs * length), np.empty(runs * length)
-        _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound,
-                    -(-4 * parallel_runs() // runs))
+        _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound, int(spread(runs)))
     if pore.size and d2.max() == UNREACHED:
         raise ValueError("the grid holds no solid point: every pore is unbounded")
     return d2

@@ -9,8 +9,8 @@ the largest s(c) over the balls that hold v. Three Taichi passes:
 1. Ridge: a centre whose ball lies inside a neighbour's ball (of the 26) adds nothing. The test is
    exact on the lattice: `containing_ball` tabulates, for every s and neighbour offset, the least
    s' whose lattice ball about the neighbour holds the lattice ball of s.
-2. Levels and useful boxes: the ridge centres sorted by s, largest first (a counting sort per
-   x-slab, parallel and deterministic). Within one level every ball has the same value, so a
+2. Levels and useful boxes: the ridge centres sorted by s, largest first (a counting sort with
+   counts per run of (i, j) columns, parallel and deterministic). Within one level every ball has the same value, so a
    point takes the first value it gets and keeps it. Each ball need only cover what its face
    neighbours of at least its distance leave to it: a half-space per such neighbour, so a box
    of offsets (`_face_bound`, with the argument that this stays exact). On a sphere packing the
@@ -35,13 +35,11 @@ from typing import Callable, Iterator
 import numpy as np
 import taichi as ti
 
-from analysis.distance import parallel_runs, squared_distance, threads
+from analysis.distance import spread, squared_distance, worker_runs
 
 BLOCK = 4  # points per block edge: 4^3 = 64 bits of a mask word
 _FIELD = (1 << 21) - 1  # a centre packs its i, j, k in 21 bits each
 _GROUP = 8  # levels per launch of the covering (a launch costs about 0.3 ms of Python)
-_RUNS_PER_THREAD = 32  # runs of (i, j) columns in the ridge passes: counts per run make the sort parallel and
-# deterministic
 _NEIGHBOURS = sorted(((a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if a or b or c),
                      key=lambda o: abs(o[0]) + abs(o[1]) + abs(o[2]))  # faces first: they prune most
 
@@ -98,16 +96,16 @@ def _on_ridge(d: ti.template(), f: ti.i32, i: ti.i32, j: ti.i32, k: ti.i32, nx: 
 
 @ti.kernel
 def _ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, smin: ti.types.ndarray(),
-           count: ti.types.ndarray(), spread: ti.i32):
+           count: ti.types.ndarray(), every: ti.i32):
     """Marks the ridge points (`_on_ridge`) by negating their squared distances s (so no grid of
     flags is needed; every reader takes |d|); count[p, s]: the ridge points of
     squared distance s in run p of the P = count.shape[0] runs of (i, j) columns. Grids are flat
     (C order) in the kernels: Taichi's multi-index costs more than the work here."""
-    slabs, columns = count.shape[0], ti.cast(nx, ti.i64) * ny
-    for it in range(slabs * spread):
-        if it % spread == 0:  # run p = it / spread (`_cover_levels` says why)
-            p = it // spread
-            for column in range(ti.cast(p * columns // slabs, ti.i32), ti.cast((p + 1) * columns // slabs, ti.i32)):
+    runs, columns = count.shape[0], ti.cast(nx, ti.i64) * ny
+    for it in range(runs * every):
+        if it % every == 0:  # run p (`analysis.distance.spread`)
+            p = it // every
+            for column in range(ti.cast(p * columns // runs, ti.i32), ti.cast((p + 1) * columns // runs, ti.i32)):
                 i, j = column // ny, column % ny
                 base = column * nz
                 for k in range(nz):
@@ -147,18 +145,18 @@ def _face_bound(d: ti.template(), f: ti.i32, c: ti.template(), n: ti.template(),
 
 @ti.kernel
 def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, slot: ti.types.ndarray(),
-                centres: ti.types.ndarray(), box: ti.types.ndarray(), spread: ti.i32):
+                centres: ti.types.ndarray(), box: ti.types.ndarray(), every: ti.i32):
     """A counting sort of the ridge by level (slot[p, s]: the first place of run p's points of
     level s), each level in grid order, with centres packed as (i << 42) | (j << 21) | k, and the
     useful box of each centre: box[t, q] for the faces -x, +x, -y, +y, -z, +z, the bound b on
     u.e outside which its ball covers nothing first (`_face_bound`), at least -127, or 127 for
     none. Deterministic: each run writes its own places in grid order."""
-    slabs, columns = slot.shape[0], ti.cast(nx, ti.i64) * ny
+    runs, columns = slot.shape[0], ti.cast(nx, ti.i64) * ny
     n = ti.Vector([nx, ny, nz])
-    for it in range(slabs * spread):
-        if it % spread == 0:  # run p = it / spread
-            p = it // spread
-            for column in range(ti.cast(p * columns // slabs, ti.i32), ti.cast((p + 1) * columns // slabs, ti.i32)):
+    for it in range(runs * every):
+        if it % every == 0:  # run p (`analysis.distance.spread`)
+            p = it // every
+            for column in range(ti.cast(p * columns // runs, ti.i32), ti.cast((p + 1) * columns // runs, ti.i32)):
                 i, j = column // ny, column % ny
                 for k in range(nz):
                     f = column * nz + k
@@ -339,7 +337,7 @@ def _cover_levels(info: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti
     """A group of levels, largest first, one parallel loop each (so one level ends before the next
     begins), in one launch: info[g] = (s, first centre, end, reach, table offset or -1, spread).
     Every spread-th iteration takes a ball: a level of few (large) balls still makes the
-    iterations Taichi's CPU backend wants for eight tasks a thread (`parallel_runs`)."""
+    iterations Taichi's CPU backend wants for eight tasks a thread (`analysis.distance.spread`)."""
     for g in ti.static(range(_GROUP)):
         for it in range((info[g, 2] - info[g, 1]) * info[g, 5]):
             if it % info[g, 5] == 0:
@@ -350,10 +348,9 @@ def _cover_levels(info: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti
 def _ridge_by_level(d: np.ndarray, shape: tuple[int, int, int], periodic: int, s_max: int):
     """The ridge of the flat distances d (marked in d), sorted by level, largest first: levels,
     their first and end places, the packed centres and their useful boxes."""
-    slabs = min(shape[0] * shape[1], _RUNS_PER_THREAD * threads())
-    spread = -(-4 * parallel_runs() // slabs)
-    count = np.zeros((slabs, s_max + 1), np.int32)
-    _ridge(d, *shape, periodic, containing_ball(s_max), count, spread)
+    runs = worker_runs(shape[0] * shape[1])
+    count = np.zeros((runs, s_max + 1), np.int32)
+    _ridge(d, *shape, periodic, containing_ball(s_max), count, int(spread(runs)))
     per_level = count.sum(0)
     levels = np.flatnonzero(per_level)[::-1]
     ends = np.cumsum(per_level[levels])
@@ -362,7 +359,7 @@ def _ridge_by_level(d: np.ndarray, shape: tuple[int, int, int], periodic: int, s
     slot[:, levels] = starts + np.cumsum(count[:, levels], 0) - count[:, levels]
     centres = np.empty(int(ends[-1]), np.int64)
     box = np.empty((len(centres), 6), np.int8)
-    _sort_ridge(d, *shape, periodic, slot, centres, box, spread)
+    _sort_ridge(d, *shape, periodic, slot, centres, box, int(spread(runs)))
     return levels, starts, ends, centres, box
 
 
@@ -375,8 +372,8 @@ def _level_groups(levels: np.ndarray, starts: np.ndarray, ends: np.ndarray, root
     groups = -(-len(levels) // _GROUP)
     info = np.zeros((groups * _GROUP, 6), np.int32)
     info[:len(levels), :4] = np.stack([levels, starts, ends, reaches], 1)
-    info[:, 5] = 1
-    info[:len(levels), 5] = -(-4 * parallel_runs() // (ends - starts))
+    info[:, 5] = 1  # the padding's (empty) levels
+    info[:len(levels), 5] = spread(ends - starts)
     sizes = np.pad(sizes, (0, len(info) - len(sizes))).reshape(groups, _GROUP)
     info[:, 4] = np.where(sizes > 0, np.cumsum(sizes, 1) - sizes, -1).ravel()
     return info.reshape(groups, _GROUP, 6), sizes

@@ -53,16 +53,21 @@ def porosity_of_spheres(pos_nm: np.ndarray, radius_nm: np.ndarray, box_xy: tuple
     return float(pore.sum() / (grid.points_per_slice * grid.nz)), z, pore / grid.points_per_slice, grid
 
 
+def spheres_nm(snap: Snapshot) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """A state's sphere centres and radii and its lateral box, in nm (the unit of the grids)."""
+    return snap.pos * 1e9, snap.radius * 1e9, (float(snap.box[0]) * 1e9, float(snap.box[1]) * 1e9)
+
+
 def film_porosity(snap: Snapshot, h: float = 1.0, top_skin: float = 0.0, height_quantile: float = 0.99,
                   max_chunk_points: int = MAX_CHUNK_POINTS) -> PorosityResult:
     """Porosity of a film state from the substrate to its film height minus `top_skin` (nm), on a
     grid of spacing about h (nm)."""
-    pos, radius = snap.pos * 1e9, snap.radius * 1e9
+    pos, radius, box = spheres_nm(snap)
     height = film_height(pos, radius, height_quantile)
     z_top = height - top_skin
     if z_top <= h:
         raise ValueError(f"analysis.top_skin = {top_skin:g} nm leaves no evaluation volume below the film height "
                          f"{height:g} nm (grid spacing {h:g} nm); use a smaller top_skin")
-    value, z, profile, grid = porosity_of_spheres(pos, radius, tuple(snap.box[:2] * 1e9), (0.0, z_top), h,
+    value, z, profile, grid = porosity_of_spheres(pos, radius, box, (0.0, z_top), h,
                                                   max_chunk_points)
     return PorosityResult(value, z, profile, grid, height, z_top)

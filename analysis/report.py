@@ -13,7 +13,7 @@ from analysis.network import Electrical, film_resistance
 from analysis.plots import pore_size_distribution as plot_pore_sizes
 from analysis.plots import porosity_profile
 from analysis.pores import distribution_from_counts, squared_thickness_counts, thickness_chunks
-from analysis.porosity import PorosityResult, film_porosity
+from analysis.porosity import PorosityResult, film_porosity, spheres_nm
 from analysis.voxels import solid_chunk
 from analysis.vtk_io import ImageStream, write_particles
 from taichi_dem.config import AnalysisSection
@@ -60,22 +60,21 @@ def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folde
     `vtk/pore_size.vti` (streamed chunk by chunk). Skipped, and said so, where the pores need
     chunks larger than the limit."""
     grid = por.grid
-    pos, radius, box = snap.pos * 1e9, snap.radius * 1e9, tuple(snap.box[:2] * 1e9)
+    pos, radius, box = spheres_nm(snap)
     h = float(np.cbrt(grid.hx * grid.hy * grid.hz))  # the spacings differ by less than h / n
     counts, chunks = np.zeros(1, np.int64), 0
     try:
-        with contextlib.ExitStack() as files:
-            image = files.enter_context(ImageStream(
-                folder / "vtk" / "pore_size.vti", "pore_diameter", (grid.nx, grid.ny, grid.nz),
-                (grid.hx * 1e-9, grid.hy * 1e-9, grid.hz * 1e-9),
-                (0.5 * grid.hx * 1e-9, 0.5 * grid.hy * 1e-9, (grid.z0 + 0.5 * grid.hz) * 1e-9))) if cfg.vtk else None
+        image = ImageStream(folder / "vtk" / "pore_size.vti", "pore_diameter", (grid.nx, grid.ny, grid.nz),
+                            (grid.hx * 1e-9, grid.hy * 1e-9, grid.hz * 1e-9),
+                            (0.5 * grid.hx * 1e-9, 0.5 * grid.hy * 1e-9, (grid.z0 + 0.5 * grid.hz) * 1e-9))
+        with image if cfg.vtk else contextlib.nullcontext():
             for _, _, thickness in thickness_chunks(lambda a, b: solid_chunk(pos, radius, box, grid, a, b) == 0,
                                                     grid.nz, grid.points_per_slice, cfg.max_pore_grid_points):
                 part = squared_thickness_counts(thickness)
                 counts = np.pad(counts, (0, max(0, len(part) - len(counts))))
                 counts[:len(part)] += part
                 chunks += 1
-                if image is not None:
+                if cfg.vtk:
                     image.write(2e-9 * h * np.sqrt(thickness, dtype=np.float32))
     except ValueError as err:
         why = f"{err}; raise analysis.max_pore_grid_points (about 12 bytes per point) or coarsen analysis.grid_spacing"
@@ -86,5 +85,4 @@ def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folde
                                           "diameter_high_m": sizes.edges[1:] * 1e-9,
                                           "pore_point_fraction": sizes.number, "dV_dlog10d": sizes.volume_density})
     plot_pore_sizes(folder / "plots" / "pore_sizes.png", sizes.edges, sizes.volume_density, sizes.mode)
-    out = {**sizes.to_dict(), "grid_spacing_m": h * 1e-9, "chunks": chunks}
-    return out
+    return {**sizes.to_dict(), "grid_spacing_m": h * 1e-9, "chunks": chunks}

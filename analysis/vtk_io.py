@@ -155,39 +155,43 @@ class ImageStream:
         if slab.shape[:2] != self.shape[:2] or self.slices + slab.shape[2] > self.shape[2]:
             raise ValueError(f"slab of shape {slab.shape} after {self.slices} slices does not fit {self.shape}")
         self.slices += slab.shape[2]
-        data = memoryview(np.ravel(slab, order="F").astype("<f4").tobytes())  # x fastest
-        start = min(len(data), self.block - len(self._pending)) if self._pending else 0
-        self._pending += bytes(data[:start])
-        if len(self._pending) == self.block:
+        data = memoryview(np.asfortranarray(slab, dtype="<f4").ravel(order="F")).cast("B")  # x fastest
+        start = 0
+        if self._pending:  # first fill the block left open by the last slab
+            start = min(len(data), self.block - len(self._pending))
+            self._pending += bytes(data[:start])
+            if len(self._pending) < self.block:
+                return
             self._compress(self._pending)
-            self._pending = b""
         while len(data) - start >= self.block:
             self._compress(data[start:start + self.block])
             start += self.block
-        if start < len(data):
-            self._pending += bytes(data[start:])
+        self._pending = bytes(data[start:])
 
     def _compress(self, data: bytes | memoryview) -> None:
         packed = zlib.compress(data)
         self._sizes.append(len(packed))
         self._file.write(packed)
 
+    def _finish(self) -> None:
+        if self.slices != self.shape[2]:
+            raise ValueError(f"{self.path}: {self.slices} of {self.shape[2]} slices written")
+        if self._pending or not self._sizes:
+            self._compress(self._pending)
+        self._file.write(b"\n  </AppendedData>\n</VTKFile>\n")
+        self._file.seek(self._sizes_at)
+        self._file.write(np.array(self._sizes, "<u8").tobytes())
+
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
             if exc_type is None:
-                if self.slices != self.shape[2]:
-                    raise ValueError(f"{self.path}: {self.slices} of {self.shape[2]} slices written")
-                if self._pending or not self._sizes:
-                    self._compress(self._pending)
-                self._file.write(b"\n  </AppendedData>\n</VTKFile>\n")
-                self._file.seek(self._sizes_at)
-                self._file.write(np.array(self._sizes, "<u8").tobytes())
+                self._finish()
         except BaseException as err:
-            self._file.close()
-            self._atomic.__exit__(type(err), err, err.__traceback__)
+            exc_type, exc, tb = type(err), err, err.__traceback__
             raise
-        self._file.close()
-        self._atomic.__exit__(exc_type, exc, tb)
+        finally:
+            self._file.close()
+            self._atomic.__exit__(exc_type, exc, tb)  # renamed when complete, removed otherwise
 
 
 def read_image(path: str | Path) -> dict[str, np.ndarray]:
