@@ -42,6 +42,7 @@ _FIELD = (1 << 21) - 1  # a centre packs its i, j, k in 21 bits each
 _GROUP = 8  # levels per launch of the covering (a launch costs about 0.3 ms of Python)
 _NEIGHBOURS = sorted(((a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if a or b or c),
                      key=lambda o: abs(o[0]) + abs(o[1]) + abs(o[2]))  # faces first: they prune most
+_FACE_SLOT = [2 * (abs(b) + 2 * abs(c)) + (a + b + c + 1) // 2 for a, b, c in _NEIGHBOURS[:6]]  # -x, +x, -y, ...
 
 
 def containing_ball(s_max: int) -> np.ndarray:
@@ -67,30 +68,79 @@ def containing_ball(s_max: int) -> np.ndarray:
 
 
 @ti.func
+def _neighbour(d: ti.template(), f: ti.i32, i: ti.i32, j: ti.i32, k: ti.i32, a: ti.template(), b: ti.template(),
+               c: ti.template(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, inner: ti.i32) -> ti.i32:
+    """|d| at the neighbour (i + a, j + b, k + c) of the point of flat index f = (i ny + j) nz + k
+    (wrapped in x and y when periodic; inner: no wrap or clip needed), -1 outside the grid."""
+    g = f + (a * ny + b) * nz + c
+    inside = True
+    if not inner:
+        ii, jj, kk = i + a, j + b, k + c
+        if periodic:
+            ii, jj = (ii + nx) % nx, (jj + ny) % ny
+        inside = 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz
+        g = (ii * ny + jj) * nz + kk
+    value = -1
+    if inside:
+        value = ti.abs(d[g])
+    return value
+
+
+@ti.func
+def _bound(s: ti.i32, sm: ti.i32) -> ti.i32:
+    """The bound b on u.e (u = v - c, e a unit axis vector) beyond which the ball B(c) of squared
+    radius s covers nothing first, from the face neighbour m = c + e of squared distance sm when
+    sm >= s: a point v of B(c) with 2 u.e > s - sm lies in B(m) (|v - m|^2 = |u|^2 - 2 u.e + 1 <
+    sm), so b = floor((s - sm) / 2); no bound (32767) otherwise. The six faces make the useful
+    box of c. Exact: from any ball holding v whose box leaves v out, step to that neighbour; s
+    grows, or stays and the distance to v shrinks, so the steps end at a ball (a ridge ball, as a
+    ball inside a neighbour's is inside a larger one) whose box holds v, and the largest value
+    reaches v first."""
+    bound = 32767
+    if sm >= s:
+        bound = (s - sm) // 2  # floor division: s - sm <= 0
+    return bound
+
+
+@ti.func
 def _on_ridge(d: ti.template(), f: ti.i32, i: ti.i32, j: ti.i32, k: ti.i32, nx: ti.i32, ny: ti.i32, nz: ti.i32,
               periodic: ti.i32, smin: ti.template()) -> ti.i32:
     """1 at a pore point (flat index f = (i ny + j) nz + k) whose ball no neighbour's ball holds
-    (d: squared distances, negative at the ridge points found so far)."""
+    and whose useful box (`_bound`) holds a point of its ball (d: squared distances, negative at
+    the ridge points found so far). The box's point nearest the centre is |u_a| = the distance of
+    [lo_a, hi_a] from 0 on each axis; where it lies outside the ball, the ball covers nothing
+    first, and the argument of `_bound` ends at a ball whose box holds the point. The faces
+    come first (they give the box and prune most), the 20 edge and corner neighbours last."""
     s = ti.abs(d[f])
     keep = 0
     if s > 0:
         keep = 1
         inner = 0 < i < nx - 1 and 0 < j < ny - 1 and 0 < k < nz - 1
         least = ti.Vector([smin[0, s], smin[1, s], smin[2, s]])
-        for q in ti.static(range(len(_NEIGHBOURS))):
+        face = ti.Vector([0, 0, 0, 0, 0, 0])  # |d| at -x, +x, -y, +y, -z, +z (-1 outside)
+        for q in ti.static(range(6)):
             a, b, c = ti.static(_NEIGHBOURS[q])
             if keep:
-                g = f + (a * ny + b) * nz + c
-                inside = True
-                if not inner:
-                    ii, jj, kk = i + a, j + b, k + c
-                    if periodic:
-                        ii, jj = (ii + nx) % nx, (jj + ny) % ny
-                    inside = 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz
-                    g = (ii * ny + jj) * nz + kk
-                if inside:
-                    if ti.abs(d[g]) >= least[ti.static(abs(a) + abs(b) + abs(c) - 1)]:
-                        keep = 0
+                sm = _neighbour(d, f, i, j, k, a, b, c, nx, ny, nz, periodic, inner)
+                face[ti.static(_FACE_SLOT[q])] = sm
+                if sm >= least[0]:
+                    keep = 0
+        if keep:
+            near = ti.cast(0, ti.i64)
+            for axis in ti.static(range(3)):
+                lo, hi = -_bound(s, face[2 * axis]), _bound(s, face[2 * axis + 1])  # lo <= u_a <= hi
+                if lo > hi:
+                    keep = 0
+                gap = ti.cast(ti.max(ti.max(lo, -hi), 0), ti.i64)
+                near += gap * gap
+            if near >= s:
+                keep = 0
+        for q in ti.static(range(6, len(_NEIGHBOURS))):
+            a, b, c = ti.static(_NEIGHBOURS[q])
+            if keep:
+                if _neighbour(d, f, i, j, k, a, b, c, nx, ny, nz, periodic, inner) >= \
+                        least[ti.static(abs(a) + abs(b) + abs(c) - 1)]:
+                    keep = 0
     return keep
 
 
@@ -115,44 +165,15 @@ def _ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: 
                         count[p, s] = count[p, s] + 1  # run p is this thread's
 
 
-@ti.func
-def _face_bound(d: ti.template(), f: ti.i32, c: ti.template(), n: ti.template(), axis: ti.template(),
-                sign: ti.template(), periodic: ti.i32) -> ti.i32:
-    """The bound b on u.e (u = v - c, e = sign e_axis) beyond which the ball B(c) covers nothing
-    first, from the face neighbour m = c + e when s(m) >= s(c): a point v of B(c) with
-    2 u.e > s(c) - s(m) lies in B(m) (|v - m|^2 = |u|^2 - 2 u.e + 1 < s(m)), so b =
-    floor((s(c) - s(m)) / 2); no bound (32767) otherwise. Exact: from any ball holding v whose
-    box leaves v out, step to that neighbour; s grows, or stays and the distance to v shrinks,
-    so the steps end at a ball (a ridge ball, as a ball inside a neighbour's is inside a larger
-    one) whose box holds v, and the largest value reaches v first. n: the grid shape; f: c's
-    flat index."""
-    stride = ti.Vector([n[1] * n[2], n[2], 1])[axis]
-    g = f + sign * stride
-    inside = True
-    if c[axis] + sign < 0 or c[axis] + sign >= n[axis]:
-        inside = False
-        if ti.static(axis < 2):
-            if periodic:
-                g -= sign * n[axis] * stride
-                inside = True
-    bound = 32767
-    if inside:
-        s, sm = ti.abs(d[f]), ti.abs(d[g])
-        if sm >= s:
-            bound = (s - sm) // 2  # floor division: s - sm <= 0
-    return bound
-
-
 @ti.kernel
 def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, slot: ti.types.ndarray(),
                 centres: ti.types.ndarray(), box: ti.types.ndarray(), every: ti.i32):
     """A counting sort of the ridge by level (slot[p, s]: the first place of run p's points of
     level s), each level in grid order, with centres packed as (i << 42) | (j << 21) | k, and the
     useful box of each centre: box[t, q] for the faces -x, +x, -y, +y, -z, +z, the bound b on
-    u.e outside which its ball covers nothing first (`_face_bound`), at least -127, or 127 for
+    u.e outside which its ball covers nothing first (`_bound`), at least -127, or 127 for
     none. Deterministic: each run writes its own places in grid order."""
     runs, columns = slot.shape[0], ti.cast(nx, ti.i64) * ny
-    n = ti.Vector([nx, ny, nz])
     for it in range(runs * every):
         if it % every == 0:  # run p (`analysis.distance.spread`)
             p = it // every
@@ -165,11 +186,12 @@ def _sort_ridge(d: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32, perio
                         t = slot[p, s]
                         slot[p, s] = t + 1
                         centres[t] = (ti.cast(i, ti.i64) << 42) | (ti.cast(j, ti.i64) << 21) | k
-                        c = ti.Vector([i, j, k])
+                        inner = 0 < i < nx - 1 and 0 < j < ny - 1 and 0 < k < nz - 1
                         for q in ti.static(range(6)):
-                            axis, sign = ti.static(q // 2, 2 * (q % 2) - 1)  # -x (lo_x), +x (hi_x), -y, ...
-                            b = _face_bound(d, f, c, n, axis, sign, periodic)
-                            box[t, q] = ti.cast(ti.max(b, -127) if b <= 0 else 127, ti.i8)  # -127: looser
+                            a, b, c = ti.static(_NEIGHBOURS[q])
+                            bound = _bound(s, _neighbour(d, f, i, j, k, a, b, c, nx, ny, nz, periodic, inner))
+                            box[t, ti.static(_FACE_SLOT[q])] = \
+                                ti.cast(ti.max(bound, -127) if bound <= 0 else 127, ti.i8)  # -127: looser
 
 
 @ti.kernel
