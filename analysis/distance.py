@@ -98,7 +98,12 @@ def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32
                     ext = ti.min(n // 2 + 1, ti.cast(ti.sqrt(ti.cast(largest, ti.f64)), ti.i32) + 1)
                 top = -1  # index of the last parabola of the envelope
                 for p in range(-ext, n + ext):
-                    fp = d2[start + ((p + n) % n) * stride]
+                    pp = p  # the image's point on the line, without a division
+                    if p < 0:
+                        pp = p + n
+                    elif p >= n:
+                        pp = p - n
+                    fp = d2[start + pp * stride]
                     if fp < UNREACHED:
                         f = ti.cast(fp, ti.f64)
                         placed = False

@@ -308,19 +308,20 @@ def _cover_ball(t: ti.i32, s: ti.i32, reach: ti.i32, offset: ti.i32, centres: ti
     w_table = 2 * reach + 4
     packed = centres[t]
     i, j, k = ti.cast(packed >> 42, ti.i32), ti.cast((packed >> 21) & _FIELD, ti.i32), ti.cast(packed & _FIELD, ti.i32)
-    x0, xe = _extent(i, reach, -_limit(box[t, 0], reach), _limit(box[t, 1], reach), nx, periodic)
+    lim = ti.Vector([_limit(box[t, q], reach) for q in ti.static(range(6))])  # read once: no reloads in the rows
+    x0, xe = _extent(i, reach, -lim[0], lim[1], nx, periodic)
     while x0 < xe:
         x1, xw, bx = _piece(x0, xe, nx, periodic)
         ox = x0 - xw % BLOCK - i  # the block's first point relative to the centre
         gx = _gap(x0, x1, i)
-        y0, ye = _extent(j, root[s - gx * gx], -_limit(box[t, 2], reach), _limit(box[t, 3], reach), ny, periodic)
+        y0, ye = _extent(j, root[s - gx * gx], -lim[2], lim[3], ny, periodic)
         while y0 < ye:
             y1, yw, by = _piece(y0, ye, ny, periodic)
             oy = y0 - yw % BLOCK - j
             gy = _gap(y0, y1, j)
             rz = root[s - gx * gx - gy * gy]
-            z_lo = ti.max(k + ti.max(-rz, -_limit(box[t, 4], reach)), 0)
-            z_hi = ti.min(k + ti.min(rz, _limit(box[t, 5], reach)), nz - 1)
+            z_lo = ti.max(k + ti.max(-rz, -lim[4]), 0)
+            z_hi = ti.min(k + ti.min(rz, lim[5]), nz - 1)
             bz_lo, bz_hi = z_lo // BLOCK, z_hi // BLOCK
             row = bx * nby + by
             for w in range(bz_lo // 64, bz_hi // 64 + 1 if z_lo <= z_hi else 0):
