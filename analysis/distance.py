@@ -71,64 +71,87 @@ def _along_z(pore: ti.types.ndarray(), d2: ti.types.ndarray(), nx: ti.i32, ny: t
             d2[base + k] = g * g if g < 46341 else UNREACHED  # 46341^2 > 2^31
 
 
+_LANES = 4  # lines a run takes side by side: their envelopes' dependency chains overlap in the CPU
+
+
+@ti.func
+def _push(p: ti.i32, f: ti.f64, row: ti.i32, top: ti.i32, vertex: ti.template(), value: ti.template(),
+          bound: ti.template()) -> ti.i32:
+    """Adds the parabola (q - p)^2 + f to the lower envelope in the scratch row (vertex, value at
+    the vertex, left bound of its part; top: the index of its last parabola, -1 when empty) and
+    returns the new top."""
+    placed = False
+    while not placed:
+        if top < 0:
+            top = 0
+            vertex[row], value[row], bound[row] = p, f, -_ENVELOPE_INF
+            placed = True
+        else:
+            v = ti.cast(vertex[row + top], ti.f64)
+            num, den = (f + p * p) - (value[row + top] + v * v), 2.0 * (p - v)  # meet at num / den
+            if num <= bound[row + top] * den:
+                top -= 1
+            else:
+                top += 1
+                vertex[row + top], value[row + top], bound[row + top] = p, f, num / den
+                placed = True
+    return top
+
+
 @ti.kernel
 def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32, nz: ti.i32, periodic: ti.i32,
                 lines: ti.i32, length: ti.i32, vertex: ti.types.ndarray(), value: ti.types.ndarray(),
                 bound: ti.types.ndarray(), every: ti.i32):
     """d2 <- min over p of d2[p] + (q - p)^2 along the lines of n points `stride` apart (x: stride
     ny nz, outer nz; y: stride nz, outer ny nz), line l starting at (l // nz) outer + l % nz, in
-    runs of consecutive lines, each run with its scratch row (of `length`) for the lower
-    envelope of the parabolas rooted at p: vertex, value at the vertex, and the left bound of
-    each parabola's part (f64: the bounds are rationals with denominators up to twice the line
-    length)."""
-    runs = vertex.shape[0] // length
+    runs of consecutive lines, `_LANES` lines at a time, each lane with its scratch row (of
+    `length`) for the lower envelope of the parabolas rooted at p (`_push`; f64: the bounds are
+    rationals with denominators up to twice the line length)."""
+    runs = vertex.shape[0] // (length * _LANES)
     for it in range(runs * every):
         if it % every == 0:  # run w (`spread`)
             w = it // every
             first = ti.cast(ti.cast(w, ti.i64) * lines // runs, ti.i32)
             end = ti.cast(ti.cast(w + 1, ti.i64) * lines // runs, ti.i32)
-            for line in range(first, end):
-                start = (line // nz) * outer + line % nz
-                row = w * length
+            for group in range((end - first + _LANES - 1) // _LANES):
+                line0 = first + _LANES * group
+                lanes = ti.min(_LANES, end - line0)
+                start = ti.Vector([0] * _LANES)
+                top = ti.Vector([-1] * _LANES)  # index of the last parabola of each lane's envelope
                 ext = 0
-                if periodic:  # images within half a period, and only those a parabola of the line can reach
-                    largest = 0
-                    for q in range(n):
-                        largest = ti.max(largest, d2[start + q * stride])
-                    ext = ti.min(n // 2 + 1, ti.cast(ti.sqrt(ti.cast(largest, ti.f64)), ti.i32) + 1)
-                top = -1  # index of the last parabola of the envelope
+                for lane in ti.static(range(_LANES)):
+                    if lane < lanes:
+                        line = line0 + lane
+                        start[lane] = (line // nz) * outer + line % nz
+                        if periodic:  # images within half a period, and only those the line's parabolas reach
+                            largest = 0
+                            for q in range(n):
+                                largest = ti.max(largest, d2[start[lane] + q * stride])
+                            ext = ti.max(ext, ti.min(n // 2 + 1, ti.cast(ti.sqrt(ti.cast(largest, ti.f64)), ti.i32) + 1))
                 for p in range(-ext, n + ext):
                     pp = p  # the image's point on the line, without a division
                     if p < 0:
                         pp = p + n
                     elif p >= n:
                         pp = p - n
-                    fp = d2[start + pp * stride]
-                    if fp < UNREACHED:
-                        f = ti.cast(fp, ti.f64)
-                        placed = False
-                        while not placed:
-                            if top < 0:
-                                top = 0
-                                vertex[row], value[row], bound[row] = p, f, -_ENVELOPE_INF
-                                placed = True
-                            else:
-                                v = ti.cast(vertex[row + top], ti.f64)
-                                s = ((f + p * p) - (value[row + top] + v * v)) / (2.0 * (p - v))
-                                if s <= bound[row + top]:
-                                    top -= 1
-                                else:
-                                    top += 1
-                                    vertex[row + top], value[row + top], bound[row + top] = p, f, s
-                                    placed = True
-                if top >= 0:
-                    bound[row + top + 1] = _ENVELOPE_INF
-                    m = 0
-                    for q in range(n):
-                        while bound[row + m + 1] < q:
-                            m += 1
-                        dq = q - vertex[row + m]
-                        d2[start + q * stride] = ti.cast(dq * dq + value[row + m], ti.i32)
+                    for lane in ti.static(range(_LANES)):
+                        if lane < lanes:
+                            fp = d2[start[lane] + pp * stride]
+                            if fp < UNREACHED:
+                                top[lane] = _push(p, ti.cast(fp, ti.f64), (w * _LANES + lane) * length, top[lane],
+                                                  vertex, value, bound)
+                m = ti.Vector([0] * _LANES)
+                for lane in ti.static(range(_LANES)):
+                    if lane < lanes and top[lane] >= 0:
+                        bound[(w * _LANES + lane) * length + top[lane] + 1] = _ENVELOPE_INF
+                for q in range(n):
+                    for lane in ti.static(range(_LANES)):
+                        if lane < lanes and top[lane] >= 0:
+                            row = (w * _LANES + lane) * length
+                            while bound[row + m[lane] + 1] < q:
+                                m[lane] += 1
+                            dq = q - vertex[row + m[lane]]
+                            d2[start[lane] + q * stride] = ti.cast(dq * dq + value[row + m[lane]], ti.i32)
 
 
 def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
@@ -146,8 +169,8 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
     for n, stride, outer, lines in ((ny, nz, ny * nz, nx * nz), (nx, ny * nz, nz, ny * nz)):  # y, then x
         length = n + 2 * (n // 2 + 1) + 2
         runs = worker_runs(lines)
-        vertex = np.empty(runs * length, np.int32)
-        value, bound = np.empty(runs * length), np.empty(runs * length)
+        vertex = np.empty(runs * _LANES * length, np.int32)
+        value, bound = np.empty(runs * _LANES * length), np.empty(runs * _LANES * length)
         _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound, int(spread(runs)))
     if pore.size and d2.max() == UNREACHED:
         raise ValueError("the grid holds no solid point: every pore is unbounded")
