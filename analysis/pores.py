@@ -118,22 +118,21 @@ def _on_ridge(d: ti.template(), f: ti.i32, i: ti.i32, j: ti.i32, k: ti.i32, nx: 
         inner = 0 < i < nx - 1 and 0 < j < ny - 1 and 0 < k < nz - 1
         least = ti.Vector([smin[0, s], smin[1, s], smin[2, s]])
         face = ti.Vector([0, 0, 0, 0, 0, 0])  # |d| at -x, +x, -y, +y, -z, +z (-1 outside)
-        for q in ti.static(range(6)):
+        for q in ti.static(range(6)):  # all six, then one test (fewer branches the CPU cannot foresee)
             a, b, c = ti.static(_NEIGHBOURS[q])
-            if keep:
-                sm = _neighbour(d, f, i, j, k, a, b, c, nx, ny, nz, periodic, inner)
-                face[ti.static(_FACE_SLOT[q])] = sm
-                if sm >= least[0]:
-                    keep = 0
-        if keep:
-            near = ti.cast(0, ti.i64)
+            face[ti.static(_FACE_SLOT[q])] = _neighbour(d, f, i, j, k, a, b, c, nx, ny, nz, periodic, inner)
+        if face.max() >= least[0]:
+            keep = 0
+        if keep:  # the box test without branches: g_lo <= u_a <= -g_hi where the faces bound it
+            near, empty = ti.cast(0, ti.i64), False
             for axis in ti.static(range(3)):
-                lo, hi = -_bound(s, face[2 * axis]), _bound(s, face[2 * axis + 1])  # lo <= u_a <= hi
-                if lo > hi:
-                    keep = 0
-                gap = ti.cast(ti.max(ti.max(lo, -hi), 0), ti.i64)
+                s_lo, s_hi = face[2 * axis], face[2 * axis + 1]
+                g_lo = ti.select(s_lo >= s, (s_lo - s + 1) >> 1, 0)  # -_bound(s, s_lo) where bounded
+                g_hi = ti.select(s_hi >= s, (s_hi - s + 1) >> 1, 0)
+                empty |= (s_lo >= s) & (s_hi >= s) & (g_lo + g_hi > 0)
+                gap = ti.cast(ti.max(g_lo, g_hi), ti.i64)
                 near += gap * gap
-            if near >= s:
+            if empty or near >= s:
                 keep = 0
         for q in ti.static(range(6, len(_NEIGHBOURS))):
             a, b, c = ti.static(_NEIGHBOURS[q])
