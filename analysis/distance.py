@@ -16,6 +16,8 @@ Kernels take ndarrays, so they compile once per process whatever the grid.
 import numpy as np
 import taichi as ti
 
+from analysis.pages import small_pages
+
 UNREACHED = 2**31 - 1  # squared distance of a point no solid point reaches (a grid without solid)
 _ENVELOPE_INF = 1e30  # beyond any bound (a representable f32 too)
 _RUNS_PER_THREAD = 32  # runs of lines (columns) a thread in a pass, each with its own scratch row (counts)
@@ -154,6 +156,7 @@ def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32
                             d2[start[lane] + q * stride] = ti.cast(dq * dq + value[row + m[lane]], ti.i32)
 
 
+@small_pages()
 def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
     """Squared Euclidean distance (grid spacings^2, int32) from every point of the bool grid `pore`
     (nx, ny, nz) to the nearest solid point; 0 in the solid. Raises ValueError when no solid bounds

@@ -36,6 +36,7 @@ import numpy as np
 import taichi as ti
 
 from analysis.distance import spread, squared_distance, worker_runs
+from analysis.pages import small_pages
 
 BLOCK = 4  # points per block edge: 4^3 = 64 bits of a mask word
 _FIELD = (1 << 21) - 1  # a centre packs its i, j, k in 21 bits each
@@ -401,6 +402,7 @@ def _level_groups(levels: np.ndarray, starts: np.ndarray, ends: np.ndarray, root
     return info.reshape(groups, _GROUP, 6), sizes
 
 
+@small_pages()
 def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> np.ndarray:
     """Squared local thickness (int32, grid spacings^2) from the squared distances d2 (int32):
     at every pore point the largest s(c) of the lattice balls {|v - c|^2 < s(c)} holding it.

@@ -204,3 +204,13 @@ def test_distributions_of_a_two_size_pore_space(backend):
     assert sizes.mode == pytest.approx(12.0, rel=0.08)  # nm: 24 points x 0.5 nm
     assert sizes.number.sum() == pytest.approx(1.0)
     assert np.sum(sizes.volume_density * np.diff(np.log10(sizes.edges))) == pytest.approx(1.0)
+
+
+def test_small_pages_restores_numpy_huge_page_advice():
+    """The grids are allocated without numpy's huge-page advice, and the advice is back after."""
+    from analysis.pages import _set_madvise_hugepage, small_pages
+
+    before = _set_madvise_hugepage(True)
+    with small_pages():
+        assert _set_madvise_hugepage(False) is False  # off within
+    assert _set_madvise_hugepage(before) is True  # restored on exit
