@@ -103,12 +103,14 @@ def _push(p: ti.i32, f: ti.f64, row: ti.i32, top: ti.i32, vertex: ti.template(),
 @ti.kernel
 def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32, nz: ti.i32, periodic: ti.i32,
                 lines: ti.i32, length: ti.i32, vertex: ti.types.ndarray(), value: ti.types.ndarray(),
-                bound: ti.types.ndarray(), every: ti.i32):
+                bound: ti.types.ndarray(), line_values: ti.types.ndarray(), every: ti.i32):
     """d2 <- min over p of d2[p] + (q - p)^2 along the lines of n points `stride` apart (x: stride
     ny nz, outer nz; y: stride nz, outer ny nz), line l starting at (l // nz) outer + l % nz, in
     runs of consecutive lines, `_LANES` lines at a time, each lane with its scratch row (of
     `length`) for the lower envelope of the parabolas rooted at p (`_push`; f64: the bounds are
-    rationals with denominators up to twice the line length)."""
+    rationals with denominators up to twice the line length). The lanes' values are first
+    gathered into line_values (n per lane) in a loop of independent loads, so the far-strided
+    reads of the x lines overlap instead of stalling the envelope one by one."""
     runs = vertex.shape[0] // (length * _LANES)
     for it in range(runs * every):
         if it % every == 0:  # run w (`spread`)
@@ -125,11 +127,15 @@ def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32
                     if lane < lanes:
                         line = line0 + lane
                         start[lane] = (line // nz) * outer + line % nz
-                        if periodic:  # images within half a period, and only those the line's parabolas reach
-                            largest = 0
-                            for q in range(n):
-                                largest = ti.max(largest, d2[start[lane] + q * stride])
-                            ext = ti.max(ext, ti.min(n // 2 + 1, ti.cast(ti.sqrt(ti.cast(largest, ti.f64)), ti.i32) + 1))
+                for q in range(n):
+                    for lane in ti.static(range(_LANES)):
+                        if lane < lanes:
+                            line_values[(w * _LANES + lane) * n + q] = d2[start[lane] + q * stride]
+                if periodic:  # images within half a period, and only those the lines' parabolas reach
+                    largest = 0
+                    for q in range(lanes * n):
+                        largest = ti.max(largest, line_values[w * _LANES * n + q])
+                    ext = ti.min(n // 2 + 1, ti.cast(ti.sqrt(ti.cast(largest, ti.f64)), ti.i32) + 1)
                 for p in range(-ext, n + ext):
                     pp = p  # the image's point on the line, without a division
                     if p < 0:
@@ -138,7 +144,7 @@ def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32
                         pp = p - n
                     for lane in ti.static(range(_LANES)):
                         if lane < lanes:
-                            fp = d2[start[lane] + pp * stride]
+                            fp = line_values[(w * _LANES + lane) * n + pp]
                             if fp < UNREACHED:
                                 top[lane] = _push(p, ti.cast(fp, ti.f64), (w * _LANES + lane) * length, top[lane],
                                                   vertex, value, bound)
@@ -174,7 +180,8 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
         runs = worker_runs(lines)
         vertex = np.empty(runs * _LANES * length, np.int32)
         value, bound = np.empty(runs * _LANES * length), np.empty(runs * _LANES * length)
-        _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound, int(spread(runs)))
+        line_values = np.empty(runs * _LANES * n, np.int32)
+        _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound, line_values, int(spread(runs)))
     if pore.size and d2.max() == UNREACHED:
         raise ValueError("the grid holds no solid point: every pore is unbounded")
     return d2
