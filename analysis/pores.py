@@ -256,7 +256,7 @@ def _piece(x0: ti.i32, x_end: ti.i32, n: ti.i32, periodic: ti.i32):
     """The run [x0, x1) of unwrapped coordinates that lies in one block: x1, the wrapped x0 and
     the block index."""
     xx = x0
-    if periodic:
+    if periodic and (x0 < 0 or x0 >= n):  # a division only where it wraps
         xx = (x0 % n + n) % n
     length = ti.min(ti.min((xx // BLOCK + 1) * BLOCK, n) - xx, x_end - x0)
     return x0 + length, xx, xx // BLOCK
