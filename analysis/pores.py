@@ -8,13 +8,15 @@ the largest s(c) over the balls that hold v. Three Taichi passes:
 
 1. Ridge: a centre whose ball lies inside a neighbour's ball (of the 26) adds nothing. The test is
    exact on the lattice: `containing_ball` tabulates, for every s and neighbour offset, the least
-   s' whose lattice ball about the neighbour holds the lattice ball of s.
-2. Levels and useful boxes: the ridge centres sorted by s, largest first (a counting sort with
-   counts per run of (i, j) columns, parallel and deterministic). Within one level every ball has the same value, so a
-   point takes the first value it gets and keeps it. Each ball need only cover what its face
-   neighbours of at least its distance leave to it: a half-space per such neighbour, so a box
-   of offsets (`_face_bound`, with the argument that this stays exact). On a sphere packing the
-   boxes hold a tenth of the balls' volume.
+   s' whose lattice ball about the neighbour holds the lattice ball of s. Each ball need only
+   cover what its face neighbours of at least its distance leave to it: a half-space per such
+   neighbour, so a box of offsets (`_bound`, with the argument that this stays exact); a centre
+   whose box holds no point of its ball is dropped too (37 % of the ridge on the benchmark's
+   sphere packing).
+2. Levels: the ridge centres sorted by s, largest first (a counting sort with counts per run of
+   (i, j) columns, parallel and deterministic), with their boxes. Within one level every ball
+   has the same value, so a point takes the first value it gets and keeps it. On a sphere
+   packing the boxes hold a tenth of the balls' volume.
 3. Covering, level by level (eight levels a launch): the grid is cut in blocks of 4^3 points,
    each with a 64-bit mask of its uncovered points, and a bit per block (in words along z for
    every block column) says whether any of them is left. A ball visits the rows of blocks in
@@ -24,7 +26,7 @@ the largest s(c) over the balls that hold v. Three Taichi passes:
    it covers.
 
 Memory: the squared distances (int32) become the thickness in place; the ridge costs 14 bytes a
-centre (a quarter of the pore points on a sphere packing), the masks 1/8 byte a point.
+centre (a sixth of the pore points on a sphere packing), the masks 1/8 byte a point.
 Radii are in grid spacings; `pore_size_distribution` turns them into diameters (same unit as the
 spacing) and number and volume distributions. Periodic in x and y like the distance transform.
 """
