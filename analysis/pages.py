@@ -11,8 +11,12 @@ import contextlib
 
 try:
     from numpy._core.multiarray import _set_madvise_hugepage
-except ImportError:  # numpy < 2
-    from numpy.core.multiarray import _set_madvise_hugepage
+except ImportError:
+    try:  # numpy < 2
+        from numpy.core.multiarray import _set_madvise_hugepage
+    except ImportError:  # a numpy without the switch gives no advice to turn off
+        def _set_madvise_hugepage(enabled: bool) -> bool:
+            return False
 
 
 @contextlib.contextmanager
