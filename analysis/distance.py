@@ -3,10 +3,11 @@ Huttenlocher, "Distance transforms of sampled functions", Theory of Computing 8,
 
 For every pore point, the squared distance (grid spacings squared, an integer) to the nearest solid
 point; 0 in the solid. Separable: one pass along z (1D distances, two sweeps per column), then the
-lower envelope of parabolas along y and along x, in runs of consecutive lines. Periodic axes take
-the parabolas of the images within half a period on each side (the nearest image of every solid
-point is among them), and of those only the ones within the square root of the line's largest
-value (no other can be the minimum anywhere on the line), so periodicity costs no padding.
+lower envelope of parabolas along y and along x, in runs of consecutive lines, four side by side.
+Periodic axes take the parabolas of the images within half a period on each side (the nearest
+image of every solid point is among them), and of those only the ones within the square root of
+the largest value of the four lines (no other can be the minimum anywhere on them), so
+periodicity costs no padding.
 Boundary conditions: x and y periodic or open; below z = 0 a solid plane (the substrate) or open;
 the top is open. "Open" means the outside holds no solid: a pore touching it is bounded only by
 the solid inside.
@@ -181,7 +182,8 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
         vertex = np.empty(runs * _LANES * length, np.int32)
         value, bound = np.empty(runs * _LANES * length), np.empty(runs * _LANES * length)
         line_values = np.empty(runs * _LANES * n, np.int32)
-        _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound, line_values, int(spread(runs)))
+        _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound, line_values,
+                    int(spread(runs)))
     if pore.size and d2.max() == UNREACHED:
         raise ValueError("the grid holds no solid point: every pore is unbounded")
     return d2
