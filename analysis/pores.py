@@ -99,10 +99,7 @@ def _bound(s: ti.i32, sm: ti.i32) -> ti.i32:
     grows, or stays and the distance to v shrinks, so the steps end at a ball (a ridge ball, as a
     ball inside a neighbour's is inside a larger one) whose box holds v, and the largest value
     reaches v first."""
-    bound = 32767
-    if sm >= s:
-        bound = (s - sm) // 2  # floor division: s - sm <= 0
-    return bound
+    return ti.select(sm >= s, (s - sm) >> 1, 32767)  # >> 1: floor halving (s - sm <= 0); no branch
 
 
 @ti.func
@@ -126,14 +123,12 @@ def _on_ridge(d: ti.template(), f: ti.i32, i: ti.i32, j: ti.i32, k: ti.i32, nx: 
             face[ti.static(_FACE_SLOT[q])] = _neighbour(d, f, i, j, k, a, b, c, nx, ny, nz, periodic, inner)
         if face.max() >= least[0]:
             keep = 0
-        if keep:  # the box test without branches: g_lo <= u_a <= -g_hi where the faces bound it
+        if keep:  # the box lo_a <= u_a <= hi_a (+-32767: unbounded) must hold a point of the ball
             near, empty = ti.cast(0, ti.i64), False
             for axis in ti.static(range(3)):
-                s_lo, s_hi = face[2 * axis], face[2 * axis + 1]
-                g_lo = ti.select(s_lo >= s, (s_lo - s + 1) >> 1, 0)  # -_bound(s, s_lo) where bounded
-                g_hi = ti.select(s_hi >= s, (s_hi - s + 1) >> 1, 0)
-                empty |= (s_lo >= s) & (s_hi >= s) & (g_lo + g_hi > 0)
-                gap = ti.cast(ti.max(g_lo, g_hi), ti.i64)
+                lo, hi = -_bound(s, face[2 * axis]), _bound(s, face[2 * axis + 1])
+                empty |= lo > hi
+                gap = ti.cast(ti.max(ti.max(lo, -hi), 0), ti.i64)  # |u_a| of the box point nearest the centre
                 near += gap * gap
             if empty or near >= s:
                 keep = 0
