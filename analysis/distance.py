@@ -47,31 +47,75 @@ def spread(items):
     return -(-4 * parallel_runs() // np.maximum(items, 1))
 
 
+@ti.func
+def _is_solid(pore: ti.template(), column: ti.i32, window: ti.i32, r: ti.i32, packed: ti.template()) -> ti.i32:
+    """Whether slice r of the column is solid: a byte per slice, or (packed) a bit, 8 a byte."""
+    solid = 0
+    if ti.static(packed):
+        solid = ((pore[column * (window >> 3) + (r >> 3)] >> (r & 7)) & 1) == 0
+    else:
+        solid = pore[column * window + r] == 0
+    return solid
+
+
 @ti.kernel
-def _along_z(pore: ti.types.ndarray(), d2: ti.types.ndarray(), nx: ti.i32, ny: ti.i32, nz: ti.i32,
-             solid_below: ti.i32):
-    """d2 = squared distance to the nearest solid point of the column (i, j). Grids are flat (C
-    order) in the kernels: Taichi's multi-index costs more than the work here."""
-    for column in range(nx * ny):
-        base = column * nz
-        gap = UNREACHED
-        if solid_below:
-            gap = 0
-        for k in range(nz):
-            if pore[base + k] == 0:
+def _along_z(pore: ti.types.ndarray(), d2: ti.types.ndarray(), columns: ti.i32, window: ti.i32, first: ti.i32,
+             slices: ti.i32, ahead: ti.i32, gap_below: ti.types.ndarray(), carry: ti.i32, packed: ti.template()):
+    """d2 = squared distance to the nearest solid point of the column, for `slices` consecutive
+    slices of every column (d2: columns x slices, C order). pore: columns x `window` slices (pore
+    flags, a byte or a bit each), a ring: the first output slice at ring slice `first`, the slices
+    above it following (wrapping to 0), `ahead` >= `slices` of them in the ring. gap_below[column]:
+    the 1D distance below the first output slice (0: solid there; UNREACHED: none), replaced by
+    that of slice `carry` (none where carry < 0) for the next slab. Solid further above than the
+    ring holds is not seen (the distance comes out too large, never too small). Grids are flat
+    (C order) in the kernels: Taichi's multi-index costs more than the work here."""
+    for column in range(columns):
+        out = column * slices
+        gap = gap_below[column]
+        r = first
+        for k in range(slices):
+            if _is_solid(pore, column, window, r, packed):
                 gap = 0
             elif gap < UNREACHED:
                 gap += 1
-            d2[base + k] = gap
+            d2[out + k] = gap
+            if k == carry:
+                gap_below[column] = gap
+            r += 1
+            if r == window:
+                r = 0
         gap = UNREACHED
-        for kk in range(nz):
-            k = nz - 1 - kk
-            if pore[base + k] == 0:
+        r = (first + ahead - 1) % window
+        for kk in range(ahead):
+            k = ahead - 1 - kk
+            if _is_solid(pore, column, window, r, packed):
                 gap = 0
             elif gap < UNREACHED:
                 gap += 1
-            g = ti.min(gap, d2[base + k])
-            d2[base + k] = g * g if g < 46341 else UNREACHED  # 46341^2 > 2^31
+            if k < slices:
+                g = ti.min(gap, d2[out + k])
+                d2[out + k] = g * g if g < 46341 else UNREACHED  # 46341^2 > 2^31
+            r -= 1
+            if r < 0:
+                r = window - 1
+
+
+@ti.kernel
+def _pack(pore: ti.types.ndarray(), columns: ti.i32, slices: ti.i32, ring: ti.types.ndarray(), window: ti.i32,
+          first: ti.i32):
+    """Stores the pore flags (columns x slices, a byte each) as bits of the ring (columns x window
+    bits, 8 a byte), slice q at ring slice (first + q) % window."""
+    for column in range(columns):
+        r = first
+        for q in range(slices):
+            byte, bit = column * (window >> 3) + (r >> 3), ti.cast(1 << (r & 7), ti.u8)
+            if pore[column * slices + q]:
+                ring[byte] |= bit
+            else:
+                ring[byte] &= ~bit
+            r += 1
+            if r == window:
+                r = 0
 
 
 _LANES = 4  # lines a run takes side by side: their envelopes' dependency chains overlap in the CPU
@@ -172,10 +216,21 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
     if pore.size >= 2**31:
         raise ValueError(f"a grid of {pore.shape} points: at most 2^31 are supported")
     d2 = np.empty(pore.shape, np.int32)
-    flat = d2.reshape(-1)
     flags = np.ascontiguousarray(pore)
     flags = flags.view(np.uint8) if flags.dtype == np.bool_ else flags.astype(np.uint8)  # a bool grid is not copied
-    _along_z(flags.reshape(-1), flat, nx, ny, nz, int(solid_below))
+    below = np.full(nx * ny, 0 if solid_below else UNREACHED, np.int32)
+    _along_z(flags.reshape(-1), d2.reshape(-1), nx * ny, nz, 0, nz, nz, below, -1, False)
+    lateral_passes(d2, periodic_xy)
+    if pore.size and d2.max() == UNREACHED:
+        raise ValueError("the grid holds no solid point: every pore is unbounded")
+    return d2
+
+
+def lateral_passes(d2: np.ndarray, periodic_xy: bool) -> None:
+    """The y and x passes of the distance transform, in place, on squared distances along z
+    (int32, nx x ny x nz, C order): each slice on its own."""
+    nx, ny, nz = d2.shape
+    flat = d2.reshape(-1)
     for n, stride, outer, lines in ((ny, nz, ny * nz, nx * nz), (nx, ny * nz, nz, ny * nz)):  # y, then x
         length = n + 2 * (n // 2 + 1) + 2
         runs = worker_runs(lines)
@@ -184,6 +239,32 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
         line_values = np.empty(runs * _LANES * n, np.int32)
         _along_line(flat, n, stride, outer, nz, int(periodic_xy), lines, length, vertex, value, bound, line_values,
                     int(spread(runs)))
-    if pore.size and d2.max() == UNREACHED:
-        raise ValueError("the grid holds no solid point: every pore is unbounded")
-    return d2
+
+
+class PoreRing:
+    """The pore flags of `window` consecutive slices of a grid too large to hold (nx x ny), a bit
+    a point: slice z at ring slice z % window (window a multiple of 8)."""
+
+    def __init__(self, nx: int, ny: int, slices: int):
+        self.shape, self.window = (nx, ny), -(-slices // 8) * 8
+        self.bits = np.zeros(nx * ny * self.window // 8, np.uint8)
+
+    def store(self, z: int, pore: np.ndarray) -> None:
+        """Pore flags (bool, nx x ny x n) of the slices z..z+n-1, over those a window below."""
+        flags = np.ascontiguousarray(pore).view(np.uint8)
+        _pack(flags.reshape(-1), self.bits.size * 8 // self.window, pore.shape[2], self.bits, self.window,
+              z % self.window)
+
+    @small_pages()
+    def squared_distance(self, z: int, slices: int, ahead: int, gap_below: np.ndarray, carry: int,
+                         periodic_xy: bool) -> np.ndarray:
+        """Squared distances (int32, nx x ny x slices) of the slices z..z+slices-1 from the
+        ring's slices z..z+ahead-1 and the 1D distances below z per column (`_along_z`, which also
+        carries them on to slice z + carry). Exact where the distance is at most the solid the
+        ring holds above the slab, ahead - slices slices (or where the grid's top lies within the
+        ring); too large elsewhere."""
+        d2 = np.empty((*self.shape, slices), np.int32)
+        _along_z(self.bits, d2.reshape(-1), self.shape[0] * self.shape[1], self.window, z % self.window, slices,
+                 ahead, gap_below, carry, True)
+        lateral_passes(d2, periodic_xy)
+        return d2

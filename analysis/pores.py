@@ -32,7 +32,6 @@ spacing) and number and volume distributions. Periodic in x and y like the dista
 """
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterator
 
 import numpy as np
 import taichi as ti
@@ -295,17 +294,20 @@ def _span(lo: ti.i32, hi: ti.i32) -> ti.i64:
 
 @ti.func
 def _cover_ball(t: ti.i32, s: ti.i32, reach: ti.i32, offset: ti.i32, centres: ti.template(), box: ti.template(),
-                nx: ti.i32, ny: ti.i32, nz: ti.i32, periodic: ti.i32, thickness: ti.template(), mask: ti.template(),
-                column: ti.template(), root: ti.template(), table: ti.template()):
-    """The ball of squared radius s about centres[t] (packed i, j, k), within its useful box, sets
-    thickness = s on the points it covers first (flat grids as in `_uncovered`). Block masks of
-    the ball from the level's table at `offset`, or worked out (offset < 0)."""
+                nx: ti.i32, ny: ti.i32, nz: ti.i32, k0: ti.i32, periodic: ti.i32, thickness: ti.template(),
+                mask: ti.template(), column: ti.template(), root: ti.template(), table: ti.template(),
+                counts: ti.template()):
+    """The ball of squared radius s about centres[t] (packed i, j, k; k - k0 on this grid, which
+    may lie outside it), within its useful box, sets thickness = s on the points it covers first
+    (flat grids as in `_uncovered`) and adds their number to counts[s]. Block masks of the ball
+    from the level's table at `offset`, or worked out (offset < 0)."""
     nby, nbz = (ny + BLOCK - 1) // BLOCK, (nz + BLOCK - 1) // BLOCK
     nw = (nbz + 63) // 64
     w_table = 2 * reach + 4
     packed = centres[t]
-    i, j, k = ti.cast(packed >> 42, ti.i32), ti.cast((packed >> 21) & _FIELD, ti.i32), ti.cast(packed & _FIELD, ti.i32)
+    i, j, k = ti.cast(packed >> 42, ti.i32), ti.cast((packed >> 21) & _FIELD, ti.i32), ti.cast(packed & _FIELD, ti.i32) - k0
     lim = ti.Vector([_limit(box[t, q], reach) for q in ti.static(range(6))])  # read once: no reloads in the rows
+    covered = ti.cast(0, ti.i64)
     x0, xe = _extent(i, reach, -lim[0], lim[1], nx, periodic)
     while x0 < xe:
         x1, xw, bx = _piece(x0, xe, nx, periodic)
@@ -340,6 +342,7 @@ def _cover_ball(t: ti.i32, s: ti.i32, reach: ti.i32, offset: ti.i32, centres: ti
                         mine = old & new  # the points this ball covers first
                         if mine != 0 and (old & ~new) == 0:
                             ti.atomic_and(column[row * nw + w], ~low)  # the block is done
+                        covered += ti.math.popcnt(mine)
                         first = ((BLOCK * bx * ny) + BLOCK * by) * nz + BLOCK * bz
                         while mine != 0:
                             bit = mine & (-mine)
@@ -348,12 +351,15 @@ def _cover_ball(t: ti.i32, s: ti.i32, reach: ti.i32, offset: ti.i32, centres: ti
                             thickness[first + ((q >> 4) * ny + ((q >> 2) & 3)) * nz + (q & 3)] = s
             y0 = y1
         x0 = x1
+    if covered > 0:
+        ti.atomic_add(counts[s], covered)
 
 
 @ti.kernel
 def _cover_levels(info: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti.types.ndarray(), nx: ti.i32,
-                  ny: ti.i32, nz: ti.i32, periodic: ti.i32, thickness: ti.types.ndarray(), mask: ti.types.ndarray(),
-                  column: ti.types.ndarray(), root: ti.types.ndarray(), table: ti.types.ndarray()):
+                  ny: ti.i32, nz: ti.i32, k0: ti.i32, periodic: ti.i32, thickness: ti.types.ndarray(), mask: ti.types.ndarray(),
+                  column: ti.types.ndarray(), root: ti.types.ndarray(), table: ti.types.ndarray(),
+                  counts: ti.types.ndarray()):
     """A group of levels, largest first, one parallel loop each (so one level ends before the next
     begins), in one launch: info[g] = (s, first centre, end, reach, table offset or -1, spread).
     Every spread-th iteration takes a ball: a level of few (large) balls still makes the
@@ -362,22 +368,23 @@ def _cover_levels(info: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti
         for it in range((info[g, 2] - info[g, 1]) * info[g, 5]):
             if it % info[g, 5] == 0:
                 _cover_ball(info[g, 1] + it // info[g, 5], info[g, 0], info[g, 3], info[g, 4], centres, box, nx, ny,
-                            nz, periodic, thickness, mask, column, root, table)
+                            nz, k0, periodic, thickness, mask, column, root, table, counts)
 
 
-def _ridge_by_level(d: np.ndarray, shape: tuple[int, int, int], periodic: int, s_max: int):
-    """The ridge of the flat distances d (marked in d), sorted by level, largest first: levels,
-    their first and end places, the packed centres and their useful boxes."""
+def ridge_by_level(d: np.ndarray, shape: tuple[int, int, int], periodic: int, smin: np.ndarray):
+    """The ridge of the flat distances d (marked in d; smin: `containing_ball` of at least their
+    largest), sorted by level, largest first: levels, their first and end places, the packed
+    centres and their useful boxes."""
     runs = worker_runs(shape[0] * shape[1])
-    count = np.zeros((runs, s_max + 1), np.int32)
-    _ridge(d, *shape, periodic, containing_ball(s_max), count, int(spread(runs)))
+    count = np.zeros((runs, smin.shape[1]), np.int32)
+    _ridge(d, *shape, periodic, smin, count, int(spread(runs)))
     per_level = count.sum(0)
     levels = np.flatnonzero(per_level)[::-1]
     ends = np.cumsum(per_level[levels])
     starts = ends - per_level[levels]
     slot = np.zeros_like(count)
     slot[:, levels] = starts + np.cumsum(count[:, levels], 0) - count[:, levels]
-    centres = np.empty(int(ends[-1]), np.int64)
+    centres = np.empty(int(ends[-1]) if len(ends) else 0, np.int64)
     box = np.empty((len(centres), 6), np.int8)
     _sort_ridge(d, *shape, periodic, slot, centres, box, int(spread(runs)))
     return levels, starts, ends, centres, box
@@ -400,34 +407,51 @@ def _level_groups(levels: np.ndarray, starts: np.ndarray, ends: np.ndarray, root
 
 
 @small_pages()
-def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> np.ndarray:
+def cover_counts(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Squared local thickness (int32, grid spacings^2) from the squared distances d2 (int32):
-    at every pore point the largest s(c) of the lattice balls {|v - c|^2 < s(c)} holding it.
-    overwrite: write the result into d2 (which every pore point's own ball makes safe: the
-    thickness is never below the distance), saving a grid of memory."""
+    at every pore point the largest s(c) of the lattice balls {|v - c|^2 < s(c)} holding it; and
+    the pore points per squared thickness (int64, s = 0..max; 0 for the solid). overwrite: write
+    the thickness into d2 (which every pore point's own ball makes safe: the thickness is never
+    below the distance), saving a grid of memory."""
     s_max = int(d2.max(initial=0))
     thickness = d2 if overwrite and d2.flags.c_contiguous else np.array(d2, order="C")
     if s_max == 0:
-        return thickness
+        return thickness, np.zeros(1, np.int64)
     if s_max > 32767**2 or max(d2.shape) > _FIELD or d2.size >= 2**31:
         raise ValueError(f"a grid of {d2.shape} points with pores of {math.isqrt(s_max)} grid spacings in radius: "
                          f"at most 2^31 points, {_FIELD} along an axis, and radii up to 32767 are supported")
     shape, periodic = d2.shape, int(periodic_xy)
     d = thickness.reshape(-1)  # the distances, the ridge marked in them, then the thickness over them
-    levels, starts, ends, centres, box = _ridge_by_level(d, shape, periodic, s_max)
+    levels, starts, ends, centres, box = ridge_by_level(d, shape, periodic, containing_ball(s_max))
+    return thickness, cover_levels(d, d, shape, periodic, levels, starts, ends, centres, box, s_max)
+
+
+def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> np.ndarray:
+    """The squared local thickness alone (`cover_counts`)."""
+    return cover_counts(d2, periodic_xy, overwrite)[0]
+
+
+def cover_levels(thickness: np.ndarray, pore: np.ndarray, shape: tuple[int, int, int], periodic: int,
+                 levels: np.ndarray, starts: np.ndarray, ends: np.ndarray, centres: np.ndarray, box: np.ndarray,
+                 s_max: int, k0: int = 0) -> np.ndarray:
+    """The covering: thickness (flat, shape) = s on every pore point (pore: flat, nonzero there)
+    from the balls of the levels (s, largest first; centres[starts[g]:ends[g]] of level g, with
+    their useful boxes; centres' k less k0 on this grid; s_max >= every level). Returns the
+    points per squared thickness (int64, s = 0..s_max; 0 for the solid)."""
     blocks = [-(-n // BLOCK) for n in shape]
     mask = np.empty(np.prod(blocks), np.int64)
     column = np.empty(blocks[0] * blocks[1] * -(-blocks[2] // 64), np.int64)
-    _uncovered(d, *shape, mask, column)
+    _uncovered(pore, *shape, mask, column)
     root = np.zeros(s_max + 1, np.int32)
     root[1:] = np.floor(np.sqrt(np.arange(s_max))).astype(np.int32)  # isqrt(D - 1): float64 is exact here
     info, sizes = _level_groups(levels, starts, ends, root)
-    table = np.zeros(int(sizes.sum(1).max()), np.int64)
+    table = np.zeros(int(sizes.sum(1).max(initial=0)), np.int64)
+    counts = np.zeros(s_max + 1, np.int64)
     for part, size in zip(info, sizes):
         if size.any():
             _level_tables(part, root, table)
-        _cover_levels(part, centres, box, *shape, periodic, d, mask, column, root, table)
-    return thickness
+        _cover_levels(part, centres, box, *shape, k0, periodic, thickness, mask, column, root, table, counts)
+    return counts
 
 
 def local_thickness(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
@@ -435,65 +459,6 @@ def local_thickness(pore: np.ndarray, periodic_xy: bool = True, solid_below: boo
     point, 0 in the solid. pore: bool (nx, ny, nz)."""
     thickness = cover(squared_distance(pore, periodic_xy, solid_below), periodic_xy, overwrite=True)
     return np.sqrt(thickness, dtype=np.float32)
-
-
-def _reach(largest: int) -> int:
-    """Slices a ball of squared radius up to `largest` reaches past its centre's, plus one."""
-    return math.isqrt(max(largest, 1) - 1) + 1
-
-
-def _largest_squared_distance(pore_slab: Callable[[int, int], np.ndarray], nz: int, slices: int,
-                              periodic_xy: bool, solid_below: bool) -> int:
-    """An upper bound of the largest squared distance to the solid over the grid, from slabs of at
-    most `slices` slices: the core of each slab with half its slices as halo. Cutting a slab only
-    removes solid, so its distances bound the true ones from above (and equal them where they do
-    not exceed the halo). Stops at the first slab whose pores are too large for chunks of
-    `slices` slices."""
-    halo = slices // 4
-    core = max(1, slices - 2 * halo)
-    largest = 0
-    for k0 in range(0, nz, core):
-        k1 = min(nz, k0 + core)
-        a, b = max(0, k0 - halo), min(nz, k1 + halo)
-        slab = pore_slab(a, b)
-        if slab.all() and not (solid_below and a == 0):
-            raise ValueError(f"slices {a}..{b - 1} hold no solid: the pores are too large for chunks of "
-                             f"{slices * slab.shape[0] * slab.shape[1]} points")
-        d2 = squared_distance(slab, periodic_xy, solid_below and a == 0)
-        largest = max(largest, int(d2[:, :, k0 - a:k1 - a].max()))
-        _check_chunk(_reach(largest), slices, slab.shape[0] * slab.shape[1])
-    return largest
-
-
-def _check_chunk(reach: int, slices: int, points_per_slice: int) -> None:
-    if slices < 4 * reach + 1:
-        raise ValueError(f"pores of {reach} grid spacings in radius (or more) need chunks of at least "
-                         f"{4 * reach + 1} slices ({(4 * reach + 1) * points_per_slice} points), more than "
-                         f"{slices * points_per_slice}")
-
-
-def thickness_chunks(pore_slab: Callable[[int, int], np.ndarray], nz: int, points_per_slice: int, max_points: int,
-                     periodic_xy: bool = True, solid_below: bool = True) -> Iterator[tuple[int, int, np.ndarray]]:
-    """(k0, k1, squared local thickness of the slices k0..k1-1) over a grid of nz slices whose pore
-    space `pore_slab(a, b)` (bool, nx x ny x (b - a)) gives slab by slab, holding at most
-    `max_points` grid points at once. A grid that fits comes whole. Otherwise each chunk is
-    computed on its slab with a halo of 2 R slices on each side, R >= the largest radius (bounded
-    first, slab by slab), and is exact: a chunk point's thickness comes from balls centred within
-    R of it, whose radii come from the solid within 2 R. A centre nearer the cut than that may see
-    too large a radius rho (its solid was cut off), but its ball cannot reach the chunk: the point
-    of the ball halfway between it and the cut solid lies (rho + e) / 2 from any solid, e its
-    distance from the cut, and that is at most R, so rho + e < 2 R, short of the chunk."""
-    slices = max_points // points_per_slice
-    if nz <= slices:
-        yield 0, nz, cover(squared_distance(pore_slab(0, nz), periodic_xy, solid_below), periodic_xy, overwrite=True)
-        return
-    reach = _reach(_largest_squared_distance(pore_slab, nz, slices, periodic_xy, solid_below))
-    core = slices - 4 * reach
-    for k0 in range(0, nz, core):
-        k1 = min(nz, k0 + core)
-        a, b = max(0, k0 - 2 * reach), min(nz, k1 + 2 * reach)
-        d2 = squared_distance(pore_slab(a, b), periodic_xy, solid_below and a == 0)
-        yield k0, k1, cover(d2, periodic_xy, overwrite=True)[:, :, k0 - a:k1 - a]
 
 
 @dataclass(frozen=True)

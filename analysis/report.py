@@ -5,6 +5,7 @@ files in a folder (DESIGN.md section 6)."""
 import contextlib
 import logging
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -12,8 +13,9 @@ from analysis.contacts import KINDS, coordination, histogram
 from analysis.network import Electrical, film_resistance
 from analysis.plots import pore_size_distribution as plot_pore_sizes
 from analysis.plots import porosity_profile
-from analysis.pores import distribution_from_counts, squared_thickness_counts, thickness_chunks
+from analysis.pores import distribution_from_counts
 from analysis.porosity import PorosityResult, film_porosity, spheres_nm
+from analysis.thickness_stream import thickness_chunks
 from analysis.voxels import solid_chunk
 from analysis.vtk_io import ImageStream, write_particles
 from taichi_dem.config import AnalysisSection
@@ -23,9 +25,10 @@ from taichi_dem.snapshot import Snapshot
 log = logging.getLogger("taichi_dem")
 
 
-def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path) -> dict:
+def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path,
+            progress: Callable[[float], None] | None = None) -> dict:
     """Analyse `snap`; writes porosity_profile.csv, coordination.csv and plots/porosity_profile.png
-    into `folder` and returns the results (SI)."""
+    into `folder` and returns the results (SI). progress(fraction): the pore-size grid done."""
     por = film_porosity(snap, h=cfg.grid_spacing * 1e9, top_skin=cfg.top_skin * 1e9,
                         height_quantile=cfg.height_quantile, max_chunk_points=cfg.max_chunk_points)
     write_csv(folder / "porosity_profile.csv", {"z_m": por.z * 1e-9, "porosity": por.profile})
@@ -41,7 +44,8 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path) -> dict:
     resistance = {d: film_resistance(snap, electrical, d, res.rtol, cfg.height_quantile, res.sensor_length,
                                      res.sensor_gap, res.solver) for d in res.directions} if res.enabled else {}
     potentials = {f"potential_{d}": r.pop("potential_V") for d, r in resistance.items()}
-    pores = _pore_sizes(snap, cfg, por, folder) if cfg.pore_sizes else {"skipped": "analysis.pore_sizes = false"}
+    pores = (_pore_sizes(snap, cfg, por, folder, progress) if cfg.pore_sizes
+             else {"skipped": "analysis.pore_sizes = false"})
     if cfg.vtk:
         write_particles(folder / "vtk" / "particles_analysis.vtp", snap,
                         {"coordination": counts["total"], "coordination_bonded": counts["bonded"],
@@ -54,35 +58,39 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path) -> dict:
             "particles": snap.n}
 
 
-def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folder: Path) -> dict:
-    """Local thickness on the porosity grid, chunk by chunk along z with at most
-    cfg.max_pore_grid_points points held at once; its distributions, CSV, plot and
-    `vtk/pore_size.vti` (streamed chunk by chunk). Skipped, and said so, where the pores need
-    chunks larger than the limit."""
+def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folder: Path,
+                progress: Callable[[float], None] | None) -> dict:
+    """Local thickness on the porosity grid, whole or streamed along z in chunks of at most
+    cfg.max_pore_grid_points points (`analysis.thickness_stream`); its distributions, CSV, plot
+    and `vtk/pore_size.vti` (streamed chunk by chunk; for grids of at most cfg.max_image_points
+    points). Left out, and said so, where the grid holds no solid."""
     grid = por.grid
     pos, radius, box = spheres_nm(snap)
     h = float(np.cbrt(grid.hx * grid.hy * grid.hz))  # the spacings differ by less than h / n
     counts, chunks = np.zeros(1, np.int64), 0
     try:
+        write_image = cfg.vtk and grid.nx * grid.ny * grid.nz <= cfg.max_image_points
         image = ImageStream(folder / "vtk" / "pore_size.vti", "pore_diameter", (grid.nx, grid.ny, grid.nz),
                             (grid.hx * 1e-9, grid.hy * 1e-9, grid.hz * 1e-9),
                             (0.5 * grid.hx * 1e-9, 0.5 * grid.hy * 1e-9, (grid.z0 + 0.5 * grid.hz) * 1e-9))
-        with image if cfg.vtk else contextlib.nullcontext():
-            for _, _, thickness in thickness_chunks(lambda a, b: solid_chunk(pos, radius, box, grid, a, b) == 0,
-                                                    grid.nz, grid.points_per_slice, cfg.max_pore_grid_points):
-                part = squared_thickness_counts(thickness)
+        with image if write_image else contextlib.nullcontext():
+            for _, k1, thickness, part in thickness_chunks(lambda a, b: solid_chunk(pos, radius, box, grid, a, b) == 0,
+                                                          (grid.nx, grid.ny, grid.nz), cfg.max_pore_grid_points):
                 counts = np.pad(counts, (0, max(0, len(part) - len(counts))))
                 counts[:len(part)] += part
                 chunks += 1
-                if cfg.vtk:
+                if write_image:
                     image.write(2e-9 * h * np.sqrt(thickness, dtype=np.float32))
+                if progress:
+                    progress(k1 / grid.nz)
     except ValueError as err:
-        why = f"{err}; raise analysis.max_pore_grid_points (about 12 bytes per point) or coarsen analysis.grid_spacing"
-        log.warning("pore sizes left out: %s", why)
-        return {"skipped": why}
+        log.warning("pore sizes left out: %s", err)
+        return {"skipped": str(err)}
     sizes = distribution_from_counts(counts, h, cfg.pore_size_bins)
     write_csv(folder / "pore_sizes.csv", {"diameter_low_m": sizes.edges[:-1] * 1e-9,
                                           "diameter_high_m": sizes.edges[1:] * 1e-9,
                                           "pore_point_fraction": sizes.number, "dV_dlog10d": sizes.volume_density})
     plot_pore_sizes(folder / "plots" / "pore_sizes.png", sizes.edges, sizes.volume_density, sizes.mode)
-    return {**sizes.to_dict(), "grid_spacing_m": h * 1e-9, "chunks": chunks}
+    image_note = {} if write_image or not cfg.vtk else {"image_skipped": f"{grid.nx * grid.ny * grid.nz} grid points, "
+                                                                         f"more than analysis.max_image_points"}
+    return {**sizes.to_dict(), "grid_spacing_m": h * 1e-9, "chunks": chunks, **image_note}

@@ -1,13 +1,15 @@
 """Analysis speed and memory: the pore size distribution (local thickness) of a 256^3 image against
-PoreSpy's local_thickness on the same image; grid porosity (and the pore sizes where the grid fits
-analysis.max_pore_grid_points) of the thesis film (about 600,000 particles, 2000 nm box) at h = 1 nm
-and 0.5 nm; the resistance of the film's particle network by pyamg against scipy's direct solver.
+PoreSpy's local_thickness on the same image; grid porosity and pore sizes (streamed along z above
+analysis.max_pore_grid_points) of the thesis film (about 600,000 particles, 2000 nm box) at h = 1 nm,
+its porosity alone at 0.5 nm (the pore sizes there would take some 8 hours on 2 cores); the
+resistance of the film's particle network by pyamg against scipy's direct solver.
 Targets on 2 CPU cores: PSD of 256^3 <= 1 s (>= 5x PoreSpy), porosity + PSD of the thesis film at
 h = 1 nm within 8 GB, resistance of the 600k-particle network <= 10 s. Each measurement runs in its
 own process (peak memory = its maximum resident set). Prints a table and writes
 benchmarks/results/analysis.json.
 
-usage: python benchmarks/analysis.py [--count 14500] [--spacings 1.0 0.5] [--skip-porespy] [--tasks ...]
+usage: python benchmarks/analysis.py [--count 14500] [--spacings 1.0] [--porosity-spacings 0.5] [--skip-porespy]
+       [--tasks ...]
 """
 from __future__ import annotations
 
@@ -85,14 +87,15 @@ def worker(task: str, arg: str) -> list[dict]:
             radius = ps.filters.local_thickness(image)
             row["mean_diameter"] = float(2 * radius[image].mean())
         row.update({"points": int(image.size), "wall_s": time.perf_counter() - t0})
-    elif task.startswith("film_h="):
+    elif task.startswith(("film_h=", "porosity_h=")):
         from analysis.report import analyze
         from taichi_dem.config import validate_config
         from taichi_dem.snapshot import load_snapshot
 
         h = float(task.split("=")[1])
         snap = load_snapshot(arg)
-        cfg = validate_config({"analysis": {"grid_spacing": f"{h} nm", "vtk": False, "pore_sizes": True,
+        cfg = validate_config({"analysis": {"grid_spacing": f"{h} nm", "vtk": False,
+                                            "pore_sizes": task.startswith("film_h="),
                                             "resistance": {"enabled": False}}}).analysis
         t0 = time.perf_counter()
         out = analyze(snap, cfg, RESULTS_DIR / "analysis_run.tmp")
@@ -149,17 +152,20 @@ def _image256() -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--count", type=int, default=14500, help="aggregates of the thesis film")
-    parser.add_argument("--spacings", type=float, nargs="+", default=[1.0, 0.5])
+    parser.add_argument("--spacings", type=float, nargs="+", default=[1.0], help="film porosity and pore sizes (nm)")
+    parser.add_argument("--porosity-spacings", type=float, nargs="+", default=[0.5], help="film porosity alone (nm)")
     parser.add_argument("--skip-porespy", action="store_true")
     parser.add_argument("--tasks", nargs="+", metavar="TASK",
-                        help="only these rows (psd256 scipy_edt256 porespy256 film_h=H resistance_amg resistance_direct)")
+                        help="only these rows (psd256 scipy_edt256 porespy256 film_h=H porosity_h=H resistance_amg "
+                             "resistance_direct)")
     parser.add_argument("--worker", nargs=2, metavar=("TASK", "ARG"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         print(json.dumps(worker(*args.worker)))
         return
     tasks = ["psd256", "scipy_edt256"] + ([] if args.skip_porespy else ["porespy256"]) + \
-        [f"film_h={h}" for h in args.spacings] + ["resistance_amg", "resistance_direct"]
+        [f"film_h={h}" for h in args.spacings] + [f"porosity_h={h}" for h in args.porosity_spacings] + \
+        ["resistance_amg", "resistance_direct"]
     tasks = args.tasks or tasks
     film = str(_film(args.count)) if any(not t.endswith("256") for t in tasks) else ""
     rows = []

@@ -128,6 +128,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     defaults (a state file), with --set overrides."""
     import shutil
 
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     from analysis.report import analyze
     from taichi_dem.backend import init_backend
     from taichi_dem.config import config_to_dict, validate_config
@@ -148,7 +150,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     b = cfg.backend
     init_backend(args.arch or b.arch, args.precision or b.precision, args.threads if args.threads is not None
                  else b.threads, b.offline_cache, b.cache_dir)
-    results = analyze(load_snapshot(state), cfg.analysis, out)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                  disable=not cfg.analysis.pore_sizes, transient=True) as progress:
+        task = progress.add_task("pore sizes (fraction of the grid)", total=1.0)
+        results = analyze(load_snapshot(state), cfg.analysis, out, lambda f: progress.update(task, completed=f))
     write_json(out / "results.json", {"state": str(state), "analysis": config_to_dict(cfg.analysis), **results})
     print(f"{out}: porosity {results['porosity']['porosity']:.4f}, mean coordination "
           f"{results['coordination']['mean']['total']:.3f}")

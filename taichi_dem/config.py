@@ -340,8 +340,9 @@ class AnalysisSection(Section):
     height (the `height_quantile` of the particle tops) minus `top_skin`, on a grid of spacing
     `grid_spacing` filled in chunks of at most `max_chunk_points` points; contacts by the
     `contact_factor` rule on nominal radii; the pore size distribution (local thickness, exact on
-    the grid) on the same grid, whole up to `max_pore_grid_points` points and in chunks along z
-    with halos above (left out, and said so, only where the pores are too large for such chunks)."""
+    the grid) on the same grid, whole up to `max_pore_grid_points` points and streamed along z in
+    chunks of that many above, point for point the same; its VTK image for grids of at most
+    `max_image_points` points."""
 
     grid_spacing: Annotated[Length, Field(gt=0)] = 1e-9
     top_skin: Annotated[Length, Field(ge=0)] = 0.0
@@ -351,6 +352,7 @@ class AnalysisSection(Section):
     pore_sizes: bool = True
     max_pore_grid_points: Annotated[int, Field(ge=1000, le=2_000_000_000)] = 100_000_000  # held at once, ~12 B each
     pore_size_bins: Annotated[int, Field(ge=2, le=1000)] = 40
+    max_image_points: Annotated[int, Field(ge=0)] = 500_000_000  # vtk/pore_size.vti: 4 bytes a point
     vtk: bool = True  # vtk/pore_size.vti and vtk/particles_analysis.vtp
     resistance: ResistanceSection = ResistanceSection()
 

@@ -216,7 +216,8 @@ def analysis_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot
     from analysis.report import analyze
 
     snap = _need(snapshot, "analysis")
-    return snap, analyze(snap, ctx.config.analysis, ctx.folder)
+    task = ctx.progress.add_task("pore sizes (fraction of the grid)", total=1.0, visible=ctx.config.analysis.pore_sizes)
+    return snap, analyze(snap, ctx.config.analysis, ctx.folder, lambda f: ctx.progress.update(task, completed=f))
 
 
 def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:

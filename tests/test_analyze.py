@@ -56,8 +56,8 @@ def test_analyze_a_state_file(backend, tmp_path):
 
 
 def test_pore_sizes_in_chunks_equal_the_whole_grid(backend, tmp_path):
-    """A simple cubic stack of touching spheres, 5 layers: pore sizes chunk by chunk along z with
-    a small analysis.max_pore_grid_points are those of the whole grid, and so is the VTK image
+    """A simple cubic stack of touching spheres, 5 layers: pore sizes streamed chunk by chunk along
+    z with a small analysis.max_pore_grid_points are those of the whole grid, and so is the VTK image
     (streamed chunk by chunk)."""
     r = 2.0
     g = np.arange(4) * 2 * r + r
@@ -67,11 +67,15 @@ def test_pore_sizes_in_chunks_equal_the_whole_grid(backend, tmp_path):
     base = ["analyze", str(state), "--set", "analysis.grid_spacing='0.25 nm'", "--set", "analysis.height_quantile=1.0",
             "--set", "analysis.pore_sizes=true", "--set", "analysis.resistance.enabled=false"]
     results = {}
-    for name, limit in (("whole", 10**8), ("chunks", 64 * 64 * 40)):
-        assert main([*base, "--out", str(tmp_path / name), "--set", f"analysis.max_pore_grid_points={limit}"]) == 0
+    for name, limit, image in (("whole", 10**8, 10**9), ("chunks", 64 * 64 * 16, 10**9), ("no_image", 10**8, 1000)):
+        assert main([*base, "--out", str(tmp_path / name), "--set", f"analysis.max_pore_grid_points={limit}",
+                     "--set", f"analysis.max_image_points={image}"]) == 0
         results[name] = json.loads((tmp_path / name / "results.json").read_text())["pore_sizes"]
     whole, chunks = results["whole"], results["chunks"]
-    assert whole["chunks"] == 1 and chunks["chunks"] > 2
+    assert whole["chunks"] == 1 and chunks["chunks"] > 2 and "image_skipped" not in whole
+    assert "max_image_points" in results["no_image"]["image_skipped"]  # a grid too large for its image
+    assert not (tmp_path / "no_image" / "vtk" / "pore_size.vti").exists()
+    assert results["no_image"]["diameter_mean_m"] == whole["diameter_mean_m"]
     for key in ("diameter_mode_m", "diameter_median_m", "diameter_mean_m"):
         assert chunks[key] == whole[key]
     # the largest sphere in the cubic cell's pore: radius (sqrt(3) - 1) r
@@ -81,3 +85,17 @@ def test_pore_sizes_in_chunks_equal_the_whole_grid(backend, tmp_path):
     images = [read_image(tmp_path / name / "vtk" / "pore_size.vti") for name in ("whole", "chunks")]
     assert np.array_equal(images[0]["pore_diameter"], images[1]["pore_diameter"])
     assert images[0]["pore_diameter"].max() == pytest.approx(2 * (np.sqrt(3) - 1) * r * 1e-9, rel=0.15)
+
+
+def test_analysis_reports_its_progress_through_the_pore_grid(backend, tmp_path):
+    """analyze(..., progress) hears the fraction of the pore-size grid done, up to 1, chunk by chunk."""
+    from analysis.report import analyze
+    from taichi_dem.config import validate_config
+    from taichi_dem.snapshot import load_snapshot
+
+    snap = load_snapshot(layer_state(tmp_path / "layer.npz"))
+    cfg = validate_config({"analysis": {"grid_spacing": "0.25 nm", "max_pore_grid_points": 64 * 64 * 4, "vtk": False,
+                                        "resistance": {"enabled": False}}}).analysis
+    heard = []
+    analyze(snap, cfg, tmp_path / "out", heard.append)
+    assert len(heard) > 2 and heard == sorted(heard) and heard[-1] == 1.0

@@ -6,7 +6,8 @@ from scipy import ndimage
 
 from analysis.distance import squared_distance
 from analysis.pores import (containing_ball, cover, distribution_from_counts, local_thickness, pore_size_distribution,
-                            squared_thickness_counts, thickness_chunks)
+                            squared_thickness_counts)
+from analysis.thickness_stream import radius_bound, streamed_thickness, thickness_chunks
 
 
 def ball(n, radius, centre=None):
@@ -111,17 +112,24 @@ def slits_pore(shape, widths, wall):
 
 @pytest.mark.parametrize("pore", [spheres_pore(np.array([18, 16, 90]), 60, (2.0, 4.0), 3),
                                   slits_pore((6, 7, 90), [13, 9, 13, 11, 13, 8, 13], 2)], ids=["spheres", "slits"])
-def test_chunks_with_halos_equal_the_whole_grid(backend, pore):
-    """Pore sizes chunk by chunk along z (bounded memory) are the whole grid's, point by point."""
+def test_streamed_chunks_equal_the_whole_grid(backend, pore):
+    """Pore sizes streamed along z (bounded memory) are the whole grid's, point by point, for
+    chunks down to one slice, much thinner than the pores."""
     nx, ny, nz = pore.shape
-    whole = cover(squared_distance(pore, True, True), True)
-    for slices in (40, 45, 52, 59):  # chunk boundaries at different depths in the pores
-        parts = list(thickness_chunks(lambda a, b: pore[:, :, a:b], nz, nx * ny, nx * ny * slices, True, True))
-        assert len(parts) > 2
-        assert [k0 for k0, _, _ in parts] == sorted(k0 for k0, _, _ in parts) and parts[-1][1] == nz
-        assert np.array_equal(np.concatenate([t for _, _, t in parts], axis=2), whole)
-    with pytest.raises(ValueError, match="too large for chunks|need chunks of at least"):
-        list(thickness_chunks(lambda a, b: pore[:, :, a:b], nz, nx * ny, nx * ny * 12, True, True))
+    d2 = squared_distance(pore, True, True)
+    whole = cover(d2, True)
+    for slices in (1, 7, 13, 29, 40):  # chunk boundaries at different depths in the pores
+        parts = list(thickness_chunks(lambda a, b: pore[:, :, a:b], pore.shape, nx * ny * slices, True, True))
+        assert [(k0, k1) for k0, k1, _, _ in parts] == [(k, min(k + slices, nz)) for k in range(0, nz, slices)]
+        assert np.array_equal(np.concatenate([t for _, _, t, _ in parts], axis=2), whole)
+        for _, _, t, counts in parts:  # the points each ball covers first, counted by the covering
+            assert np.array_equal(counts[1:], np.bincount(t.ravel(), minlength=len(counts))[1:])
+    bound = radius_bound(lambda a, b: pore[:, :, a:b], pore.shape, nx * ny * 20, True, True)
+    largest = np.sqrt(d2.max(axis=(0, 1)))  # over each slice
+    assert (largest <= bound).all() and (bound <= largest.max() + 2 * np.sqrt(3) * 5 + 2).all()
+    too_small = int(np.sqrt(d2.max())) - 1  # a bound below the largest radius is caught, never used
+    with pytest.raises(ValueError, match="beyond the bound"):
+        list(streamed_thickness(lambda a, b: pore[:, :, a:b], pore.shape, 10, True, True, reach=too_small))
 
 
 def test_distribution_from_counts_is_exact():
