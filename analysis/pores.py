@@ -305,7 +305,8 @@ def _cover_ball(t: ti.i32, s: ti.i32, reach: ti.i32, offset: ti.i32, centres: ti
     nw = (nbz + 63) // 64
     w_table = 2 * reach + 4
     packed = centres[t]
-    i, j, k = ti.cast(packed >> 42, ti.i32), ti.cast((packed >> 21) & _FIELD, ti.i32), ti.cast(packed & _FIELD, ti.i32) - k0
+    i, j = ti.cast(packed >> 42, ti.i32), ti.cast((packed >> 21) & _FIELD, ti.i32)
+    k = ti.cast(packed & _FIELD, ti.i32) - k0
     lim = ti.Vector([_limit(box[t, q], reach) for q in ti.static(range(6))])  # read once: no reloads in the rows
     covered = ti.cast(0, ti.i64)
     x0, xe = _extent(i, reach, -lim[0], lim[1], nx, periodic)
@@ -357,9 +358,9 @@ def _cover_ball(t: ti.i32, s: ti.i32, reach: ti.i32, offset: ti.i32, centres: ti
 
 @ti.kernel
 def _cover_levels(info: ti.types.ndarray(), centres: ti.types.ndarray(), box: ti.types.ndarray(), nx: ti.i32,
-                  ny: ti.i32, nz: ti.i32, k0: ti.i32, periodic: ti.i32, thickness: ti.types.ndarray(), mask: ti.types.ndarray(),
-                  column: ti.types.ndarray(), root: ti.types.ndarray(), table: ti.types.ndarray(),
-                  counts: ti.types.ndarray()):
+                  ny: ti.i32, nz: ti.i32, k0: ti.i32, periodic: ti.i32, thickness: ti.types.ndarray(),
+                  mask: ti.types.ndarray(), column: ti.types.ndarray(), root: ti.types.ndarray(),
+                  table: ti.types.ndarray(), counts: ti.types.ndarray()):
     """A group of levels, largest first, one parallel loop each (so one level ends before the next
     begins), in one launch: info[g] = (s, first centre, end, reach, table offset or -1, spread).
     Every spread-th iteration takes a ball: a level of few (large) balls still makes the

@@ -1,7 +1,7 @@
 """Analysis speed and memory: the pore size distribution (local thickness) of a 256^3 image against
 PoreSpy's local_thickness on the same image; grid porosity and pore sizes (streamed along z above
 analysis.max_pore_grid_points) of the thesis film (about 600,000 particles, 2000 nm box) at h = 1 nm,
-its porosity alone at 0.5 nm (the pore sizes there would take some 8 hours on 2 cores); the
+its porosity alone at 0.5 nm (its pore sizes would take some 13 hours on 2 cores); the
 resistance of the film's particle network by pyamg against scipy's direct solver.
 Targets on 2 CPU cores: PSD of 256^3 <= 1 s (>= 5x PoreSpy), porosity + PSD of the thesis film at
 h = 1 nm within 8 GB, resistance of the 600k-particle network <= 10 s. Each measurement runs in its
