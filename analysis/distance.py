@@ -207,6 +207,13 @@ def _along_line(d2: ti.types.ndarray(), n: ti.i32, stride: ti.i32, outer: ti.i32
                             d2[start[lane] + q * stride] = ti.cast(dq * dq + value[row + m[lane]], ti.i32)
 
 
+def pore_flags(pore: np.ndarray) -> np.ndarray:
+    """The pore flags of a grid, flat uint8 (1: pore), as the kernels read them: a bool grid in C
+    order is not copied."""
+    flags = np.ascontiguousarray(pore)
+    return (flags.view(np.uint8) if flags.dtype == np.bool_ else (flags != 0).astype(np.uint8)).reshape(-1)
+
+
 @small_pages()
 def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bool = True) -> np.ndarray:
     """Squared Euclidean distance (grid spacings^2, int32) from every point of the bool grid `pore`
@@ -216,17 +223,16 @@ def squared_distance(pore: np.ndarray, periodic_xy: bool = True, solid_below: bo
     if pore.size >= 2**31:
         raise ValueError(f"a grid of {pore.shape} points: at most 2^31 are supported")
     d2 = np.empty(pore.shape, np.int32)
-    flags = np.ascontiguousarray(pore)
-    flags = flags.view(np.uint8) if flags.dtype == np.bool_ else flags.astype(np.uint8)  # a bool grid is not copied
+    flags = pore_flags(pore)
     below = np.full(nx * ny, 0 if solid_below else UNREACHED, np.int32)
-    _along_z(flags.reshape(-1), d2.reshape(-1), nx * ny, nz, 0, nz, nz, below, -1, False)
-    lateral_passes(d2, periodic_xy)
+    _along_z(flags, d2.reshape(-1), nx * ny, nz, 0, nz, nz, below, -1, False)
+    _lateral_passes(d2, periodic_xy)
     if pore.size and d2.max() == UNREACHED:
         raise ValueError("the grid holds no solid point: every pore is unbounded")
     return d2
 
 
-def lateral_passes(d2: np.ndarray, periodic_xy: bool) -> None:
+def _lateral_passes(d2: np.ndarray, periodic_xy: bool) -> None:
     """The y and x passes of the distance transform, in place, on squared distances along z
     (int32, nx x ny x nz, C order): each slice on its own."""
     nx, ny, nz = d2.shape
@@ -251,8 +257,7 @@ class PoreRing:
 
     def store(self, z: int, pore: np.ndarray) -> None:
         """Pore flags (bool, nx x ny x n) of the slices z..z+n-1, over those a window below."""
-        flags = np.ascontiguousarray(pore).view(np.uint8)
-        _pack(flags.reshape(-1), self.bits.size * 8 // self.window, pore.shape[2], self.bits, self.window,
+        _pack(pore_flags(pore), self.bits.size * 8 // self.window, pore.shape[2], self.bits, self.window,
               z % self.window)
 
     @small_pages()
@@ -266,5 +271,5 @@ class PoreRing:
         d2 = np.empty((*self.shape, slices), np.int32)
         _along_z(self.bits, d2.reshape(-1), self.shape[0] * self.shape[1], self.window, z % self.window, slices,
                  ahead, gap_below, carry, True)
-        lateral_passes(d2, periodic_xy)
+        _lateral_passes(d2, periodic_xy)
         return d2

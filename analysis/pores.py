@@ -40,7 +40,7 @@ from analysis.distance import spread, squared_distance, worker_runs
 from analysis.pages import small_pages
 
 BLOCK = 4  # points per block edge: 4^3 = 64 bits of a mask word
-_FIELD = (1 << 21) - 1  # a centre packs its i, j, k in 21 bits each
+FIELD = (1 << 21) - 1  # a centre packs its i, j, k in 21 bits each
 _GROUP = 8  # levels per launch of the covering (a launch costs about 0.3 ms of Python)
 _NEIGHBOURS = sorted(((a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if a or b or c),
                      key=lambda o: abs(o[0]) + abs(o[1]) + abs(o[2]))  # faces first: they prune most
@@ -305,8 +305,8 @@ def _cover_ball(t: ti.i32, s: ti.i32, reach: ti.i32, offset: ti.i32, centres: ti
     nw = (nbz + 63) // 64
     w_table = 2 * reach + 4
     packed = centres[t]
-    i, j = ti.cast(packed >> 42, ti.i32), ti.cast((packed >> 21) & _FIELD, ti.i32)
-    k = ti.cast(packed & _FIELD, ti.i32) - k0
+    i, j = ti.cast(packed >> 42, ti.i32), ti.cast((packed >> 21) & FIELD, ti.i32)
+    k = ti.cast(packed & FIELD, ti.i32) - k0
     lim = ti.Vector([_limit(box[t, q], reach) for q in ti.static(range(6))])  # read once: no reloads in the rows
     covered = ti.cast(0, ti.i64)
     x0, xe = _extent(i, reach, -lim[0], lim[1], nx, periodic)
@@ -418,9 +418,9 @@ def cover_counts(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = Fal
     thickness = d2 if overwrite and d2.flags.c_contiguous else np.array(d2, order="C")
     if s_max == 0:
         return thickness, np.zeros(1, np.int64)
-    if s_max > 32767**2 or max(d2.shape) > _FIELD or d2.size >= 2**31:
+    if s_max > 32767**2 or max(d2.shape) > FIELD or d2.size >= 2**31:
         raise ValueError(f"a grid of {d2.shape} points with pores of {math.isqrt(s_max)} grid spacings in radius: "
-                         f"at most 2^31 points, {_FIELD} along an axis, and radii up to 32767 are supported")
+                         f"at most 2^31 points, {FIELD} along an axis, and radii up to 32767 are supported")
     shape, periodic = d2.shape, int(periodic_xy)
     d = thickness.reshape(-1)  # the distances, the ridge marked in them, then the thickness over them
     levels, starts, ends, centres, box = ridge_by_level(d, shape, periodic, containing_ball(s_max))
@@ -430,6 +430,12 @@ def cover_counts(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = Fal
 def cover(d2: np.ndarray, periodic_xy: bool = True, overwrite: bool = False) -> np.ndarray:
     """The squared local thickness alone (`cover_counts`)."""
     return cover_counts(d2, periodic_xy, overwrite)[0]
+
+
+def reach_of(s: np.ndarray) -> np.ndarray:
+    """The largest |z| with z^2 < s (int32; 0 for s = 0): how far a lattice ball of squared radius
+    s reaches along an axis. isqrt(s - 1), exact in float64 here."""
+    return np.floor(np.sqrt(np.maximum(np.asarray(s, np.float64) - 1.0, 0.0))).astype(np.int32)
 
 
 def cover_levels(thickness: np.ndarray, pore: np.ndarray, shape: tuple[int, int, int], periodic: int,
@@ -443,8 +449,7 @@ def cover_levels(thickness: np.ndarray, pore: np.ndarray, shape: tuple[int, int,
     mask = np.empty(np.prod(blocks), np.int64)
     column = np.empty(blocks[0] * blocks[1] * -(-blocks[2] // 64), np.int64)
     _uncovered(pore, *shape, mask, column)
-    root = np.zeros(s_max + 1, np.int32)
-    root[1:] = np.floor(np.sqrt(np.arange(s_max))).astype(np.int32)  # isqrt(D - 1): float64 is exact here
+    root = reach_of(np.arange(s_max + 1))
     info, sizes = _level_groups(levels, starts, ends, root)
     table = np.zeros(int(sizes.sum(1).max(initial=0)), np.int64)
     counts = np.zeros(s_max + 1, np.int64)

@@ -28,9 +28,9 @@ from typing import Callable, Iterator
 import numpy as np
 import taichi as ti
 
-from analysis.distance import UNREACHED, PoreRing, squared_distance
+from analysis.distance import UNREACHED, PoreRing, pore_flags, squared_distance
 from analysis.pages import small_pages
-from analysis.pores import _FIELD, containing_ball, cover_counts, cover_levels, ridge_by_level
+from analysis.pores import FIELD, containing_ball, cover_counts, cover_levels, reach_of, ridge_by_level
 
 PoreSlab = Callable[[int, int], np.ndarray]  # (a, b) -> bool pore flags of the slices a..b-1 (nx, ny, b - a)
 
@@ -55,10 +55,10 @@ def _slab_balls(d2: np.ndarray, a: int, c0: int, c1: int, periodic: int, smin: n
     its slices a.. (one more on each side of c0..c1 where the grid has them)."""
     levels, starts, ends, centres, box = ridge_by_level(d2.reshape(-1), d2.shape, periodic, smin)
     s = np.repeat(levels.astype(np.int32), ends - starts)
-    k = (centres & _FIELD).astype(np.int32) + a
+    k = (centres & FIELD).astype(np.int32) + a
     keep = (k >= c0) & (k < c1)
     centres, s, box, k = centres[keep] + a, s[keep], box[keep], k[keep]
-    reach = np.floor(np.sqrt(s - 1.0)).astype(np.int32)  # the largest |u_z| of the ball
+    reach = reach_of(s)  # the largest |u_z| of the ball
     below, above = (np.where(box[:, q] <= 0, box[:, q], reach) for q in (4, 5))  # faces -z, +z
     z = np.int16 if k.size and k.max() + reach.max() < 2**15 else np.int32  # 22 bytes a ball, or 26
     return _Balls(centres, s, box, (k - below).astype(z), (k + above).astype(z))
@@ -99,8 +99,8 @@ def streamed_thickness(pore_slab: PoreSlab, shape: tuple[int, int, int], slices:
     ahead as its slices' bounds, and a chunk waits for the ridge of every slice whose bound
     reaches down into it."""
     nx, ny, nz = shape
-    if nx * ny * slices >= 2**31 or max(shape) > _FIELD:
-        raise ValueError(f"chunks of {slices} slices of {nx} x {ny} points: at most 2^31 points and {_FIELD} "
+    if nx * ny * slices >= 2**31 or max(shape) > FIELD:
+        raise ValueError(f"chunks of {slices} slices of {nx} x {ny} points: at most 2^31 points and {FIELD} "
                          "along an axis are supported")
     if reach is None:
         reach = radius_bound(pore_slab, shape, nx * ny * slices, periodic_xy, solid_below)
@@ -180,8 +180,7 @@ def _cover_chunk(pore: np.ndarray, z0: int, kept: list[_Balls], periodic: int,
     for balls in kept:
         _place_near(balls.s, balls.lo, balls.hi, balls.centres, balls.box, z0, z1, slot, centres, box)
     thickness = np.zeros(pore.shape, np.int32)
-    flags = np.ascontiguousarray(pore).view(np.uint8)
-    counts = cover_levels(thickness.reshape(-1), flags.reshape(-1), pore.shape, periodic, levels, starts, ends,
+    counts = cover_levels(thickness.reshape(-1), pore_flags(pore), pore.shape, periodic, levels, starts, ends,
                           centres, box, s_cap, z0)
     return thickness, counts
 
