@@ -219,7 +219,8 @@ class Simulation:
             f.fill(0)
         self.params, self.grid = model.fields(self, self.dt)
         wall_stiffnesses(state.n, state.radius, self.k_wall, model.table.values, self.grid, self.params)
-        self.nlist = NeighborList.for_state(state, reach=model.reach, skin=self.skin,
+        self.reach = max(model.reach, self._bond_reach(bridges, state))
+        self.nlist = NeighborList.for_state(state, reach=self.reach, skin=self.skin,
                                             pairs_per_particle=pairs_per_particle)
         self.history = ContactHistory(self.nlist)
         self.pair_capacity = 0
@@ -228,6 +229,22 @@ class Simulation:
         self.last_overlap = -1.0
         self.rebuild()
         self._forces(kick=False)
+
+    def _bond_reach(self, bridges: BridgeModel | None, state: ParticleState) -> float:
+        """Reach beyond touching (nm) that keeps every intact bridge listed up to its break: the
+        largest L0 + break stretch - R_i - R_j of the bridges present (0 without bridges), plus
+        a margin of 1e-4 L0 for rounding. The pair kernel still cuts the non-bonded laws at the
+        model's own reach, so only the pair list grows."""
+        if self.mode != BRIDGES or bridges is None or not self.bonds.n:
+            return 0.0
+        data = self.bonds.data.to_numpy()
+        keep = data["intact"][: self.bonds.n] != 0
+        if not keep.any():
+            return 0.0
+        length0 = data["length0"][: self.bonds.n][keep].astype(np.float64)
+        radius = state.radius.to_numpy().astype(np.float64)
+        i, j = self.bonds.pairs[keep, 0], self.bonds.pairs[keep, 1]
+        return float(np.max(length0 * (1.0 + 1e-4) + bridges.break_stretch(length0) - radius[i] - radius[j]))
 
     # --- stepping -------------------------------------------------------------------------
     def run(self, steps: int, check: bool = True) -> None:

@@ -197,3 +197,18 @@ def test_undamped_bonded_pair_conserves_energy(backend):
     energies = np.array(energies)
     assert sim.steps == 100_000 and sim.bond_energy() > 0.1 * energies[0]
     assert np.abs(energies / energies[0] - 1).max() < 1e-6
+
+
+@pytest.mark.parametrize("rh", [0.05, 0.5, 0.95])
+def test_largest_bonded_pair_is_pulled_to_its_break(backend, rh):
+    """The largest pair of the size table (11.5/11.5 nm, all contact laws on) pulled apart: its
+    bridge stretches to sigma_c L0 / E = 1.725 nm, beyond the non-bonded reach + skin at every
+    humidity, so the pair list must keep it (it used to stop with "should have broken")."""
+    big, v = 11.5, 0.05
+    sim, _ = make_sim([[50.0, 50.0, 50.0], [50.0 + 2 * big, 50.0, 50.0]], [big, big], box_nm=(150.0, 100.0, 100.0),
+                      bonds=[[0, 1]], vel=[[0, 0, 0], [v, 0, 0]], flags=[DRIVEN, DRIVEN], relative_humidity=rh)
+    assert sim.reach >= SIGMA_C * 2 * big / E  # at RH 0.05 and 0.5 the bond, not the adhesion, sets it
+    log = run_until_broken(sim, 50_000, chunk=200)
+    assert list(log["criterion"]) == ["tension"]
+    stretch = v * (log["step"][0] + 1) * sim.dt
+    assert stretch == pytest.approx(SIGMA_C * 2 * big / E, abs=1.5 * v * sim.dt)

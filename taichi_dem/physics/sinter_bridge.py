@@ -65,6 +65,12 @@ class BridgeModel:
         return BridgeParamsT(youngs=self.youngs, shear_modulus=self.shear_modulus, sigma_c=self.sigma_c,
                              tau_c=self.tau_c)
 
+    def break_stretch(self, length0):
+        """Largest stretch r - L0 (nm) an intact bridge of rest length L0 reaches: pure tension
+        breaks it at sigma = E (r - L0) / L0 = sigma_c; bending adds to the fibre stress and shear
+        has its own criterion, so neither lets it stretch further (arrays allowed)."""
+        return self.sigma_c / self.youngs * np.asarray(length0)
+
     def angular_frequencies_sq(self, r_sb, length0, a_i, a_j, m_i, m_j, i_i, i_j) -> np.ndarray:
         """Squared angular frequencies (1/ps^2) of the stiffest mode of each bridge (arrays):
         axial E A/L0 on the reduced mass; shear G A/L0 on the bond point, which the force both
