@@ -5,7 +5,7 @@ fraction (errors relative to the slowest speed), and for each time-step fraction
 --step-speed (errors relative to the smallest step). It answers "how fast may I press, how large
 a step may I take". Prints a table and writes benchmarks/results/compaction.json.
 
-usage: python benchmarks/compaction.py [--speeds 5 2 1] [--safeties 0.1 0.05 0.025]
+usage: python benchmarks/compaction.py [--speeds 5 2 1] [--safeties 0.08 0.05 0.025]
                                        [--step-speed 5] [--precision f64] [--arch cpu] [--reuse]
 """
 from __future__ import annotations
@@ -73,7 +73,7 @@ def worker(arch: str, precision: str, speed: float, safety: float) -> list[dict]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--speeds", nargs="+", type=float, default=[5.0, 2.0, 1.0])
-    parser.add_argument("--safeties", nargs="+", type=float, default=[0.1, 0.05, 0.025])
+    parser.add_argument("--safeties", nargs="+", type=float, default=[0.08, 0.05, 0.025])
     parser.add_argument("--step-speed", type=float, default=5.0, help="plate speed of the time-step runs (m/s)")
     parser.add_argument("--precision", default="f64")
     parser.add_argument("--arch", default="cpu")

@@ -259,10 +259,18 @@ class DemSection(Section):
 
     time_step: Annotated[Time, Field(gt=0)] | Literal["auto"] = "auto"
     time_step_safety: Annotated[float, Field(gt=0.0, le=1.0)] = 0.05
-    max_safety: Annotated[float, Field(gt=0.0, le=1.0)] = 0.2
+    max_safety: Annotated[float, Field(gt=0.0, le=1.0)] = 0.08  # energy error < 1 % (docs/time_step.md)
     allow_unstable_time_step: bool = False
     substrate: bool = True
     max_overlap: Annotated[Length, Field(gt=0)] | None = None  # None: the cores touch
+
+    @model_validator(mode="after")
+    def _safety_capped(self) -> "DemSection":
+        if self.time_step == "auto" and self.time_step_safety > self.max_safety and not self.allow_unstable_time_step:
+            raise ValueError(f"dem.time_step_safety = {self.time_step_safety:g} is above dem.max_safety = "
+                             f"{self.max_safety:g}, the largest safety whose energy error is bounded "
+                             "(docs/time_step.md); lower it, or set dem.allow_unstable_time_step = true")
+        return self
 
 
 class SinterBridgeSection(Section):

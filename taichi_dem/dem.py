@@ -22,7 +22,7 @@ from taichi_dem.config import Config, DemSection
 from taichi_dem.contact_history import ContactHistory
 from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_samples, pair_forces,
                                pair_stiffnesses, wall_stiffnesses)
-from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, critical_period, first_unhealthy,
+from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, first_unhealthy,
                                   kick_drift, kinetic_energies, stiffness_from_samples)
 from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, SINGLE, TANGENTIAL, ContactModel
 from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
@@ -43,14 +43,15 @@ class InstabilityError(RuntimeError):
 
 @dataclass(frozen=True)
 class TimeStep:
-    """dt (ps) and where it comes from: the period (ps) of the stiffest contact oscillator (k_max,
-    ag/ps^2, on the lightest mass m_min, ag) and of the stiffest sinter-bridge mode (inf without
-    bridges); safety = dt / the shorter period."""
+    """dt (ps) and where it comes from: the period (ps) of the stiffest contact oscillator (the
+    stiffness k, ag/ps^2, on the reduced mass, ag, of the pair or wall contact whose
+    omega^2 = k / mass is largest) and of the stiffest sinter-bridge mode (inf without bridges);
+    safety = dt / the shorter period, so dt omega = 2 pi safety."""
 
     dt: float
     contact_period: float
     k_max: float
-    m_min: float
+    mass: float
     bridge_period: float = math.inf
 
     @property
@@ -70,36 +71,41 @@ class TimeStep:
                 "safety": self.safety, "stiffest": self.stiffest,
                 "contact_period_s": to_si(self.contact_period, Dim.TIME),
                 "bridge_period_s": to_si(self.bridge_period, Dim.TIME) if math.isfinite(self.bridge_period) else None,
-                "k_max_N_per_m": to_si(self.k_max, Dim.STIFFNESS), "m_min_kg": to_si(self.m_min, Dim.MASS)}
+                "contact_stiffness_N_per_m": to_si(self.k_max, Dim.STIFFNESS),
+                "contact_reduced_mass_kg": to_si(self.mass, Dim.MASS)}
 
 
 def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, bridges: BridgeModel | None = None,
                   bond_geometry: tuple[np.ndarray, ...] | None = None) -> TimeStep:
-    """Time step from the stiffest oscillator on the lightest particle: contacts (pairs of the
-    smallest to largest radii present and wall contacts, at overlaps up to twice the nominal
-    one, plus the tangential spring with the rotation it drives) and, with `bridges`, every
+    """Time step from the stiffest oscillator: contacts (pairs of the smallest to the largest
+    radii present and wall contacts, each on its reduced mass, with the normal stiffness sampled
+    from the reach down to the largest overlap a contact may reach, dem.max_overlap or touching
+    cores, and the tangential spring with the rotation it drives) and, with `bridges`, every
     bridge of `bond_geometry` = (r_sb, L0, R_i, R_j) (nm arrays; `BridgeModel.angular_frequencies_sq`);
-    checked against dem.time_step when given."""
+    checked against dem.time_step when given. docs/time_step.md has the energy error per safety."""
     radii = np.unique(np.quantile(np.asarray(radii_nm, float), [0.0, 0.25, 0.5, 0.75, 1.0]))
-    a, b = np.meshgrid(radii, np.append(radii, -1.0), indexing="ij")  # -1: a wall
-    gaps = np.linspace(-model.delta_h, model.reach, 600)
-    forces = _normal_forces(model, a.ravel(), b.ravel(), gaps, model.terms)
+    a, b = (v.ravel() for v in np.meshgrid(radii, np.append(radii, -1.0), indexing="ij"))  # b = -1: a wall
+    deepest = model.max_overlap if cfg.max_overlap is None else to_kernel(cfg.max_overlap, Dim.LENGTH)
+    gaps = np.linspace(model.delta_h - deepest, model.reach, 1200)
+    forces = _normal_forces(model, a, b, gaps, model.terms)
     # the capillary force drops to zero where the meniscus ruptures: a jump, not a spring
-    bridge = forces - _normal_forces(model, a.ravel(), b.ravel(), gaps, model.terms & ~CAPILLARY)
+    bridge = forces - _normal_forces(model, a, b, gaps, model.terms & ~CAPILLARY)
     gone = np.abs(bridge) <= 1e-9 * max(float(np.abs(bridge).max()), 1e-300)
     rupture = ~gone[:, :-1] & gone[:, 1:]
-    repulsion = _normal_forces(model, a.ravel(), b.ravel(), np.array([-model.delta_h, 0.0]), 0)
+    repulsion = _normal_forces(model, a, b, np.array([-model.delta_h, 0.0]), 0)
     if not (repulsion[:, 0] > 0).all():
         raise ValueError("contact model: the adhesion at the nominal centre distance is not attractive, so the "
                          "calibrated repulsion stiffness k_n is not positive; check contact.relative_humidity and "
                          "contact.solvation_force")
-    k_max = stiffness_from_samples(gaps, forces, ~rupture)
-    if model.terms & TANGENTIAL:  # wall contact of the largest particle at twice the nominal overlap
-        r_dem = radii[-1] + model.contact_shell
-        area = math.pi * (r_dem**2 - (r_dem - 2 * model.delta_h) ** 2)
-        k_max = max(k_max, SPHERE_ROTATION * model.tau_s * area / model.slip_length)
-    m_min = float(model.mass(radii[0]))
-    contact_period = critical_period(k_max, m_min)
+    m_a = model.mass(a)
+    m_red = np.where(b > 0, m_a * model.mass(np.abs(b)) / (m_a + model.mass(np.abs(b))), m_a)
+    k = stiffness_from_samples(gaps, forces, ~rupture)
+    if model.terms & TANGENTIAL:  # the spring turns both bodies too: 1/m_i + 1/m_j + a_i^2/I_i + a_j^2/I_j
+        area = _contact_areas(model, a, b, deepest)
+        k = np.maximum(k, SPHERE_ROTATION * model.tau_s * area / model.slip_length)
+    w2 = k / m_red
+    worst = int(np.argmax(w2))
+    contact_period = 2.0 * math.pi / math.sqrt(float(w2[worst]))
     bridge_period = math.inf
     if bridges is not None and bond_geometry is not None and len(bond_geometry[0]):
         r_sb, length0, r_i, r_j = (np.asarray(v, float) for v in bond_geometry)
@@ -110,7 +116,17 @@ def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, br
     period = min(contact_period, bridge_period)
     given = None if cfg.time_step == "auto" else cfg.time_step / 1e-12
     dt = choose_time_step(period, given, cfg.time_step_safety, cfg.max_safety, cfg.allow_unstable_time_step)
-    return TimeStep(dt, contact_period, k_max, m_min, bridge_period)
+    return TimeStep(dt, contact_period, float(k[worst]), float(m_red[worst]), bridge_period)
+
+
+def _contact_areas(model: ContactModel, r_i: np.ndarray, r_j: np.ndarray, delta: float) -> np.ndarray:
+    """Contact circle areas (nm^2) of the DEM spheres of nominal radii r_i, r_j (r_j <= 0: a wall)
+    at DEM overlap delta (nm): the numpy twin of `nonbonded.contact_area` for the time step."""
+    d_i, d_j = r_i + model.contact_shell, np.abs(r_j) + model.contact_shell
+    r = d_i + d_j - delta
+    x = (d_i**2 - d_j**2 + r**2) / (2.0 * r)
+    pair = np.pi * np.maximum(d_i**2 - x**2, 0.0)
+    return np.where(r_j > 0, pair, np.pi * np.maximum(d_i**2 - (d_i - delta) ** 2, 0.0))
 
 
 def bond_geometry(snap: Snapshot) -> tuple[np.ndarray, ...]:

@@ -97,11 +97,6 @@ def first_unhealthy(n: ti.i32, pos: ti.template(), vel: ti.template(), z_low: ti
     return bad
 
 
-def critical_period(k_max: float, m_min: float) -> float:
-    """Period 2 pi sqrt(m_min / k_max) (ps) of the stiffest oscillator on the lightest particle."""
-    return 2.0 * math.pi * math.sqrt(m_min / k_max)
-
-
 def choose_time_step(period: float, time_step: float | None, safety: float, max_safety: float,
                      allow_unstable: bool) -> float:
     """dt = safety x period when time_step is None; a given time_step (ps) above max_safety x
@@ -117,8 +112,8 @@ def choose_time_step(period: float, time_step: float | None, safety: float, max_
     return float(time_step)
 
 
-def stiffness_from_samples(gaps: np.ndarray, forces: np.ndarray, use: np.ndarray) -> float:
-    """Largest |dF/ds| of force samples (rows: pairs, columns: gaps), by finite differences over
-    the intervals where `use` (rows, columns - 1) is true."""
+def stiffness_from_samples(gaps: np.ndarray, forces: np.ndarray, use: np.ndarray) -> np.ndarray:
+    """Largest |dF/ds| per row of force samples (rows: pairs, columns: gaps), by finite
+    differences over the intervals where `use` (rows, columns - 1) is true."""
     slope = np.abs(np.diff(forces, axis=1)) / np.diff(gaps)[None, :]
-    return float(slope[use].max())
+    return np.where(use, slope, 0.0).max(axis=1)

@@ -32,7 +32,7 @@ max_height = "150 nm"
 porosity_samples = 20000
 
 [dem]
-time_step_safety = 0.1
+time_step_safety = 0.08
 
 [compaction]
 pressures = ["0.3 MPa"]
@@ -136,7 +136,7 @@ def pressed(snap, mode, steps, speed=0.05):
     from taichi_dem.dem import simulation_for
     from taichi_dem.physics.walls import Plate
 
-    config = validate_config({"dem": {"mode": mode, "time_step_safety": 0.1}})
+    config = validate_config({"dem": {"mode": mode, "time_step_safety": 0.08}})
     plate = Plate(float((snap.pos[:, 2] + snap.radius).max()) * 1e9, v=-speed)  # nm/ps, 50 m/s down
     sim, _ = simulation_for(snap, config, plate=plate, plate_adhesion=False)
     sim.run(steps)
@@ -211,7 +211,7 @@ def test_sequential_series_starts_each_pressure_from_the_last_relaxed_film(compa
 
     out, _, _, _ = compacted
     film = load_snapshot(out / "state_film.npz")
-    config = validate_config({"dem": {"time_step_safety": 0.1}, "compaction": {
+    config = validate_config({"dem": {"time_step_safety": 0.08}, "compaction": {
         "pressures": ["0.1 MPa", "0.2 MPa"], "series": "sequential", "plate_speed": "50 m/s",
         "hold_time": "0.1 ns", "record_every": 1000, "relax": {"background_damping": "500 1/ns",
                                                                 "max_time": "1 ns", "record_every": 500}}})

@@ -78,7 +78,7 @@ def test_sliding_gives_a_sawtooth_of_the_slip_length(backend):
     sim, _ = make_sim([[C, C, C], [C + 5.0, C, C]], [2.5, 2.5], omega=[[0, 0, 0], [0, w, 0]],
                       flags=[FLAG_FROZEN, FLAG_DRIVEN], rolling=False)
     force = []
-    for _ in range(1000):
+    for _ in range(int(3.6 * 0.5 / (2.5 * w * sim.dt))):  # 3.6 slip lengths
         sim.run(1, check=False)
         force.append(float(sim.force[1][2]))
     f = np.abs(np.array(force))

@@ -1,0 +1,57 @@
+"""Verification scenes: small DEM experiments with a known answer, for the tests and the
+benchmarks. Kernel units (nm, ps, ag).
+
+`released_pair_energy_error`: two free spheres released at rest at nominal gap s0 inside the
+adhesive well, undamped, central (no tangential terms). Their energy E = kinetic + U(s), with
+U(s) = integral from s to beyond the reach of F(s') ds' (F > 0 repels) evaluated by the trapezoid
+rule on the kernel's own normal-force samples, is conserved by the exact dynamics; velocity Verlet
+conserves it up to an error bounded in time and of order (omega dt)^2 (docs/time_step.md).
+"""
+import numpy as np
+
+from taichi_dem.backend import active_backend
+from taichi_dem.dem import Simulation, _normal_forces, dem_state, time_step_for
+from taichi_dem.config import ContactSection, DemSection
+from taichi_dem.model import ContactModel
+from taichi_dem.snapshot import Snapshot
+
+SCENE_CAPACITY = 64
+
+
+def pair_potential(model: ContactModel, r_i: float, r_j: float, samples: int = 40_001):
+    """(gaps, U): the normal-force potential (energy units) of a resting pair of nominal radii
+    r_i, r_j (nm) from the deepest overlap (cores touching) to 0.01 nm beyond the reach."""
+    gaps = np.linspace(model.delta_h - model.max_overlap, model.reach + 0.01, samples)
+    f = _normal_forces(model, np.array([r_i]), np.array([r_j]), gaps, model.terms)[0]
+    work = 0.5 * (f[1:] + f[:-1]) * np.diff(gaps)
+    return gaps, np.append(np.cumsum(work[::-1])[::-1], 0.0)
+
+
+def released_pair_energy_error(radius: float, s0: float, safety: float, periods: float = 20.0,
+                               **contact) -> dict:
+    """Largest |E(t) - E(0)| of the released pair of equal nominal radii `radius` (nm) released
+    at gap s0 (nm), over `periods` contact periods at dt = safety x the automatic time step's
+    period, as a fraction of the well depth -min U. `contact`: [contact] keys (damping and the
+    tangential terms are switched off). Returns error, depth, dt, the period and dt omega."""
+    contact = {**contact, "damping": False, "tangential": False, "rolling": False}
+    radii = np.array([radius, radius])
+    model = ContactModel.from_config(ContactSection(**contact), radii)
+    pos = np.array([[50.0, 50.0, 50.0], [50.0 + 2 * radius + s0, 50.0, 50.0]])
+    snap = Snapshot(pos=pos * 1e-9, radius=radii * 1e-9, box=np.array([100.0, 100.0, 100.0]) * 1e-9)
+    step = time_step_for(model, radii, DemSection())
+    dt = safety * step.period
+    sim = Simulation(dem_state(snap, model, SCENE_CAPACITY), model, dt, substrate=False)
+    gaps, potential = pair_potential(model, radius, radius)
+    mass = float(sim.state.mass.to_numpy()[0])
+    energy0 = float(np.interp(s0, gaps, potential))
+    worst, steps = 0.0, int(np.ceil(periods / safety))
+    for _ in range(steps):
+        sim.run(1, check=False)
+        p = sim.state.pos.to_numpy()[:2].astype(np.float64)
+        v = sim.state.vel.to_numpy()[:2].astype(np.float64)
+        gap = float(np.linalg.norm(p[1] - p[0])) - 2 * radius
+        worst = max(worst, abs(0.5 * mass * float((v * v).sum()) + float(np.interp(gap, gaps, potential)) - energy0))
+    sim.check()
+    depth = -float(potential.min())
+    return {"error": worst / depth, "depth": depth, "dt": dt, "period": step.period,
+            "dt_omega": 2 * np.pi * safety, "precision": active_backend().precision}
