@@ -239,7 +239,6 @@ class ContactSection(Section):
     slip_length: Annotated[Length, Field(gt=0)] = 0.5e-9  # lambda_t
     rolling: bool = True
     rolling_strength: Annotated[Pressure, Field(gt=0)] = 0.25e9  # tau_r
-    rolling_rate_threshold: Annotated[Rate, Field(gt=0)] | None = None  # None: from the time step
     van_der_waals: bool = False
     hamaker: Annotated[Energy, Field(gt=0)] = 1.5e-19
     vdw_min_gap: Annotated[Length, Field(gt=0)] = 0.4e-9

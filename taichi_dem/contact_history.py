@@ -1,6 +1,7 @@
-"""Contact history: the tangential displacement of every listed pair, kept across neighbour-list
-rebuilds by matching pairs (i, j) (the list is sorted by (i, j), so the old entry of a pair is
-found by binary search in the old row of i). Pairs that are new start at zero. Kernel units (nm).
+"""Contact history: the tangential displacement `xi` (nm) and the rolling rotation `theta` (rad)
+of every listed pair, kept across neighbour-list rebuilds by matching pairs (i, j) (the list is
+sorted by (i, j), so the old entry of a pair is found by binary search in the old row of i). Pairs
+that are new start at zero.
 """
 import taichi as ti
 
@@ -33,13 +34,17 @@ def _remap(n_pairs: ti.i32, n_old: ti.i32, pairs: ti.template(), xi: ti.template
 
 
 class ContactHistory:
-    """`xi[p]`: tangential displacement (vec3, nm) of pair p of the current neighbour list."""
+    """Per pair p of the current neighbour list: `xi[p]`, the tangential displacement (vec3, nm),
+    and `theta[p]`, the rolling rotation (vec3, rad)."""
+
+    names = ("xi", "theta")
 
     def __init__(self, nlist: NeighborList):
         self.capacity = nlist.capacity
-        self.xi = self._pair_field("xi", nlist.pair_capacity)
-        self.xi.fill(0)
-        self.old_xi = self._pair_field("old_xi", nlist.pair_capacity)
+        for name in self.names:
+            setattr(self, name, self._pair_field(name, nlist.pair_capacity))
+            getattr(self, name).fill(0)
+            setattr(self, f"old_{name}", self._pair_field(f"old_{name}", nlist.pair_capacity))
         self.old_pairs = fieldpool.field(self, "history.old_pairs", ti.i32, nlist.pair_capacity, 2)
         self.old_row_start = fieldpool.field(self, "history.old_row_start", ti.i32, nlist.capacity + 1)
         self.n_old = 0
@@ -48,17 +53,21 @@ class ContactHistory:
         return fieldpool.field(self, f"history.{role}", active_backend().real, capacity, 3)
 
     def save(self, nlist: NeighborList) -> None:
-        """Copy the history and the pairs of the current list before it is rebuilt."""
-        _save(nlist.n_pairs, nlist.n, nlist.pairs, nlist.row_start, self.xi, self.old_pairs, self.old_row_start,
-              self.old_xi)
+        """Copy the histories and the pairs of the current list before it is rebuilt."""
+        for name in self.names:
+            _save(nlist.n_pairs, nlist.n, nlist.pairs, nlist.row_start, getattr(self, name), self.old_pairs,
+                  self.old_row_start, getattr(self, f"old_{name}"))
         self.n_old = nlist.n
 
     def remap(self, nlist: NeighborList) -> None:
-        """History of the rebuilt list: saved values for pairs that were listed, zero for new ones.
-        Follows a re-allocation of the list's pair buffer (the saved copy is read first)."""
-        if self.xi.shape[0] != nlist.pair_capacity:
-            self.xi = self._pair_field("xi", nlist.pair_capacity)
-        _remap(nlist.n_pairs, self.n_old, nlist.pairs, self.xi, self.old_pairs, self.old_row_start, self.old_xi)
-        if self.old_xi.shape[0] != nlist.pair_capacity:
-            self.old_xi = self._pair_field("old_xi", nlist.pair_capacity)
+        """Histories of the rebuilt list: saved values for pairs that were listed, zero for new
+        ones. Follows a re-allocation of the list's pair buffer (the saved copy is read first)."""
+        for name in self.names:
+            if getattr(self, name).shape[0] != nlist.pair_capacity:
+                setattr(self, name, self._pair_field(name, nlist.pair_capacity))
+            _remap(nlist.n_pairs, self.n_old, nlist.pairs, getattr(self, name), self.old_pairs, self.old_row_start,
+                   getattr(self, f"old_{name}"))
+        if self.old_pairs.shape[0] != nlist.pair_capacity:
+            for name in self.names:
+                setattr(self, f"old_{name}", self._pair_field(f"old_{name}", nlist.pair_capacity))
             self.old_pairs = fieldpool.field(self, "history.old_pairs", ti.i32, nlist.pair_capacity, 2)

@@ -24,7 +24,7 @@ from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_
                                pair_stiffnesses, wall_stiffnesses)
 from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, first_unhealthy,
                                   kick_drift, kinetic_energies, stiffness_from_samples)
-from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, SINGLE, TANGENTIAL, ContactModel
+from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, ROLLING, SINGLE, TANGENTIAL, ContactModel
 from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
 from taichi_dem.neighbors import NeighborList
 from taichi_dem.physics.walls import PLATE, SUBSTRATE, Plate
@@ -100,10 +100,17 @@ def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, br
     m_a = model.mass(a)
     m_red = np.where(b > 0, m_a * model.mass(np.abs(b)) / (m_a + model.mass(np.abs(b))), m_a)
     k = stiffness_from_samples(gaps, forces, ~rupture)
+    k_t = model.tau_s * _contact_areas(model, a, b, deepest) / model.slip_length
     if model.terms & TANGENTIAL:  # the spring turns both bodies too: 1/m_i + 1/m_j + a_i^2/I_i + a_j^2/I_j
-        area = _contact_areas(model, a, b, deepest)
-        k = np.maximum(k, SPHERE_ROTATION * model.tau_s * area / model.slip_length)
+        k = np.maximum(k, SPHERE_ROTATION * k_t)
     w2 = k / m_red
+    if model.terms & ROLLING:  # the rolling spring k_t R*^2 on 1/I_i + 1/I_j, as an equivalent k on m_red
+        d_a, d_b = a + model.contact_shell, np.abs(b) + model.contact_shell
+        r_star = np.where(b > 0, d_a * d_b / (d_a + d_b), d_a)
+        inv_inertia = 1.0 / model.inertia(a) + np.where(b > 0, 1.0 / model.inertia(np.abs(b)), 0.0)
+        w2_roll = k_t * r_star**2 * inv_inertia
+        k = np.maximum(k, w2_roll * m_red)
+        w2 = np.maximum(w2, w2_roll)
     worst = int(np.argmax(w2))
     contact_period = 2.0 * math.pi / math.sqrt(float(w2[worst]))
     bridge_period = math.inf
@@ -228,10 +235,11 @@ class Simulation:
         self.plate_sum_steps = 0
         self.scratch = fieldpool.field(self, "dem.scratch", ti.f64, c)
         self.xi_wall = fieldpool.field(self, "dem.xi_wall", backend.real, (c, 2), 3)
+        self.theta_wall = fieldpool.field(self, "dem.theta_wall", backend.real, (c, 2), 3)
         self.k_wall = fieldpool.field(self, "dem.k_wall", fr, c)
         self.blocks = fieldpool.field(self, "dem.blocks", ti.f64, SUM_BLOCKS)
         self.overlap = fieldpool.field(self, "dem.overlap", ti.f64, ())
-        for f in (self.sub_fz, self.plate_fz, self.plate_fz_sum, self.xi_wall):
+        for f in (self.sub_fz, self.plate_fz, self.plate_fz_sum, self.xi_wall, self.theta_wall):
             f.fill(0)
         self.params, self.grid = model.fields(self, self.dt)
         wall_stiffnesses(state.n, state.radius, self.k_wall, model.table.values, self.grid, self.params)
@@ -244,7 +252,7 @@ class Simulation:
         self.overlap[None] = -1.0
         self.last_overlap = -1.0
         self.rebuild()
-        self._forces(kick=False)
+        self.evaluate_forces()
 
     def _bond_reach(self, bridges: BridgeModel | None, state: ParticleState) -> float:
         """Reach beyond touching (nm) that keeps every intact bridge listed up to its break: the
@@ -282,6 +290,13 @@ class Simulation:
             self.time += self.dt
         if check:
             self.check()
+
+    def evaluate_forces(self) -> None:
+        """Forces and torques of the current state without advancing the contact and bridge
+        histories (they advance by v dt only in a step): at set-up and after editing the state."""
+        self.params[None] = self.model.params(0.0)
+        self._forces(kick=False)
+        self.params[None] = self.model.params(self.dt)
 
     def _first_half(self, decay: float) -> float:
         """First half kick and drift; the largest squared displacement since the last rebuild."""
@@ -328,8 +343,8 @@ class Simulation:
         """The pair-force kernel on the current list (`terms`: another bit mask of the model's
         terms, for benchmarks; default the model's own)."""
         s, nl, m = self.state, self.nlist, self.model
-        pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.inertia, s.aggregate,
-                    tuple(float(b) for b in nl.box), self.history.xi, self.k_n, self.f_pair, self.tq_i, self.tq_j,
+        pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.aggregate, tuple(float(b) for b in nl.box),
+                    self.history.xi, self.history.theta, self.k_n, self.f_pair, self.tq_i, self.tq_j,
                     self.overlap, self.pair_bond, self.bonds.data, self.bonds.breaks, self.bonds.n_breaks, self.steps,
                     m.table.values, self.grid, self.params, self.bparams, m.terms if terms is None else terms,
                     self.mode)
@@ -339,7 +354,8 @@ class Simulation:
         s, nl, m = self.state, self.nlist, self.model
         plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
         gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.f_pair, self.tq_i, self.tq_j, s.pos, s.vel,
-               s.omega, s.radius, s.inertia, self.force, self.torque, self.xi_wall, self.k_wall, self.sub_fz,
+               s.omega, s.radius, s.inertia, self.force, self.torque, self.xi_wall, self.theta_wall, self.k_wall,
+               self.sub_fz,
                self.plate_fz, self.plate_fz_sum, plate_z, plate_v, self.overlap, m.table.values, self.grid, self.params,
                m.terms if terms is None else terms, self.plate_terms if terms is None else terms & self.plate_terms,
                self.walls, s.mass, s.flags, self.dt if kick else 0.0, decay)

@@ -16,7 +16,7 @@ from taichi_dem.model import BRIDGES, CAPILLARY, DAMPING, RIGID, ROLLING, SOLVAT
 from taichi_dem.neighbors import find_pair, separation
 from taichi_dem.physics.adhesion import capillary
 from taichi_dem.physics.nonbonded import (calibrated_stiffness, contact_area, hertz_repulsion, normal_damping,
-                                          rolling_resistance, rotate_into_plane, sawtooth_tangential, solvation,
+                                          rolling_spring, rotate_into_plane, sawtooth_tangential, solvation,
                                           van_der_waals, wall_contact_area)
 from taichi_dem.physics.sinter_bridge import SHEAR, TENSION, beam_update, bridge_energy, bridge_stresses
 from taichi_dem.physics.walls import PLATE, SUBSTRATE
@@ -85,33 +85,43 @@ def _record_overlap(max_overlap: ti.template(), delta):
 
 
 @ti.func
-def friction(xi, v_c, n, area, r_star, w_rel, inv_inertia, P: ti.template(), terms: ti.template()):
+def rolling_stiffness(area, r_star, P: ti.template()):
+    """k_r = k_t R*^2 (torque per rad) of a contact of circle area `area` (nm^2), k_t = tau_s A_c /
+    slip_length the tangential spring (EPSD2: the rolling spring is the tangential one at the
+    lever R*)."""
+    return P.tau_s * area / P.slip_length * r_star * r_star
+
+
+@ti.func
+def friction(xi, theta, v_c, n, area, r_star, w_rel, P: ti.template(), terms: ti.template()):
     """Saw-tooth tangential force on the second body and rolling torque on the first, for a
-    contact of circle area `area` (nm^2). xi: tangential history (nm); v_c: velocity of the second
-    body's contact point relative to the first's; w_rel = omega_1 - omega_2; inv_inertia:
-    1/I_1 + 1/I_2. The rolling rate threshold is at least the rate that one step of the full
-    torque reverses (2 m_r dt inv_inertia), so the torque cannot chatter."""
+    contact of circle area `area` (nm^2). xi: tangential history (nm); theta: rolling history
+    (rad); v_c: velocity of the second body's contact point relative to the first's;
+    w_rel = omega_1 - omega_2, whose part in the contact plane winds up the rolling spring.
+    Returns (f_t, new xi, rolling torque, new theta)."""
     f_t = ti.Vector([0.0, 0.0, 0.0])
     m_roll = ti.Vector([0.0, 0.0, 0.0])
     new_xi = ti.Vector([0.0, 0.0, 0.0])
+    new_theta = ti.Vector([0.0, 0.0, 0.0])
     if ti.static(terms & TANGENTIAL):
         turned = rotate_into_plane(xi, n) + (v_c - v_c.dot(n) * n) * P.dt
         f_t, new_xi = sawtooth_tangential(turned, P.tau_s * area, P.slip_length)
     if ti.static(terms & ROLLING):
-        m_r = P.tau_r * area * r_star
-        m_roll = rolling_resistance(w_rel, n, m_r, ti.max(P.rate_min, 2.0 * m_r * P.dt * inv_inertia))
-    return f_t, new_xi, m_roll
+        wound = rotate_into_plane(theta, n) + (w_rel - w_rel.dot(n) * n) * P.dt
+        m_roll, new_theta = rolling_spring(wound, P.tau_r * area * r_star, rolling_stiffness(area, r_star, P))
+    return f_t, new_xi, m_roll, new_theta
 
 
 @ti.func
-def nonbonded_pair(s, r, n, v_rel, w_i, w_j, r_i, r_j, inertia_i, inertia_j, xi, k_n, max_overlap: ti.template(),
+def nonbonded_pair(s, r, n, v_rel, w_i, w_j, r_i, r_j, xi, theta, k_n, max_overlap: ti.template(),
                    table: ti.template(), G: ti.template(), P: ti.template(), terms: ti.template()):
     """Non-bonded contact of a pair at nominal gap s, centre distance r (nm) and unit normal n
-    from i to j: (force on j, torque on i, torque on j, new tangential history)."""
+    from i to j: (force on j, torque on i, torque on j, new tangential and rolling history)."""
     force = ti.Vector([0.0, 0.0, 0.0])
     t_i = ti.Vector([0.0, 0.0, 0.0])
     t_j = ti.Vector([0.0, 0.0, 0.0])
     new_xi = ti.Vector([0.0, 0.0, 0.0])
+    new_theta = ti.Vector([0.0, 0.0, 0.0])
     if s < P.reach:
         r_star, r_w, r_c, cls = pair_shape(r_i, r_j, P)
         f_n, delta = normal_force(s, v_rel.dot(n), k_n, r_star, r_w, r_c, cls, table, G, P, terms)
@@ -123,13 +133,12 @@ def nonbonded_pair(s, r, n, v_rel, w_i, w_j, r_i, r_j, inertia_i, inertia_j, xi,
                 a_i = (r * r + d_i * d_i - d_j * d_j) / (2.0 * r)  # centre i to the contact plane
                 a_j = r - a_i
                 v_c = v_rel - (a_i * w_i + a_j * w_j).cross(n)
-                f_t, xi_t, m_roll = friction(xi, v_c, n, contact_area(d_i, d_j, r), r_star, w_i - w_j,
-                                             1.0 / inertia_i + 1.0 / inertia_j, P, terms)
+                f_t, new_xi, m_roll, new_theta = friction(xi, theta, v_c, n, contact_area(d_i, d_j, r), r_star,
+                                                          w_i - w_j, P, terms)
                 force += f_t
-                new_xi = xi_t
                 t_i = -a_i * n.cross(f_t) + m_roll
                 t_j = -a_j * n.cross(f_t) - m_roll
-    return force, t_i, t_j, new_xi
+    return force, t_i, t_j, new_xi, new_theta
 
 
 @ti.func
@@ -168,14 +177,15 @@ def _log_break(b, step, kind, sigma, tau, where, breaks: ti.template(), n_breaks
 
 @ti.kernel
 def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: ti.template(),
-                omega: ti.template(), radius: ti.template(), inertia: ti.template(), aggregate: ti.template(),
-                box: ti.types.vector(3, ti.f64), xi: ti.template(), k_n: ti.template(), f_pair: ti.template(),
+                omega: ti.template(), radius: ti.template(), aggregate: ti.template(),
+                box: ti.types.vector(3, ti.f64), xi: ti.template(), theta: ti.template(), k_n: ti.template(),
+                f_pair: ti.template(),
                 tq_i: ti.template(), tq_j: ti.template(), max_overlap: ti.template(), pair_bond: ti.template(),
                 bonds: ti.template(), breaks: ti.template(), n_breaks: ti.template(), step: ti.i32,
                 table: ti.template(), grid: ti.template(), params: ti.template(), bparams: ti.template(),
                 terms: ti.template(), mode: ti.template()):
     """Per pair p = (i, j): force on j into f_pair[p], torques on i and j into tq_i, tq_j; the
-    tangential history xi[p] advanced; the largest DEM overlap into max_overlap[None]. k_n[p]
+    tangential and rolling histories xi[p], theta[p] advanced; the largest DEM overlap into max_overlap[None]. k_n[p]
     from `pair_stiffnesses` (at each neighbour rebuild). `mode` (compile time): BRIDGES, an
     intact sinter bridge pair_bond[p] >= 0 replaces the non-bonded laws, and one that breaks is
     logged (at `step`) and the pair goes on non-bonded from this step; RIGID, pairs within one
@@ -192,6 +202,7 @@ def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: 
         t_i = ti.Vector([0.0, 0.0, 0.0])
         t_j = ti.Vector([0.0, 0.0, 0.0])
         new_xi = ti.Vector([0.0, 0.0, 0.0])
+        new_theta = ti.Vector([0.0, 0.0, 0.0])
         bonded = 0
         if ti.static(mode == BRIDGES):
             b = pair_bond[p]
@@ -212,10 +223,11 @@ def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: 
             if aggregate[i] == aggregate[j] and aggregate[i] >= 0:
                 skip = 1
         if skip == 0:
-            force, t_i, t_j, new_xi = nonbonded_pair(s, r, n, v_rel, omega[i], omega[j], radius[i], radius[j],
-                                                     inertia[i], inertia[j], xi[p], k_n[p], max_overlap, table, G,
-                                                     P, terms)
+            force, t_i, t_j, new_xi, new_theta = nonbonded_pair(s, r, n, v_rel, omega[i], omega[j], radius[i],
+                                                                radius[j], xi[p], theta[p], k_n[p], max_overlap,
+                                                                table, G, P, terms)
         xi[p] = new_xi
+        theta[p] = new_theta
         f_pair[p] = force
         tq_i[p] = t_i
         tq_j[p] = t_j
@@ -240,16 +252,18 @@ def match_bonds(n_pairs: ti.i32, n_bonds: ti.i32, pairs: ti.template(), row_star
 
 
 @ti.func
-def wall_force(h, n, v_wall, v_i, w_i, r_i, inv_inertia, xi, k_n, table: ti.template(), G: ti.template(),
+def wall_force(h, n, v_wall, v_i, w_i, r_i, xi, theta, k_n, table: ti.template(), G: ti.template(),
                P: ti.template(), terms: ti.template()):
     """A sphere of nominal radius r_i at distance h (nm) from a flat wall, n the unit normal from
-    the sphere towards the wall: (force on the sphere, torque on it, new history, DEM overlap).
+    the sphere towards the wall: (force on the sphere, torque on it, new tangential and rolling
+    history, DEM overlap).
     The wall is a sphere of infinite radius with the particles' shells: its DEM surface lies
     contact_shell off the wall, so the DEM overlap is delta_h - (h - r_i) as for a pair, and a
     sphere rests at h = r_i."""
     force = ti.Vector([0.0, 0.0, 0.0])
     torque = ti.Vector([0.0, 0.0, 0.0])
     new_xi = ti.Vector([0.0, 0.0, 0.0])
+    new_theta = ti.Vector([0.0, 0.0, 0.0])
     s = h - r_i
     delta = -1.0
     if s < P.reach:
@@ -261,20 +275,21 @@ def wall_force(h, n, v_wall, v_i, w_i, r_i, inv_inertia, xi, k_n, table: ti.temp
             if delta > 0.0:
                 lever = h - P.contact_shell  # the wall's DEM surface lies contact_shell above it
                 v_c = v_rel - (lever * w_i).cross(n)
-                f_t, xi_t, m_roll = friction(xi, v_c, n, wall_contact_area(r_i + P.contact_shell, lever), r_star,
-                                             w_i, inv_inertia, P, terms)
+                f_t, new_xi, m_roll, new_theta = friction(xi, theta, v_c, n,
+                                                          wall_contact_area(r_i + P.contact_shell, lever), r_star,
+                                                          w_i, P, terms)
                 on_wall += f_t
-                new_xi = xi_t
                 torque = -lever * n.cross(f_t) + m_roll
         force = -on_wall
-    return force, torque, new_xi, delta
+    return force, torque, new_xi, new_theta, delta
 
 
 @ti.kernel
 def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
            f_pair: ti.template(), tq_i: ti.template(), tq_j: ti.template(), pos: ti.template(),
            vel: ti.template(), omega: ti.template(), radius: ti.template(), inertia: ti.template(),
-           force: ti.template(), torque: ti.template(), xi_wall: ti.template(), k_wall: ti.template(),
+           force: ti.template(), torque: ti.template(), xi_wall: ti.template(), theta_wall: ti.template(),
+           k_wall: ti.template(),
            sub_fz: ti.template(), plate_fz: ti.template(), plate_fz_sum: ti.template(),
            plate_z: ti.f64, plate_v: ti.f64, max_overlap: ti.template(), table: ti.template(), grid: ti.template(),
            params: ti.template(), terms: ti.template(), plate_terms: ti.template(), walls: ti.template(),
@@ -296,21 +311,23 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
             f += f_pair[p]
             t += tq_j[p]
         if ti.static(walls & SUBSTRATE):
-            fw, tw, xw, dw = wall_force(pos[i][2], ti.Vector([0.0, 0.0, -1.0]), ti.Vector([0.0, 0.0, 0.0]), vel[i],
-                                        omega[i], radius[i], 1.0 / inertia[i], xi_wall[i, 0], k_wall[i], table, G, P,
-                                        terms)
+            fw, tw, xw, rw, dw = wall_force(pos[i][2], ti.Vector([0.0, 0.0, -1.0]), ti.Vector([0.0, 0.0, 0.0]),
+                                            vel[i], omega[i], radius[i], xi_wall[i, 0], theta_wall[i, 0], k_wall[i],
+                                            table, G, P, terms)
             f += fw
             t += tw
             xi_wall[i, 0] = xw
+            theta_wall[i, 0] = rw
             sub_fz[i] = -fw[2]
             _record_overlap(max_overlap, dw)
         if ti.static(walls & PLATE):
-            fw, tw, xw, dw = wall_force(plate_z - pos[i][2], ti.Vector([0.0, 0.0, 1.0]),
-                                        ti.Vector([0.0, 0.0, plate_v]), vel[i], omega[i], radius[i],
-                                        1.0 / inertia[i], xi_wall[i, 1], k_wall[i], table, G, P, plate_terms)
+            fw, tw, xw, rw, dw = wall_force(plate_z - pos[i][2], ti.Vector([0.0, 0.0, 1.0]),
+                                            ti.Vector([0.0, 0.0, plate_v]), vel[i], omega[i], radius[i],
+                                            xi_wall[i, 1], theta_wall[i, 1], k_wall[i], table, G, P, plate_terms)
             f += fw
             t += tw
             xi_wall[i, 1] = xw
+            theta_wall[i, 1] = rw
             plate_fz[i] = -fw[2]
             plate_fz_sum[i] += -fw[2]
             _record_overlap(max_overlap, dw)

@@ -27,7 +27,7 @@ ParamsT = ti.types.struct(
     water_shell=ti.f64, contact_shell=ti.f64, delta_h=ti.f64, water_layer=ti.f64,
     class_limit_0=ti.f64, class_limit_1=ti.f64, class_limit_2=ti.f64,
     solv_const=ti.f64, solv_slope=ti.f64, solv_period=ti.f64, solv_min_gap=ti.f64,
-    gamma_n=ti.f64, tau_s=ti.f64, slip_length=ti.f64, tau_r=ti.f64, rate_min=ti.f64,
+    gamma_n=ti.f64, tau_s=ti.f64, slip_length=ti.f64, tau_r=ti.f64,
     hamaker=ti.f64, vdw_min_gap=ti.f64, vdw_cutoff=ti.f64, reach=ti.f64, dt=ti.f64)
 GridT = ti.types.struct(s_lo=ti.f64, ds=ti.f64, ns=ti.i32, r_lo=ti.f64, dr=ti.f64, nr=ti.i32)
 
@@ -48,7 +48,6 @@ class ContactModel:
     tau_s: float
     slip_length: float
     tau_r: float
-    rate_min: float  # 1/ps; 0: the rolling threshold comes from the time step alone
     hamaker: float
     vdw_min_gap: float
     vdw_cutoff: float
@@ -70,8 +69,6 @@ class ContactModel:
                    gamma_n=to_kernel(cfg.damping_coefficient, Dim.DAMPING),
                    tau_s=to_kernel(cfg.shear_strength, Dim.PRESSURE), slip_length=length(cfg.slip_length),
                    tau_r=to_kernel(cfg.rolling_strength, Dim.PRESSURE),
-                   rate_min=0.0 if cfg.rolling_rate_threshold is None else
-                   to_kernel(cfg.rolling_rate_threshold, Dim.ANGULAR_VELOCITY),
                    hamaker=to_kernel(cfg.hamaker, Dim.ENERGY), vdw_min_gap=length(cfg.vdw_min_gap),
                    vdw_cutoff=length(cfg.vdw_cutoff), table=table)
 
@@ -109,7 +106,7 @@ class ContactModel:
             water_layer=self.table.water, class_limit_0=CLASS_LIMITS_NM[0], class_limit_1=CLASS_LIMITS_NM[1],
             class_limit_2=CLASS_LIMITS_NM[2], solv_const=self.solv_const, solv_slope=self.solv_slope,
             solv_period=self.solv_period, solv_min_gap=self.solv_min_gap, gamma_n=self.gamma_n,
-            tau_s=self.tau_s, slip_length=self.slip_length, tau_r=self.tau_r, rate_min=self.rate_min,
+            tau_s=self.tau_s, slip_length=self.slip_length, tau_r=self.tau_r,
             hamaker=self.hamaker, vdw_min_gap=self.vdw_min_gap, vdw_cutoff=self.vdw_cutoff,
             reach=self.reach, dt=float(dt))
 

@@ -9,10 +9,12 @@ ELASTIC = dict(capillary=False, solvation=False, damping=False, tangential=False
 
 
 def make_sim(pos_nm, radii_nm, box_nm=(100.0, 100.0, 100.0), *, substrate=False, dt=None, vel=None, omega=None,
-             flags=None, capacity=CAPACITY, background_damping=0.0, bonds=None, bridge=None, **contact):
+             flags=None, capacity=CAPACITY, background_damping=0.0, bonds=None, bridge=None, sim_class=None,
+             **contact):
     """A Simulation of spheres at pos_nm with nominal radii radii_nm; vel in nm/ps, omega in 1/ps.
     `bonds` (pairs): sinter bridges of r_sb = 0.48 min(R_i, R_j) at their current length, of
-    the material `bridge` (a SinterBridgeSection; default the TiO2 one), in the bridges mode."""
+    the material `bridge` (a SinterBridgeSection; default the TiO2 one), in the bridges mode.
+    `sim_class`: a Simulation subclass to build instead."""
     from taichi_dem.config import SinterBridgeSection
     from taichi_dem.dem import Simulation, bond_geometry, dem_state, time_step_for
     from taichi_dem.model import ContactModel
@@ -34,7 +36,7 @@ def make_sim(pos_nm, radii_nm, box_nm=(100.0, 100.0, 100.0), *, substrate=False,
         padded = np.zeros(capacity, np.int32)
         padded[: len(flags)] = flags
         state.flags.from_numpy(padded)
-    sim = Simulation(state, model, step.dt if dt is None else dt, substrate=substrate,
+    sim = (sim_class or Simulation)(state, model, step.dt if dt is None else dt, substrate=substrate,
                      background_damping=background_damping, bonds=BondTable.from_snapshot(snap, capacity),
                      bridges=material, mode="bridges")
     return sim, step

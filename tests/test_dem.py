@@ -95,29 +95,23 @@ def test_sliding_gives_a_sawtooth_of_the_slip_length(backend):
     assert np.all(np.diff(ramp) > 0)  # a spring between the slips
 
 
-def test_rolling_torque_opposes_the_rolling_rate(backend):
-    """Rolling a driven particle on a fixed one: torque tau_r A_c R* against its spin."""
+def test_rolling_torque_opposes_the_rolling_rotation(backend):
+    """Rolling a driven particle on a fixed one: the rolling spring k_t R*^2 winds up by w dt per
+    step against its spin, until it reaches tau_r A_c R*, where it stays (plastic rolling)."""
     w = 0.01
     sim, _ = make_sim([[C, C, C], [C + 5.0, C, C]], [2.5, 2.5], omega=[[0, 0, 0], [0, w, 0]],
                       flags=[FLAG_FROZEN, FLAG_DRIVEN], tangential=False)
-    sim.run(1)
     r_dem = 2.575
     area = math.pi * (r_dem**2 - 2.5**2)
-    expected = sim.model.tau_r * area * r_dem / 2
+    cap = sim.model.tau_r * area * r_dem / 2
+    k_r = sim.model.tau_s * area / sim.model.slip_length * (r_dem / 2) ** 2
+    sim.run(1)
     torque = sim.torque.to_numpy()[1]
-    assert torque[1] == pytest.approx(-expected, rel=1e-3)
-    assert abs(torque[0]) + abs(torque[2]) < 1e-9 * expected
-
-
-def test_rolling_comes_to_rest_without_chatter(backend):
-    sim, _ = make_sim([[C, C, C], [C + 5.0, C, C]], [2.5, 2.5], omega=[[0, 0, 0], [0, 0.003, 0]],
-                      flags=[FLAG_FROZEN, 0], tangential=False)
-    spin = []
-    for _ in range(40):
-        sim.run(25)
-        spin.append(float(sim.state.omega[1][1]))
-    assert min(spin) >= 0.0  # never turns the other way
-    assert abs(spin[-1]) < 1e-6 * 0.003 and abs(spin[-2]) < 1e-6 * 0.003
+    assert torque[1] == pytest.approx(-k_r * w * sim.dt, rel=1e-6)
+    assert abs(torque[0]) + abs(torque[2]) < 1e-9 * cap
+    sim.run(int(1.5 * cap / k_r / (w * sim.dt)))
+    torque = sim.torque.to_numpy()[1]
+    assert torque[1] == pytest.approx(-cap, rel=1e-9)
 
 
 def _lattice(n=4, spacing=5.05, seed=0):

@@ -102,10 +102,17 @@ def sawtooth_tangential(xi, f_max, slip_length):
 
 
 @ti.func
-def rolling_resistance(omega_rel, n, m_r, rate_threshold):
-    """Rolling torque on the first body: magnitude m_r = tau_r A_c R* opposing the rolling part
-    of omega_rel = omega_1 - omega_2 (the component normal to n), scaled down linearly below
-    rate_threshold (1/ps) so it cannot chatter at rest. Torque units; the second body gets minus it."""
-    w = omega_rel - omega_rel.dot(n) * n
-    rate = w.norm()
-    return -m_r * w / ti.max(rate, rate_threshold, 1e-30)
+def rolling_spring(theta, m_r, k_r):
+    """Elastic-plastic rolling resistance (EPSD2, Iwashita and Oda): theta (rad, a vector in the
+    contact plane) is the accumulated rolling rotation of the first body relative to the second;
+    the torque on the first body is M = -k_r theta (k_r in torque units per rad), capped at
+    |M| = m_r = tau_r A_c R*, where theta is cut back to m_r / k_r (plastic rolling). A torque
+    below m_r is held without creep. Returns (torque on the first body, new theta); the second
+    body gets minus the torque."""
+    torque = -k_r * theta
+    new_theta = theta
+    magnitude = torque.norm()
+    if magnitude > m_r:
+        torque = torque * (m_r / magnitude)
+        new_theta = theta * (m_r / magnitude)
+    return torque, new_theta
