@@ -24,7 +24,7 @@ from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_
                                pair_stiffnesses, wall_stiffnesses)
 from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, first_unhealthy,
                                   kick_drift, kinetic_energies, stiffness_from_samples)
-from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, ROLLING, SINGLE, TANGENTIAL, ContactModel
+from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, RIGID, ROLLING, SINGLE, TANGENTIAL, ContactModel
 from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
 from taichi_dem.neighbors import NeighborList
 from taichi_dem.physics.walls import PLATE, SUBSTRATE, Plate
@@ -39,6 +39,10 @@ SPHERE_ROTATION = 3.5  # (1 + m a^2 / I) of a solid sphere: a tangential spring 
 
 class InstabilityError(RuntimeError):
     """The integration became unstable; the message says where and what to change."""
+
+
+class OverlapError(ValueError):
+    """The initial state has a contact deeper than the overlap limit; the message names it."""
 
 
 @dataclass(frozen=True)
@@ -253,6 +257,7 @@ class Simulation:
         self.last_overlap = -1.0
         self.rebuild()
         self.evaluate_forces()
+        self._refuse_overlaps()
 
     def _bond_reach(self, bridges: BridgeModel | None, state: ParticleState) -> float:
         """Reach beyond touching (nm) that keeps every intact bridge listed up to its break: the
@@ -269,6 +274,38 @@ class Simulation:
         radius = state.radius.to_numpy().astype(np.float64)
         i, j = self.bonds.pairs[keep, 0], self.bonds.pairs[keep, 1]
         return float(np.max(length0 * (1.0 + 1e-4) + bridges.break_stretch(length0) - radius[i] - radius[j]))
+
+    def _refuse_overlaps(self) -> None:
+        """Raise OverlapError when the set-up evaluation found a DEM overlap beyond the limit,
+        naming the deepest contact (found here in numpy: set-up only)."""
+        if not float(self.overlap[None]) > self.max_overlap:
+            self.overlap[None] = -1.0
+            return
+        s = self.state
+        pos, radius = s.pos.to_numpy()[: s.n].astype(np.float64), s.radius.to_numpy()[: s.n].astype(np.float64)
+        pairs = self.nlist.pairs_numpy()
+        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+        d[:, :2] -= s.box[:2] * np.round(d[:, :2] / s.box[:2])
+        delta = self.model.delta_h - (np.linalg.norm(d, axis=1) - radius[pairs[:, 0]] - radius[pairs[:, 1]])
+        if self.mode == RIGID:  # pairs within a body exert nothing
+            agg = s.aggregate.to_numpy()[: s.n]
+            delta[(agg[pairs[:, 0]] == agg[pairs[:, 1]]) & (agg[pairs[:, 0]] >= 0)] = -np.inf
+        k = int(np.argmax(delta)) if len(delta) else -1
+        what = f"particles {pairs[k, 0]} and {pairs[k, 1]} (nominal radii {radius[pairs[k, 0]] * 1e-9:.4g} and " \
+               f"{radius[pairs[k, 1]] * 1e-9:.4g} m)" if k >= 0 else ""
+        worst = delta[k] if k >= 0 else -np.inf
+        walls = {"substrate": (pos[:, 2], self.walls & SUBSTRATE)}
+        if self.plate is not None:
+            walls["plate"] = (self.plate.z - pos[:, 2], True)
+        for name, (h, present) in walls.items():
+            wall = self.model.delta_h - (h - radius)
+            if present and wall.max() > worst:
+                i = int(np.argmax(wall))
+                worst, what = wall[i], f"particle {i} (nominal radius {radius[i] * 1e-9:.4g} m) and the {name}"
+        raise OverlapError(
+            f"the initial state has overlapping particle cores: {what} overlap by {worst * 1e-9:.4g} m (DEM "
+            f"overlap), beyond the limit {self.max_overlap * 1e-9:.4g} m (dem.max_overlap; default: the cores "
+            "touch); the run would start with particles flying apart: separate them in the input state")
 
     # --- stepping -------------------------------------------------------------------------
     def run(self, steps: int, check: bool = True) -> None:

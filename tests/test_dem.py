@@ -240,3 +240,15 @@ def test_tangential_history_turns_with_the_contact_plane(backend):
     out = turned([0.0, 0.0, 0.3], n.tolist()).to_numpy()
     assert np.linalg.norm(out) == pytest.approx(0.3)
     assert abs(out @ n) < 1e-12 and out[2] > 0
+
+
+def test_overlapping_cores_at_set_up_are_refused_naming_the_pair(backend):
+    from taichi_dem.dem import OverlapError
+
+    pos = [[C, C, C], [C + 6.0, C, C], [C + 11.0 - 0.8, C, C]]  # 1 and 2 overlap by 0.8 nm: cores 0.23 nm deep
+    with pytest.raises(OverlapError, match=r"particles 1 and 2 .* overlap by 9\.5e-10 m"):
+        make_sim(pos, [2.5, 2.5, 2.5])
+    with pytest.raises(OverlapError, match="particle 0 .* and the substrate overlap by 7.5e-10 m"):
+        make_sim([[C, C, 2.5 - 0.6], [C + 6.0, C, C]], [2.5, 2.5], substrate=True)
+    sim, _ = make_sim([[C, C, C], [C + 5.0 - 0.5, C, C]], [2.5, 2.5])  # 0.65 nm of DEM overlap: cores apart
+    assert sim.steps == 0
