@@ -2,11 +2,15 @@
 
 Nodes are the particles and two electrodes; an edge between two particles is a series of the
 two particle halves (bulk, rho_k / (pi R_k) each: a cylinder of radius R and length R) and a
-constriction: rho / (2 r_sb) through an intact sinter bridge, rho / (2 a) through the contact
-circle of a non-bonded contact (a: the circle where spheres of contact_factor x the nominal
-radii intersect), or tunnelling R_0 exp(2 kappa s) across a gap s up to d_tunnel (rho: the mean
-of the two resistivities). A particle touching an electrode plane connects to it through its
-half. Only the part of the network connected to both electrodes enters the solve (floating
+constriction: rho / (2 r_sb) through an intact sinter bridge (every intact bridge is an edge,
+however far it is stretched), rho / (2 a) through the contact circle of a non-bonded contact (a:
+the circle where the DEM spheres, nominal radius + contact_shell, intersect: the physical
+contact of the DEM), or tunnelling R_0 exp(2 kappa s) across a gap s up to d_tunnel (rho: the
+mean of the two resistivities). A particle touching an electrode plane connects to it through
+its half. The halves in series with the constriction count part of the spreading resistance
+twice (Holm's rho / (2 a) already holds the spreading into both bodies): for touching equal
+spheres the edge is 18-61 % above the constriction alone, a conservative (high) estimate kept
+for comparability with the published networks (docs/resistance.md). Only the part of the network connected to both electrodes enters the solve (floating
 clusters would make the Laplacian singular); its reduced Laplacian is solved by smoothed
 aggregation AMG with CG to a stated relative residual, or, for networks up to a million
 unknowns, by sparse LU (the default "auto": film networks are chain-like, LU barely fills in and
@@ -128,7 +132,8 @@ def _linear_solve(a: sp.csr_matrix, b: np.ndarray, rtol: float, method: str) -> 
 @dataclass(frozen=True)
 class Electrical:
     """Resistivities (ohm m) of components A and B, tunnelling prefactor R_0 (ohm), decay kappa
-    (1/m) and range d_tunnel (m; 0: no tunnelling), the contact factor of the contact rule."""
+    (1/m) and range d_tunnel (m; 0: no tunnelling), the contact factor of the electrodes' contact
+    rule, the DEM contact shell (m, contact.contact_shell) of the contact circles."""
 
     resistivity_a: float = 1.0
     resistivity_b: float = 1.0
@@ -136,40 +141,37 @@ class Electrical:
     tunnel_kappa: float = 1e9
     tunnel_range: float = 0.0
     contact_factor: float = 1.01
+    contact_shell: float = 0.075e-9
 
 
 def film_edges(snap: Snapshot, el: Electrical) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Particle pairs (M, 2), their conductances (S) and a code per edge (0 bridge, 1 contact,
-    2 tunnelling), minimum image in x and y."""
+    """Particle pairs (M, 2) sorted by (i, j), their conductances (S) and a code per edge (0 bridge,
+    1 contact, 2 tunnelling), minimum image in x and y: every intact bridge, and the other pairs
+    whose DEM spheres intersect or whose gap is at most the tunnelling range."""
     rho = np.where(snap.component == 0, el.resistivity_a, el.resistivity_b)
     half = rho / (np.pi * snap.radius)  # bulk of one particle half, ohm
-    reach = max(2.0 * (el.contact_factor - 1.0) * snap.radius.max(), el.tunnel_range)
-    pairs = pairs_within(snap, 1.0, reach)
+    bonds = np.sort(snap.bonds[snap.bond_intact], axis=1).astype(np.int64)
+    pairs = pairs_within(snap, 1.0, max(2.0 * el.contact_shell, el.tunnel_range))
+    pairs = pairs[~np.isin(pairs[:, 0] * snap.n + pairs[:, 1], bonds[:, 0] * snap.n + bonds[:, 1])]
     i, j = pairs[:, 0], pairs[:, 1]
     d = snap.pos[j] - snap.pos[i]
     d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
     r = np.linalg.norm(d, axis=1)
-    ri, rj = snap.radius[i], snap.radius[j]
+    d_i, d_j = snap.radius[i] + el.contact_shell, snap.radius[j] + el.contact_shell
+    x = (r**2 + d_i**2 - d_j**2) / (2 * r)
+    circle = np.sqrt(np.maximum(d_i**2 - x**2, 0.0))
+    contact = r < d_i + d_j
+    gap = r - snap.radius[i] - snap.radius[j]
+    keep = contact | (gap <= el.tunnel_range)
     rho_ij = 0.5 * (rho[i] + rho[j])
-    f = el.contact_factor
-    x = (r**2 + (f * ri) ** 2 - (f * rj) ** 2) / (2 * r)
-    circle = np.sqrt(np.maximum((f * ri) ** 2 - x**2, 0.0))
-    contact = r < f * (ri + rj)
-    gap = r - ri - rj
-    code = np.where(contact, 1, 2)
     constriction = np.where(contact, rho_ij / (2 * np.maximum(circle, 1e-300)),
-                            el.tunnel_r0 * np.exp(2 * el.tunnel_kappa * np.maximum(gap, 0.0)))
-    intact = np.sort(snap.bonds[snap.bond_intact], axis=1).astype(np.int64)
-    bond_key = intact[:, 0] * snap.n + intact[:, 1]
-    is_bond = np.isin(i * snap.n + j, bond_key)
-    if is_bond.any():
-        order = np.argsort(bond_key)
-        slot = order[np.searchsorted(bond_key[order], i[is_bond] * snap.n + j[is_bond])]
-        constriction[is_bond] = rho_ij[is_bond] / (2 * snap.bond_r[snap.bond_intact][slot])
-        code[is_bond] = 0
-    keep = contact | is_bond | (gap <= el.tunnel_range)
-    resistance = constriction + half[i] + half[j]
-    return pairs[keep], 1.0 / resistance[keep], code[keep]
+                            el.tunnel_r0 * np.exp(2 * el.tunnel_kappa * np.maximum(gap, 0.0)))[keep]
+    bond_constriction = 0.5 * (rho[bonds[:, 0]] + rho[bonds[:, 1]]) / (2 * snap.bond_r[snap.bond_intact])
+    edges = np.concatenate([bonds, pairs[keep]])
+    code = np.concatenate([np.zeros(len(bonds), np.int64), np.where(contact, 1, 2)[keep]])
+    resistance = np.concatenate([bond_constriction, constriction]) + half[edges[:, 0]] + half[edges[:, 1]]
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    return edges[order], 1.0 / resistance[order], code[order]
 
 
 def film_resistance(snap: Snapshot, el: Electrical, direction: str = "in_plane", rtol: float = 1e-10,

@@ -18,17 +18,20 @@ from analysis.porosity import PorosityResult, film_porosity, spheres_nm
 from analysis.thickness_stream import thickness_chunks
 from analysis.voxels import solid_chunk
 from analysis.vtk_io import ImageStream, write_particles
-from taichi_dem.config import AnalysisSection
+from taichi_dem.config import AnalysisSection, ContactSection
 from taichi_dem.files import write_csv
 from taichi_dem.snapshot import Snapshot
 
 log = logging.getLogger("taichi_dem")
+CONTACT_SHELL = ContactSection().contact_shell  # m, the default DEM contact shell
 
 
 def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path,
-            progress: Callable[[float], None] | None = None) -> dict:
+            progress: Callable[[float], None] | None = None, contact_shell: float = CONTACT_SHELL) -> dict:
     """Analyse `snap`; writes porosity_profile.csv, coordination.csv and plots/porosity_profile.png
-    into `folder` and returns the results (SI). progress(fraction): the pore-size grid done."""
+    into `folder` and returns the results (SI). progress(fraction): the pore-size grid done.
+    contact_shell (m): the run's contact.contact_shell, which sets the DEM contact circles of the
+    resistance network."""
     por = film_porosity(snap, h=cfg.grid_spacing * 1e9, top_skin=cfg.top_skin * 1e9,
                         height_quantile=cfg.height_quantile, max_chunk_points=cfg.max_chunk_points)
     write_csv(folder / "porosity_profile.csv", {"z_m": por.z * 1e-9, "porosity": por.profile})
@@ -40,7 +43,7 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path,
                                             **{k: np.bincount(counts[k], minlength=top + 1) for k in KINDS}})
     res = cfg.resistance
     electrical = Electrical(res.resistivity_a, res.resistivity_b, res.tunnel_resistance, 1.0 / res.tunnel_decay_length,
-                            res.tunnel_range, cfg.contact_factor)
+                            res.tunnel_range, cfg.contact_factor, contact_shell)
     resistance = {d: film_resistance(snap, electrical, d, res.rtol, cfg.height_quantile, res.sensor_length,
                                      res.sensor_gap, res.solver) for d in res.directions} if res.enabled else {}
     potentials = {f"potential_{d}": r.pop("potential_V") for d, r in resistance.items()}

@@ -153,7 +153,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                   disable=not cfg.analysis.pore_sizes, transient=True) as progress:
         task = progress.add_task("pore sizes (fraction of the grid)", total=1.0)
-        results = analyze(load_snapshot(state), cfg.analysis, out, lambda f: progress.update(task, completed=f))
+        results = analyze(load_snapshot(state), cfg.analysis, out, lambda f: progress.update(task, completed=f),
+                          cfg.contact.contact_shell)
     write_json(out / "results.json", {"state": str(state), "analysis": config_to_dict(cfg.analysis), **results})
     print(f"{out}: porosity {results['porosity']['porosity']:.4f}, mean coordination "
           f"{results['coordination']['mean']['total']:.3f}")

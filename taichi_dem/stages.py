@@ -217,7 +217,8 @@ def analysis_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot
 
     snap = _need(snapshot, "analysis")
     task = ctx.progress.add_task("pore sizes (fraction of the grid)", total=1.0, visible=ctx.config.analysis.pore_sizes)
-    return snap, analyze(snap, ctx.config.analysis, ctx.folder, lambda f: ctx.progress.update(task, completed=f))
+    return snap, analyze(snap, ctx.config.analysis, ctx.folder, lambda f: ctx.progress.update(task, completed=f),
+                         ctx.config.contact.contact_shell)
 
 
 def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:

@@ -114,3 +114,36 @@ def test_through_plane_uses_the_plate_only_when_it_touches_the_film():
                         bond_r=np.full(n - 1, r_sb), plate_z=plate_z)
         out = film_resistance(snap, Electrical(resistivity_a=rho), "through_plane")
         assert out["percolating"] and out["resistance_ohm"] == pytest.approx(resistance, rel=1e-9)
+
+
+def test_every_intact_bridge_is_an_edge_however_stretched():
+    """A chain whose middle bridge is stretched by 5 % of its rest length (0.25 nm, below the
+    7.5 % at which it breaks): it still conducts through the bridge (the contact search used to
+    reach only 2 x 0.01 R_max and dropped it)."""
+    n, r, r_sb, rho = 6, 2.5e-9, 1.2e-9, 1.0
+    snap = chain(n, r, r_sb)
+    pos = snap.pos.copy()
+    pos[3:, 0] += 0.05 * 2 * r
+    stretched = Snapshot(pos=pos, radius=snap.radius, box=snap.box + [0.05 * 2 * r, 0, 0], bonds=snap.bonds,
+                         bond_r=snap.bond_r)
+    out = film_resistance(stretched, Electrical(resistivity_a=rho))
+    expected = 2 * n * rho / (np.pi * r) + (n - 1) * rho / (2 * r_sb)
+    assert out["percolating"] and out["edges"]["bridges"] == n - 1
+    assert out["resistance_ohm"] == pytest.approx(expected, rel=1e-9)
+
+
+def test_contact_circle_is_the_dem_contact():
+    """Three resting 5 nm particles in a row (centre distance 2R, no bridges): the DEM spheres of
+    radius R + 0.075 nm meet in circles of radius sqrt(2.575^2 - 2.5^2) nm = 0.617 nm."""
+    r, rho = 2.5e-9, 1.0
+    pos = np.column_stack([(0.9 + 2 * np.arange(3)) * r, np.full(3, 10e-9), np.full(3, 5e-9)])
+    snap = Snapshot(pos=pos, radius=np.full(3, r), box=[5.8 * r, 20e-9, 20e-9])
+    out = film_resistance(snap, Electrical(resistivity_a=rho))
+    a = np.sqrt((r + 0.075e-9) ** 2 - r**2)
+    assert a == pytest.approx(0.617e-9, rel=1e-3)
+    assert out["edges"] == {"bridges": 0, "contacts": 2, "tunnelling": 0}
+    assert out["resistance_ohm"] == pytest.approx(6 * rho / (np.pi * r) + 2 * rho / (2 * a), rel=1e-9)
+    apart = pos.copy()
+    apart[1:, 0] += 0.16e-9  # the DEM spheres of 0 and 1 no longer meet
+    snap = Snapshot(pos=apart, radius=snap.radius, box=snap.box + [0.16e-9, 0, 0])
+    assert not film_resistance(snap, Electrical(resistivity_a=rho))["percolating"]
