@@ -28,7 +28,7 @@ the largest s(c) over the balls that hold v. Three Taichi passes:
 Memory: the squared distances (int32) become the thickness in place; the ridge costs 14 bytes a
 centre (a sixth of the pore points on a sphere packing), the masks 1/8 byte a point.
 Radii are in grid spacings; `pore_size_distribution` turns them into diameters (same unit as the
-spacing) and number and volume distributions. Periodic in x and y like the distance transform.
+spacing) and pore-volume distributions. Periodic in x and y like the distance transform.
 """
 import math
 from dataclasses import dataclass
@@ -469,12 +469,13 @@ def local_thickness(pore: np.ndarray, periodic_xy: bool = True, solid_below: boo
 
 @dataclass(frozen=True)
 class PoreSizes:
-    """Pore diameters: bin edges (log-spaced), the fraction of pore points per bin (number
-    distribution of the points), the volume distribution dV/dlog10 d (fraction of the pore volume
-    per decade), its mode, and the median and mean diameter over the pore points."""
+    """Pore diameters: bin edges (log-spaced), the fraction of the pore volume per bin (every pore
+    point is one grid volume, so it is also the fraction of the pore points: a volume, not a
+    number, distribution of pores), the volume density dV/dlog10 d (fraction of the pore volume per
+    decade), its mode, and the median and mean diameter over the pore volume."""
 
     edges: np.ndarray
-    number: np.ndarray
+    volume_fraction: np.ndarray
     volume_density: np.ndarray
     mode: float
     median: float
@@ -502,11 +503,11 @@ def distribution_from_counts(counts: np.ndarray, h: float, bins: int = 40) -> Po
         raise ValueError("no pore points: the grid is solid")
     d, n = 2.0 * h * np.sqrt(s), counts[s]
     edges = np.geomspace(d[0] * 0.999, d[-1] * 1.001, bins + 1)
-    number = np.histogram(d, edges, weights=n)[0] / n.sum()  # fraction of the pore points per bin
-    volume_density = number / np.diff(np.log10(edges))
+    volume_fraction = np.histogram(d, edges, weights=n)[0] / n.sum()  # of the pore volume (points) per bin
+    volume_density = volume_fraction / np.diff(np.log10(edges))
     k = int(np.argmax(volume_density))
     median = float(d[np.searchsorted(np.cumsum(n), 0.5 * n.sum())])
-    return PoreSizes(edges, number, volume_density, float(np.sqrt(edges[k] * edges[k + 1])), median,
+    return PoreSizes(edges, volume_fraction, volume_density, float(np.sqrt(edges[k] * edges[k + 1])), median,
                      float((d * n).sum() / n.sum()))
 
 

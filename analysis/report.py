@@ -92,7 +92,7 @@ def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folde
     sizes = distribution_from_counts(counts, h, cfg.pore_size_bins)
     write_csv(folder / "pore_sizes.csv", {"diameter_low_m": sizes.edges[:-1] * 1e-9,
                                           "diameter_high_m": sizes.edges[1:] * 1e-9,
-                                          "pore_point_fraction": sizes.number, "dV_dlog10d": sizes.volume_density})
+                                          "pore_volume_fraction": sizes.volume_fraction, "dV_dlog10d": sizes.volume_density})
     plot_pore_sizes(folder / "plots" / "pore_sizes.png", sizes.edges, sizes.volume_density, sizes.mode)
     image_note = {} if write_image or not cfg.vtk else {"image_skipped": f"{grid.nx * grid.ny * grid.nz} grid points, "
                                                                          f"more than analysis.max_image_points"}

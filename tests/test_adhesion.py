@@ -60,3 +60,25 @@ def test_calibrated_repulsion_balances_adhesion(backend):
     r_star = 2.575 / 2
     k_n = rep * 1e-6 / (np.sqrt(r_star * 1e-9) * (0.15e-9) ** 1.5)
     assert k_n == pytest.approx(2.63e10, rel=0.01)
+
+
+def test_rest_distances_of_a_pair(backend):
+    """The pair potential's minima (README, DEM): the deepest at s = 0 for every size; the
+    solvation oscillation adds a second one at s = -0.17 nm for a 1.5/1.5 pair, 0.5-0.95 of the
+    well deep, and none inside the contact for a 5/5 pair. Local minima of U(s) on a 0.0001 nm grid."""
+    from taichi_dem.config import ContactSection
+    from taichi_dem.model import ContactModel
+    from taichi_dem.verify import pair_potential
+
+    for radius, inner in ((1.5, True), (5.0, False)):
+        for rh in (0.05, 0.5, 0.9):
+            model = ContactModel.from_config(ContactSection(relative_humidity=rh), np.array([radius]))
+            gaps, u = pair_potential(model, radius, radius, 20_001)
+            k = np.flatnonzero((u[1:-1] < u[:-2]) & (u[1:-1] < u[2:])) + 1
+            assert abs(gaps[np.argmin(u)]) < 2e-4
+            deep = k[(gaps[k] < -0.05) & (u[k] < 0)]
+            if inner:  # (at RH 0.9 a third, at -0.38 nm, 0.43 deep)
+                second = deep[np.abs(gaps[deep] + 0.17) < 0.02]
+                assert len(second) == 1 and 0.5 < u[second[0]] / u.min() < 0.95
+            else:
+                assert len(deep) == 0

@@ -138,7 +138,7 @@ def test_distribution_from_counts_is_exact():
     sizes = distribution_from_counts(squared_thickness_counts(thickness), h=0.5, bins=8)
     d = 2 * 0.5 * np.sqrt(thickness[thickness > 0])
     assert sizes.mean == pytest.approx(d.mean()) and sizes.median == np.sort(d)[(len(d) - 1) // 2]
-    assert sizes.number.sum() == pytest.approx(1.0) and sizes.mode == pytest.approx(4.0, rel=0.1)
+    assert sizes.volume_fraction.sum() == pytest.approx(1.0) and sizes.mode == pytest.approx(4.0, rel=0.1)
 
 
 def test_containing_ball_table_against_enumeration():
@@ -210,7 +210,7 @@ def test_distributions_of_a_two_size_pore_space(backend):
     pore = ball(n, 6, (14, 14, 14)) | ball(n, 12, (40, 40, 40))
     sizes = pore_size_distribution(local_thickness(pore, periodic_xy=False, solid_below=False), h=0.5)
     assert sizes.mode == pytest.approx(12.0, rel=0.08)  # nm: 24 points x 0.5 nm
-    assert sizes.number.sum() == pytest.approx(1.0)
+    assert sizes.volume_fraction.sum() == pytest.approx(1.0)
     assert np.sum(sizes.volume_density * np.diff(np.log10(sizes.edges))) == pytest.approx(1.0)
 
 
