@@ -35,9 +35,40 @@ def test_capillary_ruptures_and_attracts():
     assert np.all(np.diff(f[bridged]) > 0)  # attraction weakens with the gap
 
 
+def meniscus_and_solvation_nN(d_nm: float, s_nm: float, rh: float, gamma=None) -> float:
+    """F_cap + F_solv (nN) of an equal pair of nominal diameter d at nominal gap s, evaluated here
+    from the meniscus equations (`capillary_force`) and the solvation closed form; gamma (N/m)
+    defaults to the code's surface tension of the pair's class."""
+    from taichi_dem.config import ContactSection
+
+    cs = ContactSection()
+    shell, layer = cs.water_shell * 1e9, water_layer(rh)
+    core = d_nm / 2 - shell
+    gamma = surface_tension(int(size_class(2 * core)), rh) if gamma is None else gamma
+    capillary = float(capillary_force(s_nm + 2 * shell - 2 * layer, core + layer, gamma, rh))
+    gap, period = s_nm + 2 * shell, cs.solvation_period * 1e9
+    f0 = cs.solvation_force * 1e9 + cs.solvation_force_slope * core
+    solvation = f0 * np.cos(2 * np.pi * gap / period) * np.exp(-gap / period) if gap >= cs.solvation_min_gap * 1e9 \
+        else 0.0
+    return capillary + solvation
+
+
+@pytest.mark.parametrize("d_nm, r_nm, expected_nN", [tuple(row) for row in CHECKPOINTS])
+def test_rounded_surface_tension_reproduces_the_checkpoints(d_nm, r_nm, expected_nN):
+    """The published tables used gamma rounded to 0.001 N/m (0.133 N/m for the 4 nm class where
+    the code keeps 0.1335): with it the meniscus equations give the checkpoints to 5e-4, or to
+    half the last printed digit where that is coarser (-2.73 nN has three)."""
+    gamma = round(surface_tension(int(size_class(d_nm - 2 * 0.285)), 0.5), 3)
+    got = meniscus_and_solvation_nN(d_nm, r_nm - d_nm, 0.5, gamma)
+    digits = 0.5 * 10.0 ** -(len(f"{expected_nN}".split(".")[1]))
+    assert abs(got - expected_nN) <= max(5e-4 * abs(expected_nN), digits)
+
+
 @pytest.mark.parametrize("d_nm, r_nm, expected_nN", [tuple(row) for row in CHECKPOINTS])
 def test_adhesion_matches_checkpoints(backend, d_nm, r_nm, expected_nN):
-    """F_cap + F_solv read through the kernels' table and laws: within 2 % or 0.05 nN."""
+    """F_cap + F_solv read through the kernels' table and laws: the equations evaluated here with
+    the code's surface tension to 2e-4 (the table), and the checkpoints within the 0.2-0.7 %
+    offset of the physical against the rounded surface tension."""
     from dem_helpers import normal_forces
     from taichi_dem.model import CAPILLARY, SOLVATION
 
@@ -46,7 +77,8 @@ def test_adhesion_matches_checkpoints(backend, d_nm, r_nm, expected_nN):
     s = r_nm - d_nm
     adhesion = normal_forces(model, radius, radius, [s], CAPILLARY | SOLVATION) - normal_forces(model, radius, radius, [s], 0)
     got = float(adhesion[0, 0]) * 1e3  # kernel force units -> nN
-    assert abs(got - expected_nN) <= max(0.02 * abs(expected_nN), 0.05)
+    assert got == pytest.approx(meniscus_and_solvation_nN(d_nm, s, 0.5), rel=2e-4, abs=1e-5)
+    assert abs(got - expected_nN) <= 0.008 * abs(expected_nN)
 
 
 def test_calibrated_repulsion_balances_adhesion(backend):

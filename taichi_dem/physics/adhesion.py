@@ -14,7 +14,10 @@ For a filling angle beta:
 The Kelvin condition has two roots in beta; the meniscus follows the larger one (continuous from
 contact); where there is none the meniscus has ruptured and F_cap = 0. gamma is the surface
 tension of the size class of the smaller core diameter (4, 6, 8, 10 nm classes), scaled from
-TIP3P to real water. The table is indexed by the nominal gap s = r - R_1 - R_2 (so D = s +
+TIP3P to real water. The code keeps this value unrounded (0.1335 N/m for the 4 nm class at RH
+0.5); the published force tables used it rounded to 0.001 N/m (0.133), which moves the force by
+0.2-0.7 %; with the rounded value the equations reproduce those tables to 5e-4
+(tests/test_adhesion.py). The table is indexed by the nominal gap s = r - R_1 - R_2 (so D = s +
 2 water_shell - 2 h_w) and by R, and holds one slab per surface-tension class.
 
 The solvation force is a closed form and is evaluated in the kernels (`nonbonded.solvation`).
