@@ -4,7 +4,11 @@
 that says what actually runs. Precision modes (DESIGN.md section 3):
 
 - ``f64``: everything in float64 (the reference);
-- ``f32``: everything in float32;
+- ``f32``: everything in float32, positions compensated: each position is the unevaluated sum of
+  two float32 values, pos + pos_lo (`ParticleState`), carried by an exact two-sum in the drift and
+  used as such in the separations, so its resolution does not depend on where the particle is
+  (float32 alone resolves 1.2e-4 nm at x = 2000 nm, where a particle at 0.1 m/s did not move);
+  kernels compile without fast math, which would fold the compensation away;
 - ``mixed``: positions and contact/bond history in float64, forces in float32.
 """
 from __future__ import annotations
@@ -37,6 +41,11 @@ class Backend:
     def real(self):
         """Float type of positions and history (f64 unless precision is f32)."""
         return ti.f32 if self.precision == "f32" else ti.f64
+
+    @property
+    def compensated(self) -> bool:
+        """Positions carried as float32 pairs pos + pos_lo (the f32 mode)."""
+        return self.precision == "f32"
 
     @property
     def force_real(self):
@@ -102,7 +111,7 @@ def init_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0,
         return _active
     kwargs = dict(arch=getattr(ti, name), default_fp=ti.f32 if precision == "f32" else ti.f64,
                   default_ip=ti.i32, offline_cache=offline_cache, offline_cache_file_path=cache,
-                  random_seed=0, debug=debug,
+                  random_seed=0, debug=debug, fast_math=precision != "f32",
                   # reduced precision narrows f64 intermediates on purpose; Taichi would warn at every one
                   log_level=ti.WARN if precision == "f64" else ti.ERROR)
     if name == "cpu":

@@ -282,7 +282,7 @@ class Simulation:
             self.overlap[None] = -1.0
             return
         s = self.state
-        pos, radius = s.pos.to_numpy()[: s.n].astype(np.float64), s.radius.to_numpy()[: s.n].astype(np.float64)
+        pos, radius = s.positions(), s.radius.to_numpy()[: s.n].astype(np.float64)
         pairs = self.nlist.pairs_numpy()
         d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
         d[:, :2] -= s.box[:2] * np.round(d[:, :2] / s.box[:2])
@@ -338,8 +338,8 @@ class Simulation:
     def _first_half(self, decay: float) -> float:
         """First half kick and drift; the largest squared displacement since the last rebuild."""
         s = self.state
-        return kick_drift(s.n, s.pos, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags,
-                          self.dt, decay, self.nlist.pos_at_build)
+        return kick_drift(s.n, s.pos, s.pos_lo, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags,
+                          self.dt, decay, self.nlist.pos_at_build, active_backend().compensated)
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list (and its column index), carrying the contact history over."""
@@ -380,22 +380,23 @@ class Simulation:
         """The pair-force kernel on the current list (`terms`: another bit mask of the model's
         terms, for benchmarks; default the model's own)."""
         s, nl, m = self.state, self.nlist, self.model
-        pair_forces(nl.n_pairs, nl.pairs, s.pos, s.vel, s.omega, s.radius, s.aggregate, tuple(float(b) for b in nl.box),
+        pair_forces(nl.n_pairs, nl.pairs, s.pos, s.pos_lo, s.vel, s.omega, s.radius, s.aggregate, tuple(float(b) for b in nl.box),
                     self.history.xi, self.history.theta, self.k_n, self.f_pair, self.tq_i, self.tq_j,
                     self.overlap, self.pair_bond, self.bonds.data, self.bonds.breaks, self.bonds.n_breaks, self.steps,
                     m.table.values, self.grid, self.params, self.bparams, m.terms if terms is None else terms,
-                    self.mode)
+                    self.mode, active_backend().compensated)
 
     def gather_kernel(self, decay: float = 1.0, kick: bool = True, terms: int | None = None) -> None:
         """Per-particle sums with the walls, and (when `kick`) the second half kick."""
         s, nl, m = self.state, self.nlist, self.model
         plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
-        gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.f_pair, self.tq_i, self.tq_j, s.pos, s.vel,
+        gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.f_pair, self.tq_i, self.tq_j, s.pos, s.pos_lo,
+               s.vel,
                s.omega, s.radius, s.inertia, self.force, self.torque, self.xi_wall, self.theta_wall, self.k_wall,
                self.sub_fz,
                self.plate_fz, self.plate_fz_sum, plate_z, plate_v, self.overlap, m.table.values, self.grid, self.params,
                m.terms if terms is None else terms, self.plate_terms if terms is None else terms & self.plate_terms,
-               self.walls, s.mass, s.flags, self.dt if kick else 0.0, decay)
+               self.walls, s.mass, s.flags, self.dt if kick else 0.0, decay, active_backend().compensated)
 
     # --- diagnostics ----------------------------------------------------------------------
     def kinetic_energy(self) -> float:

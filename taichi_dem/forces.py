@@ -176,14 +176,14 @@ def _log_break(b, step, kind, sigma, tau, where, breaks: ti.template(), n_breaks
 
 
 @ti.kernel
-def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: ti.template(),
+def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), pos_lo: ti.template(), vel: ti.template(),
                 omega: ti.template(), radius: ti.template(), aggregate: ti.template(),
                 box: ti.types.vector(3, ti.f64), xi: ti.template(), theta: ti.template(), k_n: ti.template(),
                 f_pair: ti.template(),
                 tq_i: ti.template(), tq_j: ti.template(), max_overlap: ti.template(), pair_bond: ti.template(),
                 bonds: ti.template(), breaks: ti.template(), n_breaks: ti.template(), step: ti.i32,
                 table: ti.template(), grid: ti.template(), params: ti.template(), bparams: ti.template(),
-                terms: ti.template(), mode: ti.template()):
+                terms: ti.template(), mode: ti.template(), compensated: ti.template()):
     """Per pair p = (i, j): force on j into f_pair[p], torques on i and j into tq_i, tq_j; the
     tangential and rolling histories xi[p], theta[p] advanced; the largest DEM overlap into max_overlap[None]. k_n[p]
     from `pair_stiffnesses` (at each neighbour rebuild). `mode` (compile time): BRIDGES, an
@@ -194,6 +194,8 @@ def pair_forces(n_pairs: ti.i32, pairs: ti.template(), pos: ti.template(), vel: 
         P, G = params[None], grid[None]
         i, j = pairs[p][0], pairs[p][1]
         d = separation(pos[i], pos[j], box, False)
+        if ti.static(compensated):
+            d += pos_lo[j] - pos_lo[i]
         r = d.norm()
         s = r - radius[i] - radius[j]
         n = d / r
@@ -286,14 +288,14 @@ def wall_force(h, n, v_wall, v_i, w_i, r_i, xi, theta, k_n, table: ti.template()
 
 @ti.kernel
 def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
-           f_pair: ti.template(), tq_i: ti.template(), tq_j: ti.template(), pos: ti.template(),
+           f_pair: ti.template(), tq_i: ti.template(), tq_j: ti.template(), pos: ti.template(), pos_lo: ti.template(),
            vel: ti.template(), omega: ti.template(), radius: ti.template(), inertia: ti.template(),
            force: ti.template(), torque: ti.template(), xi_wall: ti.template(), theta_wall: ti.template(),
            k_wall: ti.template(),
            sub_fz: ti.template(), plate_fz: ti.template(), plate_fz_sum: ti.template(),
            plate_z: ti.f64, plate_v: ti.f64, max_overlap: ti.template(), table: ti.template(), grid: ti.template(),
            params: ti.template(), terms: ti.template(), plate_terms: ti.template(), walls: ti.template(),
-           mass: ti.template(), flags: ti.template(), dt: ti.f64, decay: ti.f64):
+           mass: ti.template(), flags: ti.template(), dt: ti.f64, decay: ti.f64, compensated: ti.template()):
     """Force and torque per particle: its pair contributions in list order, then the substrate
     (z = 0) and the plate (z = plate_z, moving at plate_v) when `walls` has them; sub_fz[i] and
     plate_fz[i] get the z force of particle i on the substrate and on the plate (whose contacts
@@ -303,6 +305,9 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
         P, G = params[None], grid[None]
         f = ti.Vector([0.0, 0.0, 0.0])
         t = ti.Vector([0.0, 0.0, 0.0])
+        z = pos[i][2]
+        if ti.static(compensated):
+            z += pos_lo[i][2]
         for p in range(row_start[i], row_start[i + 1]):
             f -= f_pair[p]
             t += tq_i[p]
@@ -311,7 +316,7 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
             f += f_pair[p]
             t += tq_j[p]
         if ti.static(walls & SUBSTRATE):
-            fw, tw, xw, rw, dw = wall_force(pos[i][2], ti.Vector([0.0, 0.0, -1.0]), ti.Vector([0.0, 0.0, 0.0]),
+            fw, tw, xw, rw, dw = wall_force(z, ti.Vector([0.0, 0.0, -1.0]), ti.Vector([0.0, 0.0, 0.0]),
                                             vel[i], omega[i], radius[i], xi_wall[i, 0], theta_wall[i, 0], k_wall[i],
                                             table, G, P, terms)
             f += fw
@@ -321,7 +326,7 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
             sub_fz[i] = -fw[2]
             _record_overlap(max_overlap, dw)
         if ti.static(walls & PLATE):
-            fw, tw, xw, rw, dw = wall_force(plate_z - pos[i][2], ti.Vector([0.0, 0.0, 1.0]),
+            fw, tw, xw, rw, dw = wall_force(plate_z - z, ti.Vector([0.0, 0.0, 1.0]),
                                             ti.Vector([0.0, 0.0, plate_v]), vel[i], omega[i], radius[i],
                                             xi_wall[i, 1], theta_wall[i, 1], k_wall[i], table, G, P, plate_terms)
             f += fw

@@ -37,17 +37,39 @@ def half_kick(i, vel: ti.template(), omega: ti.template(), force: ti.template(),
         omega[i] = omega[i] * decay + 0.5 * dt * torque[i] / inertia[i]
 
 
+@ti.func
+def two_sum(a, b):
+    """(s, e) with s = fl(a + b) and a + b = s + e exactly (Knuth's two-sum; needs strict IEEE
+    arithmetic, so the f32 mode compiles without fast math)."""
+    s = a + b
+    b_virtual = s - a
+    return s, (a - (s - b_virtual)) + (b - b_virtual)
+
+
+@ti.func
+def drift(i, pos: ti.template(), pos_lo: ti.template(), step, compensated: ti.template()):
+    """pos[i] += step; with `compensated` the position is the pair pos + pos_lo, advanced by a
+    two-sum so no part of a small step is lost to the rounding of a large coordinate."""
+    if ti.static(compensated):
+        s, e = two_sum(pos[i], step + pos_lo[i])
+        pos[i] = s
+        pos_lo[i] = e
+    else:
+        pos[i] += step
+
+
 @ti.kernel
-def kick_drift(n: ti.i32, pos: ti.template(), vel: ti.template(), omega: ti.template(), force: ti.template(),
-               torque: ti.template(), mass: ti.template(), inertia: ti.template(), flags: ti.template(),
-               dt: ti.f64, decay: ti.f64, pos_at_build: ti.template()) -> ti.f64:
-    """First half kick and drift; returns the largest squared displacement (nm^2) since the
-    neighbour list was built (periodic images are not folded: positions are never wrapped)."""
+def kick_drift(n: ti.i32, pos: ti.template(), pos_lo: ti.template(), vel: ti.template(), omega: ti.template(),
+               force: ti.template(), torque: ti.template(), mass: ti.template(), inertia: ti.template(),
+               flags: ti.template(), dt: ti.f64, decay: ti.f64, pos_at_build: ti.template(),
+               compensated: ti.template()) -> ti.f64:
+    """First half kick and drift (`drift`); returns the largest squared displacement (nm^2) since
+    the neighbour list was built (periodic images are not folded: positions are never wrapped)."""
     moved = ti.cast(0.0, ti.f64)
     for i in range(n):
         half_kick(i, vel, omega, force, torque, mass, inertia, flags, dt, decay)
         if flags[i] & FLAG_FROZEN == 0:
-            pos[i] += dt * vel[i]
+            drift(i, pos, pos_lo, ti.cast(dt, pos.dtype) * vel[i], compensated)
         d = pos[i] - pos_at_build[i]
         ti.atomic_max(moved, ti.cast(d.dot(d), ti.f64))
     return moved

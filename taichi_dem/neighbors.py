@@ -404,7 +404,7 @@ class NeighborList:
         """Listed pairs whose centre distance is below factor x (R_i + R_j): (M, 2), sorted.
         The list must have been built with reach >= 2 (factor - 1) r_max."""
         pairs = self.pairs_numpy().astype(np.int64)
-        pos = state.pos.to_numpy()[: self.n].astype(np.float64)
+        pos = state.positions()
         radius = state.radius.to_numpy()[: self.n].astype(np.float64)
         d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
         periodic = 3 if self.periodic_z else 2

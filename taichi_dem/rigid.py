@@ -191,12 +191,13 @@ class RigidBodies:
         flags = state.flags.to_numpy()
         flags[:n] |= FLAG_DRIVEN  # the particle integrator leaves members alone: the bodies move them
         state.flags.from_numpy(flags)
+        state.pos_lo.fill(0)  # the bodies write whole positions (plain float32 ones in the f32 mode)
 
     @staticmethod
     def _geometry(state: ParticleState, body: np.ndarray, counts: np.ndarray) -> dict[str, np.ndarray]:
         n, nb = state.n, len(counts)
         box = state.box
-        pos = state.pos.to_numpy()[:n].astype(np.float64)
+        pos = state.positions()
         vel = state.vel.to_numpy()[:n].astype(np.float64)
         omega = state.omega.to_numpy()[:n].astype(np.float64)
         m = state.mass.to_numpy()[:n].astype(np.float64)

@@ -33,7 +33,9 @@ def _padded(values: np.ndarray, capacity: int, dtype) -> np.ndarray:
 class ParticleState:
     """Per-particle fields, kernel units (nm, ps, ag).
 
-    pos, vel, omega: vec3 (nm, nm/ps, 1/ps); radius (nm, nominal); mass (ag); inertia (ag nm^2);
+    pos, vel, omega: vec3 (nm, nm/ps, 1/ps); pos_lo: the low part of the position in the f32 mode
+    (the position is pos + pos_lo, `Backend.compensated`; zero otherwise); radius (nm, nominal);
+    mass (ag); inertia (ag nm^2);
     component, aggregate, cluster, flags: i32. `box` (nm, numpy) is the periodic box (x, y) and its height (z).
     """
 
@@ -45,7 +47,7 @@ class ParticleState:
         self.n = 0
         self.box = np.ones(3)
         self.plate_z = float("nan")
-        for name in ("pos", "vel", "omega"):
+        for name in ("pos", "pos_lo", "vel", "omega"):
             setattr(self, name, fieldpool.field(self, f"state.{name}", real, capacity, 3))
         for name in ("radius", "mass", "inertia"):
             setattr(self, name, fieldpool.field(self, f"state.{name}", real, capacity))
@@ -71,7 +73,10 @@ class ParticleState:
         if inertia is None:
             inertia = 0.4 * np.asarray(mass) * snap.radius**2
         c = self.capacity
-        self.pos.from_numpy(_padded(to_kernel(snap.pos, Dim.LENGTH), c, self._np_real))
+        pos = _padded(to_kernel(snap.pos, Dim.LENGTH), c, np.float64)
+        self.pos.from_numpy(pos.astype(self._np_real))
+        self.pos_lo.from_numpy((pos - pos.astype(self._np_real)).astype(self._np_real) if active_backend().compensated
+                               else np.zeros_like(pos, self._np_real))
         self.vel.from_numpy(_padded(to_kernel(snap.vel, Dim.VELOCITY), c, self._np_real))
         self.omega.from_numpy(_padded(to_kernel(snap.omega, Dim.ANGULAR_VELOCITY), c, self._np_real))
         self.radius.from_numpy(_padded(to_kernel(snap.radius, Dim.LENGTH), c, self._np_real))
@@ -90,7 +95,7 @@ class ParticleState:
         n = self.n
         kw = bonds.to_arrays() if bonds is not None else {}
         return Snapshot(
-            pos=to_si(self.pos.to_numpy()[:n], Dim.LENGTH),
+            pos=to_si(self.positions(), Dim.LENGTH),
             vel=to_si(self.vel.to_numpy()[:n], Dim.VELOCITY),
             omega=to_si(self.omega.to_numpy()[:n], Dim.ANGULAR_VELOCITY),
             radius=to_si(self.radius.to_numpy()[:n], Dim.LENGTH),
@@ -98,6 +103,10 @@ class ParticleState:
             cluster=self.cluster.to_numpy()[:n],
             box=to_si(self.box, Dim.LENGTH), plate_z=to_si(self.plate_z, Dim.LENGTH),
             meta=meta or {}, **kw)
+
+    def positions(self) -> np.ndarray:
+        """Positions of the live particles (nm, float64): pos + pos_lo."""
+        return self.pos.to_numpy()[: self.n].astype(np.float64) + self.pos_lo.to_numpy()[: self.n].astype(np.float64)
 
     @property
     def _np_real(self):

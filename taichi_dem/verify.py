@@ -47,7 +47,7 @@ def released_pair_energy_error(radius: float, s0: float, safety: float, periods:
     worst, steps = 0.0, int(np.ceil(periods / safety))
     for _ in range(steps):
         sim.run(1, check=False)
-        p = sim.state.pos.to_numpy()[:2].astype(np.float64)
+        p = sim.state.positions()
         v = sim.state.vel.to_numpy()[:2].astype(np.float64)
         gap = float(np.linalg.norm(p[1] - p[0])) - 2 * radius
         worst = max(worst, abs(0.5 * mass * float((v * v).sum()) + float(np.interp(gap, gaps, potential)) - energy0))

@@ -43,7 +43,7 @@ def make_sim(pos_nm, radii_nm, box_nm=(100.0, 100.0, 100.0), *, substrate=False,
 
 
 def positions(sim) -> np.ndarray:
-    return sim.state.pos.to_numpy()[: sim.state.n].astype(np.float64)
+    return sim.state.positions()
 
 
 def normal_forces(model, r_i, r_j, gaps, terms):

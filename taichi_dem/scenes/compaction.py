@@ -215,7 +215,7 @@ class _Protocol:
     def _record(self) -> None:
         sim: Simulation = self.sim
         substrate, plate = sim.wall_forces()
-        pos = sim.state.pos.to_numpy()[: sim.state.n].astype(np.float64)
+        pos = sim.state.positions()
         radius = sim.state.radius.to_numpy()[: sim.state.n].astype(np.float64)
         intact = int(sim.bonds.intact().sum())
         row = {"run": self.index, "pressure_target_Pa": self.pressure, "phase": self.phase, "step": sim.steps,
