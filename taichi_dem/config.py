@@ -243,8 +243,8 @@ class ContactSection(Section):
     hamaker: Annotated[Energy, Field(gt=0)] = 1.5e-19
     vdw_min_gap: Annotated[Length, Field(gt=0)] = 0.4e-9
     vdw_cutoff: Annotated[Length, Field(gt=0)] = 2.0e-9  # core gap beyond which vdW is left out
-    table_gap_step: Annotated[Length, Field(gt=0, le=0.1e-9)] = 0.002e-9  # capillary table spacing
-    table_radius_nodes: Annotated[int, Field(ge=2, le=4096)] = 32
+    table_gap_step: Annotated[Length, Field(gt=0, le=0.1e-9)] = 0.002e-9  # capillary table gap spacing (at most)
+    table_radius_nodes: Annotated[int, Field(ge=2, le=4096)] = 32  # log-spaced (docs/capillary_table.md)
 
 
 class DemSection(Section):

@@ -29,7 +29,7 @@ ParamsT = ti.types.struct(
     solv_const=ti.f64, solv_slope=ti.f64, solv_period=ti.f64, solv_min_gap=ti.f64,
     gamma_n=ti.f64, tau_s=ti.f64, slip_length=ti.f64, tau_r=ti.f64,
     hamaker=ti.f64, vdw_min_gap=ti.f64, vdw_cutoff=ti.f64, reach=ti.f64, dt=ti.f64)
-GridT = ti.types.struct(s_lo=ti.f64, ds=ti.f64, ns=ti.i32, r_lo=ti.f64, dr=ti.f64, nr=ti.i32)
+GridT = ti.types.struct(s_lo=ti.f64, ns=ti.i32, r_lo=ti.f64, dlogr=ti.f64, nr=ti.i32)
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class ContactModel:
     def grid(self):
         """Kernel struct of the capillary table axes."""
         g = self.table.grid
-        return GridT(s_lo=g.s_lo, ds=g.ds, ns=g.ns, r_lo=g.r_lo, dr=g.dr, nr=g.nr)
+        return GridT(s_lo=g.s_lo, ns=g.ns, r_lo=g.r_lo, dlogr=g.dlogr, nr=g.nr)
 
     def fields(self, owner: object, dt: float):
         """(params, grid): 0-d struct fields holding `params(dt)` and `grid()`, as the kernels take

@@ -114,3 +114,43 @@ def test_rest_distances_of_a_pair(backend):
                 assert len(second) == 1 and 0.5 < u[second[0]] / u.min() < 0.95
             else:
                 assert len(deep) == 0
+
+
+def meniscus_of(r_i: float, r_j: float, rh: float) -> tuple[float, float, float]:
+    """(meniscus radius R, gap offset D - s, surface tension) of nominal radii r_i, r_j (nm;
+    r_j <= 0: a wall), evaluated here from the geometry of physics/adhesion.py's docstring."""
+    shell, layer = 0.285, water_layer(rh)
+    w_i = r_i - shell + layer
+    if r_j > 0:
+        w_j = r_j - shell + layer
+        radius, core = 2 * w_i * w_j / (w_i + w_j), min(r_i, r_j) - shell
+    else:
+        radius, core = 2 * w_i, r_i - shell
+    return radius, 2 * shell - 2 * layer, surface_tension(int(size_class(2 * core)), rh)
+
+
+@pytest.mark.parametrize("rh", [0.2, 0.5, 0.9])
+def test_capillary_table_against_the_meniscus_equations_over_the_film_radii(backend, rh):
+    """The table of a 1.5-11.5 nm film read by the kernels, for pairs of six radii between the
+    nodes and each on a wall, against the meniscus equations evaluated here: within 3e-3 of the
+    pair's peak force away from the rupture, the rupture within 0.002 nm (the radius-blended table
+    was off by up to 7 % and 0.048 nm at RH 0.5, 23 % and 0.07 nm at RH 0.9); the table states its
+    own error in that range."""
+    from dem_helpers import normal_forces
+    from taichi_dem.config import ContactSection
+    from taichi_dem.model import CAPILLARY, ContactModel
+
+    radii = np.array([1.5, 2.5, 3.7, 5.0, 8.1, 11.5])
+    model = ContactModel.from_config(ContactSection(relative_humidity=rh), radii)
+    grid = model.table.grid
+    assert grid.error < 2e-3 and grid.rupture_error < 2e-3
+    gaps = np.linspace(-0.5, model.reach + 0.05, 4001)
+    for k, r_i in enumerate(radii):
+        for r_j in [*radii[k:], -1.0]:
+            table = (normal_forces(model, r_i, r_j, gaps, CAPILLARY) - normal_forces(model, r_i, r_j, gaps, 0))[0]
+            radius, offset, gamma = meniscus_of(r_i, r_j, rh)
+            exact = capillary_force(gaps + offset, radius, gamma, rh) * 1e-3  # nN -> kernel force units
+            rupture = gaps[np.flatnonzero(exact < 0)[-1]]
+            assert abs(gaps[np.flatnonzero(table < 0)[-1]] - rupture) < 0.002, (r_i, r_j)
+            away = np.abs(gaps - rupture) > 0.005
+            assert np.abs(table - exact)[away].max() < 3e-3 * np.abs(exact).max(), (r_i, r_j)

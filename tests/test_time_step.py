@@ -47,8 +47,10 @@ def test_period_from_the_stiffest_overlap_on_the_reduced_mass(backend):
     for other, reduced in ((1.5, mass / 2), (-1.0, mass)):
         f = normal_forces(model, 1.5, other, gaps, model.terms)[0]
         smooth = normal_forces(model, 1.5, other, gaps, model.terms & ~CAPILLARY)[0]
-        slope = np.abs(np.gradient(f, gaps))[np.abs(f - smooth) > 0]  # inside the meniscus, off the rupture
-        w2.append(max(slope.max(), np.abs(np.gradient(smooth, gaps)).max()) / reduced)
+        bridged = np.abs(f - smooth) > 0
+        inside = bridged[1:] & bridged[:-1]  # intervals inside the meniscus: not across the rupture jump
+        slope = np.abs(np.diff(f) / np.diff(gaps))
+        w2.append(max(slope[inside].max(), np.abs(np.diff(smooth) / np.diff(gaps)).max()) / reduced)
     assert step.contact_period == pytest.approx(2 * math.pi / math.sqrt(max(w2)), rel=0.01)
     # the deepest overlap is the stiffest: a period from the nominal overlap alone is longer
     assert step.period < 0.9 * 2 * math.pi * math.sqrt(mass / 2 / abs(np.gradient(

@@ -1,6 +1,7 @@
 """Capillary adhesion of TiO2 nanoparticles (DESIGN.md section 5, Laube et al. 2018): the toroidal
 meniscus in equilibrium with the vapour (Kelvin equation), tabulated once per run over the gap
-and the effective radius, and read in the kernels by bilinear interpolation.
+and the effective radius, and read in the kernels by rupture-aligned interpolation
+(`CapillaryTable`, docs/capillary_table.md).
 
 Geometry of a pair with nominal radii R_1, R_2 (kernel units: nm, forces in ag nm/ps^2):
 core radii r_c = R - water_shell; meniscus radii r_k = r_c,k + h_w(RH);
@@ -17,8 +18,9 @@ tension of the size class of the smaller core diameter (4, 6, 8, 10 nm classes),
 TIP3P to real water. The code keeps this value unrounded (0.1335 N/m for the 4 nm class at RH
 0.5); the published force tables used it rounded to 0.001 N/m (0.133), which moves the force by
 0.2-0.7 %; with the rounded value the equations reproduce those tables to 5e-4
-(tests/test_adhesion.py). The table is indexed by the nominal gap s = r - R_1 - R_2 (so D = s +
-2 water_shell - 2 h_w) and by R, and holds one slab per surface-tension class.
+(tests/test_adhesion.py). The table is indexed by R (log-spaced nodes) and, at each, by the
+nominal gap s = r - R_1 - R_2 (so D = s + 2 water_shell - 2 h_w) as a fraction of the way from
+touching cores to that radius's rupture gap, and holds one slab per surface-tension class.
 
 The solvation force is a closed form and is evaluated in the kernels (`nonbonded.solvation`).
 """
@@ -41,6 +43,8 @@ CLASS_DIAMETERS_NM = (4.0, 6.0, 8.0, 10.0)  # surface-tension classes (core diam
 CLASS_LIMITS_NM = (5.0, 7.0, 9.0)  # d_c below 5 nm -> class 4 nm, below 7 -> 6, below 9 -> 8
 BETA_SAMPLES = 160  # bracketing grid of the filling angle
 BISECTIONS = 40
+GOLDEN_STEPS = 30  # refinement of the residual's maximum (merged roots, the rupture)
+ERROR_SAMPLES = 257  # gap fractions at which the table's interpolation error is measured
 
 
 def _table(name: str) -> np.ndarray:
@@ -85,7 +89,9 @@ def kelvin_length(gamma: float) -> float:
 def filling_angle(gap, radius, curvature):
     """Filling angle beta (rad) of the meniscus on the branch continuous from contact, NaN where
     the meniscus has ruptured. gap D and radius R in nm (broadcast), curvature = 1/r_m - 1/l_m
-    = -ln(RH)/lambda_K in 1/nm."""
+    = -ln(RH)/lambda_K in 1/nm. The larger root is bracketed on BETA_SAMPLES angles and bisected;
+    where the two roots are too close to bracket (just before the rupture) the refined maximum
+    of the residual decides, and the meniscus sits at that maximum."""
     gap, radius = np.broadcast_arrays(np.asarray(gap, float), np.asarray(radius, float))
     beta = np.linspace(1e-6, 0.5 * np.pi - 1e-6, BETA_SAMPLES)
     g = _kelvin_residual(beta[:, None], gap.reshape(1, -1), radius.reshape(1, -1), curvature)
@@ -101,7 +107,55 @@ def filling_angle(gap, radius, curvature):
         same = np.sign(g_mid) == np.sign(g_lo)
         lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
         g_lo = np.where(same, g_mid, g_lo)
-    return np.where(has_root, 0.5 * (lo + hi), np.nan).reshape(gap.shape)
+    out = np.where(has_root, 0.5 * (lo + hi), np.nan)
+    merged = ~has_root & np.isfinite(g).any(axis=0)
+    if merged.any():
+        top, g_top = _residual_maximum(g[:, merged], beta, flat_gap[merged], flat_r[merged], curvature)
+        out[np.flatnonzero(merged)[g_top >= 0.0]] = top[g_top >= 0.0]
+    return out.reshape(gap.shape)
+
+
+def _residual_maximum(g, beta, gap, radius, curvature):
+    """(beta, residual) at the maximum over beta of the Kelvin residual, from the samples g
+    (angles, points) refined by golden-section search within the samples next to the best one."""
+    k = np.clip(np.nanargmax(np.where(np.isfinite(g), g, -np.inf), axis=0), 1, len(beta) - 2)
+    a, b = beta[k - 1], beta[k + 1]
+    f = lambda x: np.nan_to_num(_kelvin_residual(x, gap, radius, curvature), nan=-np.inf)  # noqa: E731
+    ratio = 0.5 * (np.sqrt(5.0) - 1.0)
+    for _ in range(GOLDEN_STEPS):
+        c, d = b - ratio * (b - a), a + ratio * (b - a)
+        left = f(c) > f(d)
+        a, b = np.where(left, a, c), np.where(left, d, b)
+    top = 0.5 * (a + b)
+    g_top, g_sample = f(top), np.nan_to_num(g[k, np.arange(g.shape[1])], nan=-np.inf)
+    better = g_sample > g_top  # the search can fall off a sample next to an impossible geometry
+    return np.where(better, beta[k], top), np.maximum(g_top, g_sample)
+
+
+def _bridged(gap, radius, curvature) -> np.ndarray:
+    """Whether a meniscus of the given curvature exists at gap D and radius R (nm, broadcast): the
+    largest 1/r_m - 1/l_m over the filling angle reaches the curvature."""
+    gap, radius = np.broadcast_arrays(np.asarray(gap, float), np.asarray(radius, float))
+    beta = np.linspace(1e-6, 0.5 * np.pi - 1e-6, BETA_SAMPLES)
+    g = _kelvin_residual(beta[:, None], gap.reshape(1, -1), radius.reshape(1, -1), curvature)
+    bridged = np.zeros(g.shape[1], bool)
+    ok = np.isfinite(g).any(axis=0)
+    bridged[ok] = _residual_maximum(g[:, ok], beta, gap.reshape(-1)[ok], radius.reshape(-1)[ok], curvature)[1] >= 0
+    return bridged.reshape(gap.shape)
+
+
+def rupture_gap(radius, gamma: float, rh: float, offset: float, s_lo: float) -> np.ndarray:
+    """Largest nominal gap s (nm) with a meniscus, per meniscus radius R (nm array), D = s + offset,
+    by bisection on `_bridged` between s_lo (bridged) and 20 nm, less 1e-9 nm so that a gap
+    computed to it is bridged whatever its rounding."""
+    curvature = -np.log(rh) / kelvin_length(gamma)
+    radius = np.asarray(radius, float)
+    lo, hi = np.full(radius.shape, float(s_lo)), np.full(radius.shape, 20.0)
+    for _ in range(40):  # 20 nm / 2^40: 2e-11 nm
+        mid = 0.5 * (lo + hi)
+        bridged = _bridged(mid + offset, radius, curvature)
+        lo, hi = np.where(bridged, mid, lo), np.where(bridged, hi, mid)
+    return lo - 1e-9
 
 
 def _kelvin_residual(beta, gap, radius, curvature):
@@ -126,20 +180,33 @@ def capillary_force(gap, radius, gamma: float, rh: float):
 
 @dataclass(frozen=True)
 class CapillaryGrid:
-    """Axes of the capillary table (kernel units): gap s from s_lo in steps ds (ns nodes), meniscus
-    radius R from r_lo in steps dr (nr nodes); `range` is the largest gap with a meniscus."""
+    """Axes of the capillary table (kernel units): meniscus radius nodes R_k = r_lo exp(k dlogr)
+    (nr of them); at each, ns gap nodes spaced evenly from s_lo to that radius's rupture gap;
+    `range` is the largest gap with a meniscus; `error` the table's largest interpolation error
+    between nodes as a fraction of the peak force at that radius and `rupture_error` that of the
+    rupture gap (nm), both measured as the table is built (`CapillaryTable._interpolation_error`)."""
 
     s_lo: float
-    ds: float
     ns: int
     r_lo: float
-    dr: float
+    dlogr: float
     nr: int
     range: float
+    error: float
+    rupture_error: float
+
+    def describe(self) -> dict:
+        """The table's resolution and measured error, for results.json."""
+        return {"radius_nodes": self.nr, "gap_nodes": self.ns, "force_error": self.error,
+                "rupture_error_m": self.rupture_error * 1e-9}
 
 
 class CapillaryTable:
-    """F_cap over (class, R, s) in kernel force units, as a Taichi field `values`."""
+    """F_cap over (class, R, gap fraction) in kernel force units, as a Taichi field `values`:
+    values[c, k, m] the force of class c at radius node k and gap s_lo + u_m (s_rup - s_lo),
+    u_m = m / (ns - 1); values[c, k, ns] the rupture gap s_rup of that node (nm). Interpolated
+    rupture-aligned (`capillary`): menisci of neighbouring radii are blended at the same fraction
+    of their own rupture gaps, so the rupture itself is interpolated, not smeared."""
 
     def __init__(self, radii_nm: np.ndarray, rh: float, water_shell_nm: float, gap_step_nm: float,
                  radius_nodes: int, walls: bool = True):
@@ -150,46 +217,72 @@ class CapillaryTable:
         r_w = radii_nm - self.water_shell + self.water
         r_lo, r_hi = float(r_w.min()), float(2.0 * r_w.max() if walls else r_w.max())
         r_hi = max(r_hi, r_lo * (1 + 1e-9) + 1e-9)
-        radius = np.linspace(r_lo, r_hi, radius_nodes)
+        radius = np.geomspace(r_lo, r_hi, radius_nodes)
         self.gammas = np.array([surface_tension(c, rh) for c in range(len(CLASS_DIAMETERS_NM))])
-        s_lo = -2.0 * self.water_shell  # cores touching; closer gaps read the first column
-        offset = 2.0 * self.water_shell - 2.0 * self.water  # D = s + offset
-        s_max = self._rupture_gap(r_hi, offset) + 4 * gap_step_nm
-        ns = int(np.ceil((s_max - s_lo) / gap_step_nm)) + 1
-        gaps = s_lo + gap_step_nm * np.arange(ns)
-        values = np.stack([capillary_force(gaps[None, :] + offset, radius[:, None], g, rh) for g in self.gammas])
-        nonzero = np.nonzero(values.any(axis=(0, 1)))[0]
-        reach = float(gaps[nonzero[-1] + 1]) if len(nonzero) else 0.0
-        self.grid = CapillaryGrid(s_lo, gap_step_nm, ns, r_lo, float(radius[1] - radius[0]), radius_nodes, reach)
+        s_lo = -2.0 * self.water_shell  # cores touching; closer gaps read the first node
+        self.offset = 2.0 * self.water_shell - 2.0 * self.water  # D = s + offset
+        rupture = np.stack([rupture_gap(radius, g, rh, self.offset, s_lo) for g in self.gammas])
+        ns = int(np.ceil((rupture.max() - s_lo) / gap_step_nm)) + 1
+        values = self._forces(rupture, radius, s_lo, ns)
+        dlogr = float(np.log(r_hi / r_lo) / (radius_nodes - 1))
+        error, rupture_error = self._interpolation_error(values, rupture, radius, s_lo, ns)
+        self.grid = CapillaryGrid(s_lo, ns, r_lo, dlogr, radius_nodes, float(rupture.max()), error, rupture_error)
         self.values_np = to_kernel(values * 1e-9, Dim.FORCE)
-        padded = np.zeros((*values.shape[:2], fieldpool.rounded(ns)))  # a pooled shape (fieldpool)
+        padded = np.zeros((*values.shape[:2], fieldpool.rounded(ns + 1)))  # a pooled shape (fieldpool)
         padded[:, :, :ns] = self.values_np
+        padded[:, :, ns] = rupture
         self.values = fieldpool.field(self, "capillary.values", ti.f64, padded.shape)
         self.values.from_numpy(padded)
 
-    def _rupture_gap(self, radius: float, offset: float) -> float:
-        """Largest nominal gap s (nm) with a meniscus for the largest radius, over the classes,
-        by bisection on the rupture."""
-        lo, hi = np.full(len(self.gammas), -2.0 * self.water_shell), np.full(len(self.gammas), 20.0)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            bridged = np.array([capillary_force(m + offset, radius, g, self.rh) < 0 for m, g in zip(mid, self.gammas)])
-            lo, hi = np.where(bridged, mid, lo), np.where(bridged, hi, mid)
-        return float(hi.max())
+    def _forces(self, rupture: np.ndarray, radius: np.ndarray, s_lo: float, ns: int) -> np.ndarray:
+        """F_cap (nN) at the gap nodes of every class and radius node: (classes, nr, ns)."""
+        u = np.linspace(0.0, 1.0, ns)
+        return np.stack([capillary_force(s_lo + u[None, :] * (rupture[c][:, None] - s_lo) + self.offset,
+                                         radius[:, None], g, self.rh) for c, g in enumerate(self.gammas)])
+
+    def _interpolation_error(self, values, rupture, radius, s_lo: float, ns: int) -> tuple[float, float]:
+        """(force error, rupture error in nm) of the table between its radius nodes, at the
+        geometric-mean radius of each radius cell (where `capillary` blends the two nodes half and
+        half): the largest |table - equations| at ERROR_SAMPLES fractions of the way to the
+        rupture (each at its own rupture gap), as a fraction of the peak force there, and the
+        largest distance between the interpolated and the true rupture gap."""
+        mid = np.sqrt(radius[1:] * radius[:-1])
+        u = np.linspace(0.0, 1.0, ERROR_SAMPLES)[None, :]
+        force, gap = 0.0, 0.0
+        for c, g in enumerate(self.gammas):
+            true = rupture_gap(mid, g, self.rh, self.offset, s_lo)
+            gap = max(gap, float(np.abs(0.5 * (rupture[c][1:] + rupture[c][:-1]) - true).max()))
+            table = 0.5 * (_along(values[c][1:], u, ns) + _along(values[c][:-1], u, ns))
+            exact = capillary_force(s_lo + u * (true[:, None] - s_lo) + self.offset, mid[:, None], g, self.rh)
+            peak = np.maximum(np.abs(exact).max(axis=1, keepdims=True), 1e-300)
+            force = max(force, float((np.abs(table - exact) / peak).max()))
+        return force, gap
+
+
+def _along(rows: np.ndarray, u: np.ndarray, ns: int) -> np.ndarray:
+    """Linear interpolation of table rows (k, ns) at gap fractions u (1, m) in [0, 1]."""
+    f = np.minimum(u * (ns - 1), ns - 1.000001)
+    i = np.floor(f).astype(int)
+    w = f - i
+    return rows[:, i[0]] * (1 - w) + rows[:, i[0] + 1] * w
 
 
 @ti.func
 def capillary(values: ti.template(), grid: ti.template(), s, r_w, cls: ti.i32):
     """F_cap (kernel force units, < 0 attraction) at nominal gap s (nm) and meniscus radius r_w
-    (nm) for surface-tension class cls, bilinear in the table; gaps below the table read its
-    first column, gaps beyond the rupture give 0. `grid` is a struct with the CapillaryGrid axes."""
-    fs = ti.max((s - grid.s_lo) / grid.ds, 0.0)
-    fr = ti.min(ti.max((r_w - grid.r_lo) / grid.dr, 0.0), grid.nr - 1.000001)
+    (nm) for surface-tension class cls, rupture-aligned (`CapillaryTable`): the rupture gap of r_w
+    is interpolated between its radius nodes (log-spaced), then both nodes are read at the same
+    fraction of the way to it and blended; gaps below the table read its first node, gaps beyond
+    the rupture give 0. `grid` is a struct with the CapillaryGrid axes."""
+    fr = ti.min(ti.max(ti.log(r_w / grid.r_lo) / grid.dlogr, 0.0), grid.nr - 1.000001)
+    i_r = ti.cast(ti.floor(fr), ti.i32)
+    wr = fr - i_r
+    rupture = (1 - wr) * values[cls, i_r, grid.ns] + wr * values[cls, i_r + 1, grid.ns]
     f = 0.0
-    if fs < grid.ns - 1:
-        i_s = ti.cast(ti.floor(fs), ti.i32)
-        i_r = ti.cast(ti.floor(fr), ti.i32)
-        ws, wr = fs - i_s, fr - i_r
-        f = (1 - wr) * ((1 - ws) * values[cls, i_r, i_s] + ws * values[cls, i_r, i_s + 1]) + \
-            wr * ((1 - ws) * values[cls, i_r + 1, i_s] + ws * values[cls, i_r + 1, i_s + 1])
+    if s <= rupture:
+        fu = ti.min(ti.max((s - grid.s_lo) / (rupture - grid.s_lo), 0.0) * (grid.ns - 1), grid.ns - 1.000001)
+        i_u = ti.cast(ti.floor(fu), ti.i32)
+        wu = fu - i_u
+        f = (1 - wr) * ((1 - wu) * values[cls, i_r, i_u] + wu * values[cls, i_r, i_u + 1]) + \
+            wr * ((1 - wu) * values[cls, i_r + 1, i_u] + wu * values[cls, i_r + 1, i_u + 1])
     return f
