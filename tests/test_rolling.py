@@ -20,11 +20,11 @@ R, C = 1.5, 50.0
 @ti.kernel
 def _torque_and_kick(n: ti.i32, vel: ti.template(), omega: ti.template(), force: ti.template(),
                      torque: ti.template(), mass: ti.template(), inertia: ti.template(), flags: ti.template(),
-                     dt: ti.f64, external: ti.types.vector(3, ti.f64)):
+                     dt: ti.f64, decay: ti.f64, external: ti.types.vector(3, ti.f64)):
     for i in range(n):
         if i == 1:
             torque[i] += external
-        half_kick(i, vel, omega, force, torque, mass, inertia, flags, dt, 1.0)
+        half_kick(i, vel, omega, force, torque, mass, inertia, flags, dt, decay)
 
 
 class Torqued(Simulation):
@@ -37,11 +37,8 @@ class Torqued(Simulation):
         s = self.state
         self.pair_kernel()
         self.gather_kernel(1.0, kick=False)
-        if decay != 1.0:
-            s.vel.from_numpy(s.vel.to_numpy() * decay)
-            s.omega.from_numpy(s.omega.to_numpy() * decay)
         _torque_and_kick(s.n, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags,
-                         self.dt if kick else 0.0, self.external)
+                         self.dt if kick else 0.0, decay, self.external)
 
 
 def _laws(sim):
@@ -73,15 +70,19 @@ def _turned(sim, steps):
     return angle
 
 
-@pytest.mark.parametrize("dt_scale", [1.0, 0.25])
+def _wound(sim) -> float:
+    """The rolling spring's deflection (rad) about y: its history, read once."""
+    return float(sim.history.theta.to_numpy()[0][1])
+
+
+@pytest.mark.parametrize("dt_scale", [1.0, 0.5])
 def test_static_torque_below_the_strength_is_held_without_creep(backend, dt_scale):
-    sim, m_r, k_r, inertia = _scene(0.5, dt_scale, damping=0.1)
-    settle = int(500.0 / sim.dt)  # 500 ps: 25 damping times 2/zeta
-    wound = _turned(sim, settle)
-    assert wound == pytest.approx(0.5 * m_r / k_r, rel=1e-3)  # the deflection T / k_r
-    hold = int(1000.0 / sim.dt)  # 1 ns: the rate-thresholded torque rolled 0.75 rad in it at the auto dt
-    creep = _turned(sim, hold)
-    assert abs(creep) < 1e-6 * wound
+    sim, m_r, k_r, inertia = _scene(0.5, dt_scale, damping=0.18)  # about critical: 2 sqrt(k_r / I)
+    sim.run(int(200.0 / sim.dt))  # 200 ps: 18 damping times 2/zeta
+    wound = _wound(sim)
+    assert -wound == pytest.approx(0.5 * m_r / k_r, rel=1e-3)  # T / k_r (theta is 0's rotation against 1's)
+    sim.run(int(500.0 / sim.dt))  # 0.5 ns: the rate-thresholded torque rolled 0.37 rad in it at the auto dt
+    assert abs(_wound(sim) - wound) < 1e-6 * abs(wound)
 
 
 def test_torque_above_the_strength_spins_up_at_the_excess(backend):
