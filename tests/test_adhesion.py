@@ -142,8 +142,8 @@ def test_capillary_table_against_the_meniscus_equations_over_the_film_radii(back
 
     radii = np.array([1.5, 2.5, 3.7, 5.0, 8.1, 11.5])
     model = ContactModel.from_config(ContactSection(relative_humidity=rh), radii)
-    grid = model.table.grid
-    assert grid.error < 2e-3 and grid.rupture_error < 2e-3
+    force_error, rupture_error = model.table.error()
+    assert force_error < 2e-3 and rupture_error < 2e-3
     gaps = np.linspace(-0.5, model.reach + 0.05, 4001)
     for k, r_i in enumerate(radii):
         for r_j in [*radii[k:], -1.0]:

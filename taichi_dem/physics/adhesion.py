@@ -133,27 +133,28 @@ def _residual_maximum(g, beta, gap, radius, curvature):
 
 
 def _bridged(gap, radius, curvature) -> np.ndarray:
-    """Whether a meniscus of the given curvature exists at gap D and radius R (nm, broadcast): the
+    """Whether a meniscus exists at gap D, radius R and curvature (nm, 1/nm; broadcast): the
     largest 1/r_m - 1/l_m over the filling angle reaches the curvature."""
-    gap, radius = np.broadcast_arrays(np.asarray(gap, float), np.asarray(radius, float))
+    gap, radius, curvature = (a.reshape(-1) for a in np.broadcast_arrays(*(np.asarray(v, float) for v in
+                                                                           (gap, radius, curvature))))
     beta = np.linspace(1e-6, 0.5 * np.pi - 1e-6, BETA_SAMPLES)
-    g = _kelvin_residual(beta[:, None], gap.reshape(1, -1), radius.reshape(1, -1), curvature)
+    g = _kelvin_residual(beta[:, None], gap[None, :], radius[None, :], curvature[None, :])
     bridged = np.zeros(g.shape[1], bool)
     ok = np.isfinite(g).any(axis=0)
-    bridged[ok] = _residual_maximum(g[:, ok], beta, gap.reshape(-1)[ok], radius.reshape(-1)[ok], curvature)[1] >= 0
-    return bridged.reshape(gap.shape)
+    bridged[ok] = _residual_maximum(g[:, ok], beta, gap[ok], radius[ok], curvature[ok])[1] >= 0
+    return bridged
 
 
-def rupture_gap(radius, gamma: float, rh: float, offset: float, s_lo: float) -> np.ndarray:
-    """Largest nominal gap s (nm) with a meniscus, per meniscus radius R (nm array), D = s + offset,
-    by bisection on `_bridged` between s_lo (bridged) and 20 nm, less 1e-9 nm so that a gap
-    computed to it is bridged whatever its rounding."""
-    curvature = -np.log(rh) / kelvin_length(gamma)
-    radius = np.asarray(radius, float)
+def rupture_gap(radius, gamma, rh: float, offset: float, s_lo: float) -> np.ndarray:
+    """Largest nominal gap s (nm) with a meniscus, per meniscus radius R (nm) and surface tension
+    gamma (N/m; broadcast), D = s + offset, by bisection on `_bridged` between s_lo (bridged) and
+    20 nm, less 1e-9 nm so that a gap computed to it is bridged whatever its rounding."""
+    radius, curvature = np.broadcast_arrays(np.asarray(radius, float),
+                                            -np.log(rh) / kelvin_length(np.asarray(gamma, float)))
     lo, hi = np.full(radius.shape, float(s_lo)), np.full(radius.shape, 20.0)
     for _ in range(40):  # 20 nm / 2^40: 2e-11 nm
         mid = 0.5 * (lo + hi)
-        bridged = _bridged(mid + offset, radius, curvature)
+        bridged = _bridged(mid + offset, radius, curvature).reshape(radius.shape)
         lo, hi = np.where(bridged, mid, lo), np.where(bridged, hi, mid)
     return lo - 1e-9
 
@@ -182,9 +183,7 @@ def capillary_force(gap, radius, gamma: float, rh: float):
 class CapillaryGrid:
     """Axes of the capillary table (kernel units): meniscus radius nodes R_k = r_lo exp(k dlogr)
     (nr of them); at each, ns gap nodes spaced evenly from s_lo to that radius's rupture gap;
-    `range` is the largest gap with a meniscus; `error` the table's largest interpolation error
-    between nodes as a fraction of the peak force at that radius and `rupture_error` that of the
-    rupture gap (nm), both measured as the table is built (`CapillaryTable._interpolation_error`)."""
+    `range` is the largest gap with a meniscus."""
 
     s_lo: float
     ns: int
@@ -192,13 +191,6 @@ class CapillaryGrid:
     dlogr: float
     nr: int
     range: float
-    error: float
-    rupture_error: float
-
-    def describe(self) -> dict:
-        """The table's resolution and measured error, for results.json."""
-        return {"radius_nodes": self.nr, "gap_nodes": self.ns, "force_error": self.error,
-                "rupture_error_m": self.rupture_error * 1e-9}
 
 
 class CapillaryTable:
@@ -221,12 +213,13 @@ class CapillaryTable:
         self.gammas = np.array([surface_tension(c, rh) for c in range(len(CLASS_DIAMETERS_NM))])
         s_lo = -2.0 * self.water_shell  # cores touching; closer gaps read the first node
         self.offset = 2.0 * self.water_shell - 2.0 * self.water  # D = s + offset
-        rupture = np.stack([rupture_gap(radius, g, rh, self.offset, s_lo) for g in self.gammas])
+        rupture = rupture_gap(radius[None, :], self.gammas[:, None], rh, self.offset, s_lo)
         ns = int(np.ceil((rupture.max() - s_lo) / gap_step_nm)) + 1
         values = self._forces(rupture, radius, s_lo, ns)
         dlogr = float(np.log(r_hi / r_lo) / (radius_nodes - 1))
-        error, rupture_error = self._interpolation_error(values, rupture, radius, s_lo, ns)
-        self.grid = CapillaryGrid(s_lo, ns, r_lo, dlogr, radius_nodes, float(rupture.max()), error, rupture_error)
+        self.grid = CapillaryGrid(s_lo, ns, r_lo, dlogr, radius_nodes, float(rupture.max()))
+        self._nodes = (values, rupture, radius)
+        self._error: tuple[float, float] | None = None
         self.values_np = to_kernel(values * 1e-9, Dim.FORCE)
         padded = np.zeros((*values.shape[:2], fieldpool.rounded(ns + 1)))  # a pooled shape (fieldpool)
         padded[:, :, :ns] = self.values_np
@@ -240,6 +233,19 @@ class CapillaryTable:
         return np.stack([capillary_force(s_lo + u[None, :] * (rupture[c][:, None] - s_lo) + self.offset,
                                          radius[:, None], g, self.rh) for c, g in enumerate(self.gammas)])
 
+    def error(self) -> tuple[float, float]:
+        """(force error, rupture error in nm) of the table, measured once on first request
+        (`_interpolation_error`)."""
+        if self._error is None:
+            self._error = self._interpolation_error(*self._nodes, self.grid.s_lo, self.grid.ns)
+        return self._error
+
+    def describe(self) -> dict:
+        """The table's resolution and measured error, for results.json."""
+        force, rupture = self.error()
+        return {"radius_nodes": self.grid.nr, "gap_nodes": self.grid.ns, "force_error": force,
+                "rupture_error_m": rupture * 1e-9}
+
     def _interpolation_error(self, values, rupture, radius, s_lo: float, ns: int) -> tuple[float, float]:
         """(force error, rupture error in nm) of the table between its radius nodes, at the
         geometric-mean radius of each radius cell (where `capillary` blends the two nodes half and
@@ -249,8 +255,9 @@ class CapillaryTable:
         mid = np.sqrt(radius[1:] * radius[:-1])
         u = np.linspace(0.0, 1.0, ERROR_SAMPLES)[None, :]
         force, gap = 0.0, 0.0
+        truth = rupture_gap(mid[None, :], self.gammas[:, None], self.rh, self.offset, s_lo)
         for c, g in enumerate(self.gammas):
-            true = rupture_gap(mid, g, self.rh, self.offset, s_lo)
+            true = truth[c]
             gap = max(gap, float(np.abs(0.5 * (rupture[c][1:] + rupture[c][:-1]) - true).max()))
             table = 0.5 * (_along(values[c][1:], u, ns) + _along(values[c][:-1], u, ns))
             exact = capillary_force(s_lo + u * (true[:, None] - s_lo) + self.offset, mid[:, None], g, self.rh)

@@ -53,7 +53,7 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float], None] | No
         "kinetic_energy_J": to_si(energy, Dim.ENERGY),
         "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY),
         "time_step": step.describe(), "terms": sim.model.enabled(), "neighbor_rebuilds": sim.rebuilds,
-        "capillary_table": sim.model.table.grid.describe(),
+        "capillary_table": sim.model.table.describe(),
         "mode": config.dem.mode, "broken_bridges": sim.broken_bridges(), "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
         "particle_steps_per_s": snap.n * sim.steps / max(wall_s - setup_s, 1e-9),
     }
