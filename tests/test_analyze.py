@@ -32,9 +32,9 @@ def test_analyze_a_state_file(backend, tmp_path):
     assert results["analysis"]["grid_spacing"] == "0.1975 nm"
     # resistances (rho = 1 ohm m): through-plane 16 spheres in parallel, each two halves
     # rho / (pi r); in-plane 4 rows in parallel, each 8 halves and 3 contact constrictions
-    # rho / (2 a), a = r sqrt(1.01^2 - 1) (the circle of the 1.01 x spheres)
+    # rho / (2 a), a = sqrt((r + 0.075 nm)^2 - r^2) (the circle of the DEM spheres, contact_shell 0.075 nm)
     r = 2e-9
-    half, constriction = 1 / (np.pi * r), 1 / (2 * r * np.sqrt(1.01**2 - 1))
+    half, constriction = 1 / (np.pi * r), 1 / (2 * np.sqrt((r + 0.075e-9) ** 2 - r**2))
     res = results["resistance"]
     assert res["through_plane"]["resistance_ohm"] == pytest.approx(2 * half / 16, rel=1e-8)
     assert res["in_plane"]["resistance_ohm"] == pytest.approx((8 * half + 3 * constriction) / 4, rel=1e-8)
