@@ -178,6 +178,7 @@ def test_rigid_motion_produces_no_bond_force(backend, preload):
         assert max(np.abs(after["f_s"]).max(), np.abs(after["m_b"]).max(), abs(after["f_n"])) < 1e-12
 
 
+@pytest.mark.slow
 def test_undamped_bonded_pair_conserves_energy(backend):
     """Kinetic + bridge energy of a free, spinning, vibrating bonded pair over 10^5 steps. The
     axial spring is exact; the incremental shear and bending updates turn their stored vectors
@@ -199,7 +200,8 @@ def test_undamped_bonded_pair_conserves_energy(backend):
     assert np.abs(energies / energies[0] - 1).max() < 1e-6
 
 
-@pytest.mark.parametrize("rh", [0.05, 0.5, 0.95])
+@pytest.mark.parametrize("rh", [0.05, pytest.param(0.5, marks=pytest.mark.slow),
+                                pytest.param(0.95, marks=pytest.mark.slow)])
 def test_largest_bonded_pair_is_pulled_to_its_break(backend, rh):
     """The largest pair of the size table (11.5/11.5 nm, all contact laws on) pulled apart: its
     bridge stretches to sigma_c L0 / E = 1.725 nm, beyond the non-bonded reach + skin at every
