@@ -283,10 +283,13 @@ class SinterBridgeSection(Section):
 
 
 class RelaxSection(Section):
-    """The `relax` scene: integrate with background (viscous) damping until the mean kinetic
-    energy per particle falls below `kinetic_energy`, checked every `record_every` steps."""
+    """The `relax` scene: integrate with background (viscous) damping until the state is at rest:
+    the mean kinetic energy per particle below `kinetic_energy`, and the largest net force on a
+    particle below `force_tolerance` x the typical contact force (the mean magnitude of the pair
+    forces); checked every `record_every` steps."""
 
     kinetic_energy: Annotated[Energy, Field(gt=0)] = 1e-22
+    force_tolerance: Annotated[float, Field(gt=0)] = 0.2
     background_damping: Annotated[Rate, Field(ge=0)] = 1e10
     max_time: Annotated[Time, Field(gt=0)] = 10e-9
     record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 200

@@ -23,7 +23,7 @@ from taichi_dem.contact_history import ContactHistory
 from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_samples, pair_forces,
                                pair_stiffnesses, wall_stiffnesses)
 from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, first_unhealthy,
-                                  kick_drift, kinetic_energies, stiffness_from_samples)
+                                  kick_drift, kinetic_energies, largest_net_force, stiffness_from_samples)
 from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, RIGID, ROLLING, SINGLE, TANGENTIAL, ContactModel
 from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
 from taichi_dem.neighbors import NeighborList
@@ -455,6 +455,22 @@ class Simulation:
         self.plate_fz_sum.fill(0)
         self.plate_sum_steps = 0
         return mean
+
+    def force_balance(self) -> dict[str, float]:
+        """How far the state is from static equilibrium, SI: the largest net force on a particle
+        the integrator moves, the typical contact force (mean magnitude of the non-zero pair
+        forces) and their ratio; the z forces on the substrate and on the plate and their
+        imbalance |F_sub + F_plate| relative to the larger of them and the typical force (at
+        rest, with no other external force, the walls' forces cancel)."""
+        worst = largest_net_force(self.state.n, self.force, self.state.flags)
+        pair = np.linalg.norm(self.f_pair.to_numpy()[: self.nlist.n_pairs].astype(np.float64), axis=1)
+        typical = float(pair[pair > 0].mean()) if (pair > 0).any() else 0.0
+        sub, plate = self.wall_forces()
+        scale = max(abs(sub), abs(plate), typical, 1e-300)
+        return {"max_net_force_N": to_si(worst, Dim.FORCE), "typical_contact_force_N": to_si(typical, Dim.FORCE),
+                "force_ratio": worst / typical if typical > 0 else (0.0 if worst == 0 else math.inf),
+                "substrate_force_N": to_si(sub, Dim.FORCE), "plate_force_N": to_si(plate, Dim.FORCE),
+                "wall_imbalance": abs(sub + plate) / scale}
 
     def max_overlap_seen(self) -> float:
         """Largest DEM overlap (nm) in the last `run` (negative: no contact)."""

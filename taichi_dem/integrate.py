@@ -102,6 +102,17 @@ def kinetic_energies(n: ti.i32, vel: ti.template(), omega: ti.template(), mass: 
 
 
 @ti.kernel
+def largest_net_force(n: ti.i32, force: ti.template(), flags: ti.template()) -> ti.f64:
+    """Largest |F_i| (force units) over the particles the integrator moves (not frozen or
+    driven); a maximum, so independent of the thread order."""
+    worst = ti.cast(0.0, ti.f64)
+    for i in range(n):
+        if flags[i] & (FLAG_FROZEN | FLAG_DRIVEN) == 0:
+            ti.atomic_max(worst, ti.cast(force[i].norm(), ti.f64))
+    return worst
+
+
+@ti.kernel
 def first_unhealthy(n: ti.i32, pos: ti.template(), vel: ti.template(), z_low: ti.f64,
                     z_high: ti.f64) -> ti.types.vector(2, ti.i32):
     """(lowest index with a NaN or infinite position or velocity, lowest index outside

@@ -155,6 +155,15 @@ def neighbors_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsho
                   "reallocations": nlist.reallocations, "build_s": round(wall, 4)}
 
 
+def _unrest(results: dict) -> str:
+    """What keeps a relaxed state from rest: its kinetic energy and largest net force against
+    their limits."""
+    balance = results["force_balance"]
+    return (f"kinetic energy {results['kinetic_energy_J']:.3g} J (threshold {results['kinetic_energy_threshold_J']:.3g} J), "
+            f"largest net force {balance['max_net_force_N']:.3g} N = {balance['force_ratio']:.3g} x the typical contact "
+            f"force (tolerance {results['force_tolerance']:g})")
+
+
 def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """DEM relaxation of the current state (config sections [relax], [dem], [contact]); writes
     relax.csv (kinetic energy, largest overlap, substrate force against time) and
@@ -168,9 +177,8 @@ def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, d
     write_csv(ctx.folder / "relax.csv", records)
     write_csv(ctx.folder / "broken_bridges.csv", breaks)
     if not results["relaxed"]:
-        log.warning("relax: the kinetic energy %.3g J is still above the threshold %.3g J after relax.max_time; "
-                    "raise relax.max_time or relax.background_damping", results["kinetic_energy_J"],
-                    results["kinetic_energy_threshold_J"])
+        log.warning("relax: not at rest after relax.max_time: %s; raise relax.max_time or "
+                    "relax.background_damping", _unrest(results))
     return out, results
 
 
@@ -204,10 +212,9 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
                                     runs[0].results["bridges"], cfg.series)
     for r in runs:
         if not r.results["relaxed"]:
-            log.warning("compaction at %g MPa: the kinetic energy %.3g J is still above the threshold %.3g J after "
-                        "compaction.relax.max_time; raise it or compaction.relax.background_damping",
-                        r.results["pressure_target_Pa"] / 1e6, r.results["kinetic_energy_J"],
-                        r.results["kinetic_energy_threshold_J"])
+            log.warning("compaction at %g MPa: not at rest after compaction.relax.max_time: %s; raise it or "
+                        "compaction.relax.background_damping", r.results["pressure_target_Pa"] / 1e6,
+                        _unrest(r.results))
     return runs[-1].snapshot, {"series": cfg.series, "runs": [r.results for r in runs]}
 
 

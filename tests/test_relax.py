@@ -4,6 +4,7 @@ import json
 import os
 
 import numpy as np
+import pytest
 
 from taichi_dem.cli import main
 from taichi_dem.config import embedded_config_path
@@ -18,6 +19,9 @@ def test_relax_small_film_comes_to_rest(backend, tmp_path):
     assert main(["run", str(config), "--out", str(out), "--precision", PRECISION]) == 0
     result = json.loads((out / "results.json").read_text())["relax"]
     assert result["relaxed"] and result["kinetic_energy_J"] < result["kinetic_energy_threshold_J"]
+    balance = result["force_balance"]
+    assert balance["force_ratio"] < result["force_tolerance"] == 0.2
+    assert balance["max_net_force_N"] == pytest.approx(balance["force_ratio"] * balance["typical_contact_force_N"])
     assert result["terms"] == ["repulsion", "capillary", "solvation", "damping", "tangential", "rolling"]
     assert 0 < result["time_step"]["safety"] <= 0.05 + 1e-12
     with open(out / "relax.csv") as f:
@@ -34,3 +38,40 @@ def test_relax_small_film_comes_to_rest(backend, tmp_path):
     analysed = json.loads((out / "results.json").read_text())["analysis"]
     assert 0.9 < analysed["porosity"]["porosity"] < 1.0 and analysed["particles"] == after.n
     assert 0 < analysed["pore_sizes"]["diameter_median_m"] < 100e-9
+
+
+def _pair(gap_nm: float):
+    """Two free 2.5 nm particles at nominal gap gap_nm (adhesive), at rest, and a third far off."""
+    from taichi_dem.snapshot import Snapshot
+
+    pos = np.array([[50.0, 50.0, 50.0], [55.0 + gap_nm, 50.0, 50.0], [20.0, 20.0, 80.0]]) * 1e-9
+    return Snapshot(pos=pos, radius=np.full(3, 2.5e-9), box=np.array([100.0, 100.0, 100.0]) * 1e-9)
+
+
+def test_force_balance_of_a_stretched_pair(backend):
+    """A pair held at 0.3 nm of gap pulls each particle with the pair force: the largest net force
+    is the typical contact force (ratio 1); no walls, no wall imbalance."""
+    from taichi_dem.config import validate_config
+    from taichi_dem.dem import simulation_for
+
+    sim, _ = simulation_for(_pair(0.3), validate_config({"dem": {"substrate": False}}))
+    balance = sim.force_balance()
+    force = float(np.linalg.norm(sim.f_pair.to_numpy()[0])) * 1e-6  # kernel force units -> N
+    assert force > 0.1e-9  # the capillary bridge
+    assert balance["max_net_force_N"] == pytest.approx(force, rel=1e-12)
+    assert balance["force_ratio"] == pytest.approx(1.0, rel=1e-12) and balance["wall_imbalance"] == 0.0
+
+
+def test_low_kinetic_energy_with_unbalanced_forces_is_not_rest(backend):
+    """Below the kinetic-energy threshold from the first check, the stretched pair still pulls
+    at the full pair force: not relaxed under a force tolerance, relaxed without one."""
+    from taichi_dem.config import validate_config
+    from taichi_dem.scenes.relax import relax
+
+    base = {"dem": {"substrate": False}, "relax": {"kinetic_energy": "1e-15 J", "max_time": "20 ps",
+                                                   "record_every": 10}}
+    _, strict, _, _ = relax(_pair(0.3), validate_config({**base, "relax": {**base["relax"], "force_tolerance": 0.01}}))
+    assert not strict["relaxed"] and strict["kinetic_energy_J"] < strict["kinetic_energy_threshold_J"]
+    assert strict["force_balance"]["force_ratio"] > 0.5
+    _, loose, _, _ = relax(_pair(0.3), validate_config({**base, "relax": {**base["relax"], "force_tolerance": 2.0}}))
+    assert loose["relaxed"] and loose["steps"] == 10

@@ -23,6 +23,7 @@ from analysis.porosity import film_height
 from taichi_dem.config import Config
 from taichi_dem.dem import Simulation, simulation_for
 from taichi_dem.physics.walls import Plate
+from taichi_dem.scenes.relax import at_rest
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
 
@@ -146,15 +147,19 @@ class _Protocol:
         cfg = self.config.compaction
         self.phase, self.phase_start = "hold", self.sim.time
         end = self.sim.time + to_kernel(cfg.hold_time, Dim.TIME)
-        stresses = []
+        stresses, substrate = [], []
         while self.sim.time < end:
             stresses.append(self._servo())
-        stresses = np.asarray(stresses) / self.area
+            substrate.append(-self.sim.wall_forces()[0])  # the substrate pushes up: compressive > 0
+        stresses, substrate = np.asarray(stresses) / self.area, np.asarray(substrate) / self.area
         self._record()
         self.progress(0.7)
         mean = float(stresses.mean()) if len(stresses) else math.nan
+        below = float(substrate.mean()) if len(substrate) else math.nan
         target = self.target / self.area
         return {"hold_stress_mean_Pa": to_si(mean, Dim.PRESSURE),
+                "hold_substrate_stress_mean_Pa": to_si(below, Dim.PRESSURE),
+                "hold_stress_imbalance": abs(mean - below) / target if len(stresses) else None,
                 "hold_stress_relative_error": abs(mean / target - 1.0) if len(stresses) else None,
                 "hold_stress_min_Pa": to_si(float(stresses.min()), Dim.PRESSURE) if len(stresses) else None,
                 "hold_stress_max_Pa": to_si(float(stresses.max()), Dim.PRESSURE) if len(stresses) else None,
@@ -180,13 +185,14 @@ class _Protocol:
         sim.background_damping = to_kernel(cfg.background_damping, Dim.ANGULAR_VELOCITY)
         threshold = to_kernel(cfg.kinetic_energy, Dim.ENERGY) * self.snap.n
         end = sim.time + to_kernel(cfg.max_time, Dim.TIME)
-        energy = sim.kinetic_energy()
-        while energy >= threshold and sim.time < end:
+        energy, balance = sim.kinetic_energy(), sim.force_balance()
+        while not at_rest(energy, threshold, balance, cfg) and sim.time < end:
             self._advance(cfg.record_every)
-            energy = sim.kinetic_energy()
+            energy, balance = sim.kinetic_energy(), sim.force_balance()
         self._record()
-        return {"relaxed": bool(energy < threshold), "kinetic_energy_J": to_si(energy, Dim.ENERGY),
-                "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY)}
+        return {"relaxed": at_rest(energy, threshold, balance, cfg), "kinetic_energy_J": to_si(energy, Dim.ENERGY),
+                "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY), "force_balance": balance,
+                "force_tolerance": cfg.force_tolerance}
 
     # --- helpers --------------------------------------------------------------------------
     def _advance(self, steps: int) -> None:

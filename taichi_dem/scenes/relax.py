@@ -1,5 +1,6 @@
-"""The `relax` scene: integrate any state with background damping until the mean kinetic energy
-per particle falls below a threshold (config sections [relax], [dem], [contact]).
+"""The `relax` scene: integrate any state with background damping until it is at rest: the mean
+kinetic energy per particle below a threshold and the forces balanced (`at_rest`; config sections
+[relax], [dem], [contact]).
 
 The plate stays where the state has it (none when plate_z is NaN). The model mode is dem.mode
 (sinter bridges by default).
@@ -10,11 +11,18 @@ from typing import Callable
 
 import numpy as np
 
-from taichi_dem.config import Config
+from taichi_dem.config import Config, RelaxSection
 from taichi_dem.dem import simulation_for
 from taichi_dem.physics.walls import Plate
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
+
+
+def at_rest(energy: float, threshold: float, balance: dict, cfg: RelaxSection) -> bool:
+    """Relaxed: the kinetic energy below its threshold (kernel units), and the largest net force
+    on a particle below relax.force_tolerance of the typical contact force
+    (`Simulation.force_balance`; its wall imbalance is reported, not required)."""
+    return bool(energy < threshold and balance["force_ratio"] < cfg.force_tolerance)
 
 
 def relax(snap: Snapshot, config: Config, progress: Callable[[float], None] | None = None
@@ -31,27 +39,29 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float], None] | No
     threshold = to_kernel(cfg.kinetic_energy, Dim.ENERGY) * snap.n
     max_time = to_kernel(cfg.max_time, Dim.TIME)
     records: dict[str, list] = {"step": [], "time_s": [], "kinetic_energy_J": [], "max_overlap_m": [],
-                                "substrate_force_N": []}
-    energy = sim.kinetic_energy()
+                                "substrate_force_N": [], "force_ratio": [], "wall_imbalance": []}
     while True:
         sim.run(cfg.record_every)
-        energy = sim.kinetic_energy()
+        energy, balance = sim.kinetic_energy(), sim.force_balance()
         records["step"].append(sim.steps)
         records["time_s"].append(to_si(sim.time, Dim.TIME))
         records["kinetic_energy_J"].append(to_si(energy, Dim.ENERGY))
         records["max_overlap_m"].append(to_si(sim.max_overlap_seen(), Dim.LENGTH))
-        records["substrate_force_N"].append(to_si(sim.wall_forces()[0], Dim.FORCE))
+        records["substrate_force_N"].append(balance["substrate_force_N"])
+        records["force_ratio"].append(balance["force_ratio"])
+        records["wall_imbalance"].append(balance["wall_imbalance"])
         if progress is not None:
             progress(min(sim.time / max_time, 1.0))
-        if energy < threshold or sim.time >= max_time:
+        relaxed = at_rest(energy, threshold, balance, cfg)
+        if relaxed or sim.time >= max_time:
             break
     wall_s = time.perf_counter() - t0
-    relaxed = energy < threshold
     out = sim.snapshot(meta={**snap.meta, "scene": "relax"})
     results = {
         "relaxed": bool(relaxed), "steps": sim.steps, "time_s": to_si(sim.time, Dim.TIME),
         "kinetic_energy_J": to_si(energy, Dim.ENERGY),
-        "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY),
+        "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY), "force_balance": balance,
+        "force_tolerance": cfg.force_tolerance,
         "time_step": step.describe(), "terms": sim.model.enabled(), "neighbor_rebuilds": sim.rebuilds,
         "capillary_table": sim.model.table.describe(),
         "mode": config.dem.mode, "broken_bridges": sim.broken_bridges(), "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
