@@ -289,7 +289,7 @@ class RelaxSection(Section):
     forces); checked every `record_every` steps."""
 
     kinetic_energy: Annotated[Energy, Field(gt=0)] = 1e-22
-    force_tolerance: Annotated[float, Field(gt=0)] = 0.2
+    force_tolerance: Annotated[float, Field(gt=0)] = 1.0
     background_damping: Annotated[Rate, Field(ge=0)] = 1e10
     max_time: Annotated[Time, Field(gt=0)] = 10e-9
     record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 200

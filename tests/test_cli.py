@@ -164,6 +164,7 @@ def test_aggregate_configs_run(backend, tmp_path, name):
         assert results["coordination"]["heterogeneous"] > 0
 
 
+@pytest.mark.slow
 def test_default_main_job(backend, tmp_path):
     """`taichi-dem run` with no config: the embedded quickstart, end to end; fewer aggregates at the
     same density in a smaller box, a faster plate and a lower pressure keep the test quick (the

@@ -205,6 +205,7 @@ def test_free_rigid_aggregate_conserves_angular_momentum_and_energy(backend):
     np.testing.assert_allclose(np.linalg.norm(p[:, None] - p[None], axis=-1), d0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_sequential_series_starts_each_pressure_from_the_last_relaxed_film(compacted):
     from taichi_dem.config import validate_config
     from taichi_dem.scenes.compaction import compact

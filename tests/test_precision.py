@@ -23,6 +23,7 @@ def reference(backend):
     return run_all()
 
 
+@pytest.mark.slow  # three processes, each compiling the DEM: about 90 s
 @pytest.mark.skipif(PRECISION != "f64", reason="the reference run is the f64 session")
 @pytest.mark.parametrize("precision", ["f32", "mixed"])
 def test_precision_modes_agree_with_f64_wherever_the_particles_are(reference, tmp_path, precision):
