@@ -168,7 +168,7 @@ def test_aggregate_configs_run(backend, tmp_path, name):
 def test_default_main_job(backend, tmp_path):
     """`taichi-dem run` with no config: the embedded quickstart, end to end; fewer aggregates at the
     same density in a smaller box, a faster plate and a lower pressure keep the test quick (the
-    full job takes about 2.5 minutes on 2 cores)."""
+    full job takes a few minutes on 2 cores)."""
     out = tmp_path / "quickstart"
     assert main(["run", "--out", str(out), "--precision", PRECISION, "--set", "aggregates.count=10", "--set",
                  "film.width=[\"250 nm\", \"250 nm\"]", "--set", "compaction.plate_speed=50 m/s", "--set",
