@@ -1,5 +1,5 @@
 """Aggregate morphology from a state: per-aggregate size, mean radius, radius of gyration, the
-ensemble fit of N = kf (Rg/a)^Df, and bonded coordination by kind (DESIGN.md sections 4, 6).
+ensemble fit of N = kf (Rg/a)^Df, and bonded coordination by kind (docs/analysis.md).
 
 Rg is the law's radius of gyration, Rg^2 = (1/N) sum |r_i - r_cm|^2 + a^2 with a the aggregate's
 arithmetic mean radius; `rg_point_mass` is the first term alone. Aggregates are made contiguous

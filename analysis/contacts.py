@@ -1,4 +1,4 @@
-"""Contact graph and coordination numbers (DESIGN.md section 6).
+"""Contact graph and coordination numbers (docs/analysis.md).
 
 Two particles are in contact when their centre distance is below factor x (R_i + R_j) (nominal
 radii; factor 1.01), minimum image in x and y. A contact is bonded when an intact sinter bridge

@@ -1,4 +1,4 @@
-"""Electrical resistance of the particle network (DESIGN.md section 6), solved with pyamg.
+"""Electrical resistance of the particle network (docs/resistance.md), solved with pyamg.
 
 Nodes are the particles and two electrodes; an edge between two particles is a series of the
 two particle halves (bulk, rho_k / (pi R_k) each: a cylinder of radius R and length R) and a

@@ -1,4 +1,4 @@
-"""Pore size distribution (DESIGN.md section 6): for every pore point, the diameter of the largest
+"""Pore size distribution (docs/analysis.md): for every pore point, the diameter of the largest
 sphere that fits in the pore space and covers it (maximal inscribed sphere, "local thickness",
 Hildebrand and Ruegsegger, J. Microsc. 185, 1997).
 
