@@ -61,15 +61,6 @@ def _scene(fraction, dt_scale=1.0, damping=0.0):
     return sim, m_r, k_r, inertia
 
 
-def _turned(sim, steps):
-    """Rotation angle (rad) of particle 1 about y over `steps` steps, by integrating its spin."""
-    angle = 0.0
-    for _ in range(steps):
-        sim.run(1, check=False)
-        angle += float(sim.state.omega[1][1]) * sim.dt
-    return angle
-
-
 def _wound(sim) -> float:
     """The rolling spring's deflection (rad) about y: its history, read once."""
     return float(sim.history.theta.to_numpy()[0][1])
@@ -87,9 +78,9 @@ def test_static_torque_below_the_strength_is_held_without_creep(backend, dt_scal
 
 def test_torque_above_the_strength_spins_up_at_the_excess(backend):
     sim, m_r, k_r, inertia = _scene(1.5)
-    _turned(sim, int(1.2 * (m_r / k_r) / (0.5 * m_r / inertia) ** 0.5 / sim.dt) + 200)  # past the elastic wind-up
+    sim.run(int(1.2 * (m_r / k_r) / (0.5 * m_r / inertia) ** 0.5 / sim.dt) + 200)  # past the elastic wind-up
     w0, t0 = float(sim.state.omega[1][1]), sim.time
-    _turned(sim, 2000)
+    sim.run(2000)
     rate = (float(sim.state.omega[1][1]) - w0) / (sim.time - t0)
     assert rate == pytest.approx(0.5 * m_r / inertia, rel=1e-6)
 
