@@ -1,4 +1,4 @@
-"""Grid porosity of a film (DESIGN.md section 6).
+"""Grid porosity of a film (docs/analysis.md).
 
 Porosity = pore points / all points of the evaluation volume: the whole periodic box laterally,
 from the substrate (z = 0) to the film height minus a top skin. The film height is a quantile of

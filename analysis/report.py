@@ -1,7 +1,7 @@
 """The analysis of one state as a run stage or `taichi-dem analyze` writes it: porosity (value,
 z-profile, film height), pore size distribution, coordination numbers by kind and the resistance
 of the particle network (in-plane and through-plane), as a results dict, CSV files, plots and VTK
-files in a folder (DESIGN.md section 6)."""
+files in a folder (docs/analysis.md)."""
 import contextlib
 import logging
 from pathlib import Path

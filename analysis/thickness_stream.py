@@ -1,4 +1,4 @@
-"""Local thickness of grids too large to hold (DESIGN.md section 6): the pore grid streamed along z,
+"""Local thickness of grids too large to hold (docs/analysis.md): the pore grid streamed along z,
 point for point the result of `analysis.pores.cover` on the whole grid.
 
 R(k): a bound of the distance to the solid over slice k (grid spacings; `radius_bound`, from a

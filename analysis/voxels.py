@@ -1,4 +1,4 @@
-"""Spheres onto a grid (DESIGN.md section 6): a Taichi kernel marks every grid point inside any
+"""Spheres onto a grid (docs/analysis.md): a Taichi kernel marks every grid point inside any
 sphere, periodic in x and y, in chunks of z-slices so memory stays bounded for any film.
 
 Grid points are voxel centres ((i + 1/2) h_x, (j + 1/2) h_y, z_0 + (k + 1/2) h_z). The lateral

@@ -1,7 +1,7 @@
 """Taichi start-up: arch, precision, threads, offline cache.
 
 `init_backend` is called once per process (the CLI or a test session); it returns a `Backend`
-that says what actually runs. Precision modes (DESIGN.md section 3):
+that says what actually runs. Precision modes (README):
 
 - ``f64``: everything in float64 (the reference);
 - ``f32``: everything in float32, positions compensated: each position is the unevaluated sum of

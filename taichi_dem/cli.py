@@ -1,4 +1,4 @@
-"""`taichi-dem` command line: a thin layer over package functions (DESIGN.md section 2).
+"""`taichi-dem` command line: a thin layer over package functions (README).
 
 Exit codes: 0 success, 1 runtime failure, 2 invalid config or usage.
 """

@@ -148,7 +148,7 @@ class DiffusiveSection(Section):
 
 
 class AggregatesSection(Section):
-    """Fractal aggregates by the tunable PCA + CCA method (DESIGN.md section 4).
+    """Fractal aggregates by the tunable PCA + CCA method (README, Aggregates).
 
     Particles touch when their centre distance is below contact_factor x (R_i + R_j) and
     overlap below overlap_factor x (R_i + R_j); a joining particle is placed at the mean of the
@@ -214,7 +214,7 @@ class NeighborsSection(Section):
 
 
 class ContactSection(Section):
-    """Non-bonded contact model of TiO2 nanoparticles (DESIGN.md section 5; Laube et al. 2018).
+    """Non-bonded contact model of TiO2 nanoparticles (docs/dem.md; Laube et al. 2018).
 
     Radii: the nominal radius R includes the adsorbed water layer; the core radius is
     R - water_shell, the DEM (contact) radius R + contact_shell. Each force term can be switched
@@ -273,7 +273,7 @@ class DemSection(Section):
 
 
 class SinterBridgeSection(Section):
-    """Potyondy-Cundall beam of a sinter bridge (DESIGN.md section 5): Young's modulus and
+    """Potyondy-Cundall beam of a sinter bridge (docs/dem.md): Young's modulus and
     Poisson ratio of the bridge, tensile and shear strength at which it breaks."""
 
     youngs_modulus: Annotated[Pressure, Field(gt=0)] = 56e9
@@ -296,7 +296,7 @@ class RelaxSection(Section):
 
 
 class CompactionSection(Section):
-    """The `compaction` scene (DESIGN.md section 5, protocol). The plate starts `start_gap` above
+    """The `compaction` scene (docs/dem.md, protocol). The plate starts `start_gap` above
     the highest particle top. During loading and hold it is a servo on force: pressed down by
     the target pressure P times the box area, pushed up by the film, with the mass
     P A servo_time / plate_speed (the target force alone stops it from plate_speed in
@@ -346,7 +346,7 @@ class ResistanceSection(Section):
 
 
 class AnalysisSection(Section):
-    """Film analysis (DESIGN.md section 6): grid porosity between the substrate and the film
+    """Film analysis (docs/analysis.md): grid porosity between the substrate and the film
     height (the `height_quantile` of the particle tops) minus `top_skin`, on a grid of spacing
     `grid_spacing` filled in chunks of at most `max_chunk_points` points; contacts by the
     `contact_factor` rule on nominal radii; the pore size distribution (local thickness, exact on

@@ -1,5 +1,5 @@
 """Time integration: velocity Verlet for translation and rotation of spheres, optional viscous
-background damping, deterministic diagnostics, and time-step control (DESIGN.md section 5).
+background damping, deterministic diagnostics, and time-step control (docs/dem.md).
 
 One step (the force kernels live in `taichi_dem.forces`):
 

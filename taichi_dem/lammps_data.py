@@ -14,7 +14,7 @@ hybrid granular molecular  atom-ID atom-type x y z diameter density molecule-ID
 `Velocities`: atom-ID vx vy vz wx wy wz. `Bonds`: bond-ID bond-type atom-1 atom-2.
 Mapping: atom type 1, 2 -> component 0 (A), 1 (B); molecule ID m > 0 -> aggregate m - 1, 0 -> -1;
 diameter -> 2 x nominal radius; the lower box corner moves to the origin. Bonds become intact
-sinter bridges of radius `bridge_ratio` x min(R_i, R_j) (DESIGN.md: 0.48). Densities are not
+sinter bridges of radius `bridge_ratio` x min(R_i, R_j) (docs/dem.md: 0.48). Densities are not
 part of a state; they are reported in `meta` on import and written from `density` on export.
 Unit styles: si, cgs, micro, nano (the file's, given by the caller).
 """

@@ -1,5 +1,5 @@
 """Static parameters of the DEM: the contact model of a run, in kernel units, with the switches
-that decide which terms the force kernels compile (DESIGN.md section 5).
+that decide which terms the force kernels compile (docs/dem.md).
 
 `ContactModel.from_config` converts the `[contact]` section once; kernels receive
 `ContactModel.fields(dt)` (0-d Taichi struct fields of scalars) and the capillary table, and the `terms`

@@ -1,5 +1,5 @@
 """Run folders: the config's stages in order, each writing `state_<stage>.npz`, plus
-`manifest.json`, `results.json` and `log.txt` (DESIGN.md section 2).
+`manifest.json`, `results.json` and `log.txt` (README).
 
 Every file is written to a temporary name and renamed when complete. An existing non-empty
 folder is refused unless `overwrite` (only a folder that holds a run manifest is cleared) or

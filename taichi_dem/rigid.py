@@ -1,4 +1,4 @@
-"""The `rigid` model mode: each aggregate one rigid body (DESIGN.md section 5, model modes).
+"""The `rigid` model mode: each aggregate one rigid body (docs/dem.md, model modes).
 
 A body's members keep their body-frame offsets b_k from its centre of mass exactly: every step
 sets x_k = X + R(q) b_k, v_k = V + omega x R b_k and omega_k = omega from the body's centre X,

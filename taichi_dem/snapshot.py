@@ -1,4 +1,4 @@
-"""`state.npz`: the particle/bond file every stage reads and writes (DESIGN.md section 7).
+"""`state.npz`: the particle/bond file every stage reads and writes (README).
 
 numpy only (no Taichi), so `analysis/` and other programs can read states. All values are SI.
 

@@ -22,7 +22,7 @@ CHECKPOINTS = np.loadtxt(Path(__file__).parent / "data" / "adhesion_checkpoints.
 def test_water_layer_and_surface_tension_tables():
     assert water_layer(0.0) == pytest.approx(0.262533)
     assert water_layer(0.5) == pytest.approx(0.4097 + (0.5 - 0.422529) / (0.629865 - 0.422529) * (0.486277 - 0.4097))
-    assert surface_tension(0, 0.5) == pytest.approx(0.1335, abs=1e-4)  # DESIGN.md: smallest class at RH 0.5
+    assert surface_tension(0, 0.5) == pytest.approx(0.1335, abs=1e-4)  # the data table: smallest class at RH 0.5
     assert list(size_class([4.0, 5.0, 6.9, 7.0, 9.5])) == [0, 1, 1, 2, 3]
 
 

@@ -43,7 +43,7 @@ def test_ensemble_fit(thesis):
     t = aggregate_table(snap)
     df, kf = fit_fractal(t["n"], t["rg"] / t["a"])
     assert abs(df - 1.80) <= 0.03 and abs(kf - 1.30) <= 0.05
-    # the point-mass Rg fit gives a lower Df (DESIGN.md: ~1.75)
+    # the point-mass Rg fit gives a lower Df (the tunable method: ~1.75)
     df_pm, _ = fit_fractal(t["n"], t["rg_point_mass"] / t["a"])
     assert 1.70 < df_pm < 1.79
 

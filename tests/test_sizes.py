@@ -17,7 +17,7 @@ def test_default_tables():
     radius = read_table(None, "primary_radius_nm")
     size = read_table(None, "aggregate_size")
     assert radius.values[0] == 1.5 and radius.values[-1] == 11.5 and len(radius.values) == 21
-    assert radius.values[np.argmax(radius.probabilities)] == 4.0  # mode 4.0 nm (DESIGN.md)
+    assert radius.values[np.argmax(radius.probabilities)] == 4.0  # mode 4.0 nm (the size table)
     assert size.values[0] == 13 and size.values[-1] == 128
     assert size.values[np.argmax(size.probabilities)] == 29  # mode 29
     assert size.mean() == pytest.approx(41.5, abs=0.1)  # mean 41.5

@@ -5,7 +5,7 @@ N_c = ceil(N_p / N_pc) clusters of nearly equal size. The target law is
 
     N = kf (Rg / a)^Df,   Rg^2 = (1/N) sum |r_i - r_cm|^2 + a^2
 
-(point-mass radius of gyration plus a^2, DESIGN.md section 4). Both stages place the newcomer at
+(point-mass radius of gyration plus a^2, README, Aggregates). Both stages place the newcomer at
 the centre distance that makes the grown object obey the law exactly, using the *actual* radius of
 gyration of what is already there (so errors of earlier steps never accumulate):
 

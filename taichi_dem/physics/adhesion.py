@@ -1,4 +1,4 @@
-"""Capillary adhesion of TiO2 nanoparticles (DESIGN.md section 5, Laube et al. 2018): the toroidal
+"""Capillary adhesion of TiO2 nanoparticles (docs/dem.md, Laube et al. 2018): the toroidal
 meniscus in equilibrium with the vapour (Kelvin equation), tabulated once per run over the gap
 and the effective radius, and read in the kernels by rupture-aligned interpolation
 (`CapillaryTable`, docs/capillary_table.md).

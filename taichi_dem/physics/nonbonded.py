@@ -1,4 +1,4 @@
-"""Non-bonded contact laws of TiO2 nanoparticles (DESIGN.md section 5), as small Taichi functions.
+"""Non-bonded contact laws of TiO2 nanoparticles (docs/dem.md), as small Taichi functions.
 
 Kernel units throughout: lengths nm, time ps, mass ag, force ag nm/ps^2 (1e-6 N), torque and
 energy ag nm^2/ps^2 (1e-15 J), stress ag/(nm ps^2) (1e12 Pa). Sign convention of normal forces:

@@ -1,4 +1,4 @@
-"""Sinter bridges (DESIGN.md section 5): Potyondy-Cundall parallel-bond beams between touching
+"""Sinter bridges (docs/dem.md): Potyondy-Cundall parallel-bond beams between touching
 particles of the same aggregate, created once at the start and never re-formed.
 
 Geometry of a bridge of radius r_sb = BRIDGE_RATIO x min(R_i, R_j) (nominal radii) and rest

@@ -1,4 +1,4 @@
-"""Walls (DESIGN.md section 5): the substrate at z = 0 and the compaction plate at z = plate_z,
+"""Walls (docs/dem.md): the substrate at z = 0 and the compaction plate at z = plate_z,
 both flat, with the contact laws of the particle pairs for R* = R_i (the wall as a sphere of
 infinite radius; `forces.wall_force`). Kernel units.
 

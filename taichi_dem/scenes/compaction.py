@@ -1,4 +1,4 @@
-"""The `compaction` scene (DESIGN.md section 5, protocol; config sections [compaction], [dem],
+"""The `compaction` scene (docs/dem.md, protocol; config sections [compaction], [dem],
 [contact], [sinter_bridge]): press a film with a plate to a target pressure, hold, unload and
 relax it.
 
@@ -30,7 +30,7 @@ from taichi_dem.units import Dim, to_kernel, to_si
 RECORD_COLUMNS = ("run", "pressure_target_Pa", "phase", "step", "time_s", "plate_z_m", "plate_stress_Pa",
                   "substrate_stress_Pa", "film_height_m", "kinetic_energy_J", "bridge_energy_J", "intact_bridges",
                   "broken_bridges", "contacts")
-CONTACT_FACTOR = 1.01  # the contact rule of the analysis (DESIGN.md section 6)
+CONTACT_FACTOR = 1.01  # the contact rule of the analysis (docs/analysis.md)
 
 
 class CompactionError(RuntimeError):
