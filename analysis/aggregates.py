@@ -63,8 +63,12 @@ def aggregate_table(snap: Snapshot) -> dict[str, np.ndarray]:
 
 
 def fit_fractal(n: np.ndarray, rg_over_a: np.ndarray) -> tuple[float, float]:
-    """Least-squares fit of ln N = ln kf + Df ln(Rg/a): returns (Df, kf)."""
-    df, ln_kf = np.polyfit(np.log(rg_over_a), np.log(n), 1)
+    """Least-squares fit of ln N = ln kf + Df ln(Rg/a): returns (Df, kf); NaN for both when
+    the sizes do not span a range to fit over (one aggregate size, e.g. a monodisperse table)."""
+    x, y = np.log(rg_over_a), np.log(n)
+    if len(np.unique(n)) < 2 or np.ptp(x) <= 1e-9 * max(float(np.abs(x).max()), 1.0):
+        return float("nan"), float("nan")
+    df, ln_kf = np.polyfit(x, y, 1)
     return float(df), float(np.exp(ln_kf))
 
 

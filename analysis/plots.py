@@ -7,6 +7,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker as mticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 from taichi_dem.files import atomic_path  # noqa: E402
@@ -38,7 +39,11 @@ def histograms_against_targets(path: str | Path, panels: list[tuple[str, np.ndar
     """One panel per (label, sampled values, large sample of the target distribution)."""
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
     for ax, (label, sampled, target) in zip(axes[0], panels):
-        bins = np.histogram_bin_edges(np.concatenate([sampled, target]), bins=30)
+        values = np.concatenate([sampled, target])
+        lo, hi = float(values.min()), float(values.max())
+        if hi - lo <= 1e-9 * max(abs(hi), 1.0):  # one value (a monodisperse target, up to rounding)
+            lo, hi = lo - 0.5, hi + 0.5
+        bins = np.linspace(lo, hi, 31)
         ax.hist(target, bins=bins, density=True, histtype="step", color="k", label="target")
         ax.hist(sampled, bins=bins, density=True, alpha=0.5, label=f"sampled ({len(sampled)})")
         ax.set_xlabel(label)
@@ -87,8 +92,13 @@ def pore_size_distribution(path: str | Path, edges: np.ndarray, volume_density: 
     ax.stairs(volume_density, edges, color="k")
     ax.axvline(mode, color="r", ls="--", lw=1, label=f"mode {mode:.1f} nm")
     ax.set_xscale("log")
+    # labels at 1, 2, 5 x 10^k only, as plain numbers: the default minor labels of a log axis
+    # spanning less than a decade print over each other
+    ax.xaxis.set_major_locator(mticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(mticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(mticker.NullFormatter())
     ax.set_xlabel("pore diameter (nm)")
-    ax.set_ylabel("dV / dlog d (fraction of the pore volume per decade)")
+    ax.set_ylabel("dV / dlog d (pore volume fraction per decade)")
     ax.legend()
     return _save(fig, path)
 

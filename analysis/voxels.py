@@ -62,7 +62,7 @@ def _mark(pos: ti.types.ndarray(), radius: ti.types.ndarray(), n: ti.i32, hx: ti
                 for k in range(k_lo, k_hi + 1):
                     dz = z0 + (k + 0.5) * hz - z
                     if dx * dx + dy * dy + dz * dz <= r * r:
-                        solid[ii, jj, k] = 1
+                        solid[ii, jj, k] = ti.cast(1, ti.u8)
 
 
 def chunks(grid: Grid, max_points: int) -> Iterator[tuple[int, int]]:

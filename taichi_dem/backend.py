@@ -14,8 +14,11 @@ that says what actually runs. Precision modes (README):
 from __future__ import annotations
 
 import os
+import sys
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import taichi as ti
 
@@ -64,11 +67,27 @@ def available_archs() -> list[str]:
     found = ["cpu"]
     for name in _GPU_ORDER:
         try:
-            if ti.lang.misc.is_arch_supported(getattr(ti, name)):
-                found.append(name)
+            with _quiet_stderr():  # Taichi's C++ core reports each missing driver library on fd 2
+                supported = ti.lang.misc.is_arch_supported(getattr(ti, name))
         except Exception:  # noqa: BLE001 - a broken driver means "not available"
             continue
+        if supported:
+            found.append(name)
     return found
+
+
+@contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """File descriptor 2 to /dev/null for the block (messages of compiled code included)."""
+    sys.stderr.flush()
+    saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
 
 
 def resolve_arch(arch: str) -> str:
@@ -93,6 +112,20 @@ def default_cache_dir() -> str:
                           str(Path.home() / ".cache" / "taichi" / "ticache"))
 
 
+def cache_dir_problem(cache_dir: str | None) -> str | None:
+    """Why backend.cache_dir cannot hold Taichi's kernel cache (None if it can): Taichi itself
+    fails late and hard on an unusable one."""
+    if cache_dir is None:
+        return None
+    path = Path(cache_dir).expanduser()
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    if not existing.is_dir():
+        return f"backend.cache_dir {cache_dir!r}: {existing} is not a folder"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"backend.cache_dir {cache_dir!r}: {existing} is not writable"
+    return None
+
+
 def init_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0,
                  offline_cache: bool = True, cache_dir: str | None = None,
                  debug: bool = False) -> Backend:
@@ -101,6 +134,9 @@ def init_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0,
     global _active
     if precision not in ("f64", "f32", "mixed"):
         raise BackendError(f"precision {precision!r}: allowed are f64, f32, mixed")
+    problem = cache_dir_problem(cache_dir)
+    if problem:
+        raise BackendError(problem)
     name = resolve_arch(arch)
     n_threads = threads or (os.cpu_count() or 1)
     cache = cache_dir or default_cache_dir()
