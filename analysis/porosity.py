@@ -65,6 +65,9 @@ def film_porosity(snap: Snapshot, h: float = 1.0, top_skin: float = 0.0, height_
     pos, radius, box = spheres_nm(snap)
     height = film_height(pos, radius, height_quantile)
     z_top = height - top_skin
+    if height <= h:
+        raise ValueError(f"the film height {height:g} nm is not above the substrate by a grid spacing ({h:g} nm): "
+                         "the particles lie on or below z = 0; nothing to analyse")
     if z_top <= h:
         raise ValueError(f"analysis.top_skin = {top_skin:g} nm leaves no evaluation volume below the film height "
                          f"{height:g} nm (grid spacing {h:g} nm); use a smaller top_skin")

@@ -21,6 +21,7 @@ Unit styles: si, cgs, micro, nano (the file's, given by the caller).
 from __future__ import annotations
 
 import io
+import logging
 import re
 from pathlib import Path
 
@@ -29,6 +30,8 @@ import numpy as np
 from taichi_dem.files import write_text
 from taichi_dem.physics.sinter_bridge import BRIDGE_RATIO
 from taichi_dem.snapshot import Snapshot
+
+log = logging.getLogger("taichi_dem")
 
 STYLES: dict[str, tuple[str, ...]] = {
     "sphere": ("id", "type", "diameter", "density", "x", "y", "z"),
@@ -71,6 +74,8 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
         lines = path.read_text(encoding="utf-8").splitlines()
     except OSError as exc:
         raise LammpsDataError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise LammpsDataError(f"{path}: not a text file (a LAMMPS data file is text; a state .npz needs no import)") from None
     counts, bounds, sections = _parse(lines, path)
     if "atoms" not in counts or "Atoms" not in sections:
         raise LammpsDataError(f"{path}: no atoms (the header needs 'N atoms' and an Atoms section)")
@@ -89,6 +94,10 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
     box = np.array([bounds[a][1] - bounds[a][0] for a in "xyz"])
     order = np.argsort(cols["id"], kind="stable")
     ids = cols["id"][order].astype(np.int64)
+    if np.any(np.diff(ids) == 0):
+        bad = int(np.flatnonzero(np.diff(ids) == 0)[0]) + 1
+        raise LammpsDataError(f"{path}:{atom_rows[order[bad]][0]}: duplicate atom ID {ids[bad]} (also on line "
+                              f"{atom_rows[order[bad - 1]][0]})")
     pos = np.stack([cols["x"], cols["y"], cols["z"]], axis=1)[order]
     if table.shape[1] == len(STYLES[style]) + 3:
         pos = pos + table[order, -3:] * box
@@ -102,6 +111,7 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
     if np.any(radius <= 0):
         bad = int(np.flatnonzero(radius <= 0)[0])
         raise LammpsDataError(f"{path}:{atom_rows[order[bad]][0]}: diameter must be positive")
+    _check_scale(path, units, radius, box * length)
     molecule = cols.get("molecule", np.zeros(n))[order].astype(np.int64)
     vel = np.zeros((n, 3))
     omega = np.zeros((n, 3))
@@ -125,6 +135,20 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
                     bonds=bonds, bond_r=bridge_ratio * np.minimum(radius[bonds[:, 0]], radius[bonds[:, 1]]),
                     meta={"source": str(path), "atom_style": style, "units": units,
                           "density_kg_m3": {"min": float(density.min()), "max": float(density.max())}})
+
+
+def _check_scale(path: Path, units: str, radius: np.ndarray, box: np.ndarray) -> None:
+    """Refuse a box that is not larger than the largest particle; warn when the radii (m) are
+    sub-angstrom or macroscopic under the chosen unit style: likely the wrong --units."""
+    if np.any(box <= 2.0 * radius.max()):
+        raise LammpsDataError(f"{path}: the box {box.tolist()} m is not larger than the largest particle "
+                              f"({2.0 * radius.max():.3g} m across) in --units {units}")
+    median = float(np.median(radius))
+    if not 1e-10 <= median <= 1e-6:
+        others = {style: median / UNIT_STYLES[units][0] * factors[0] for style, factors in UNIT_STYLES.items()}
+        guess = min(others, key=lambda st: abs(np.log10(others[st] / 5e-9)))
+        log.warning("%s: the median particle radius is %.3g m in --units %s, far from the nanometre scale; is the "
+                    "file in --units %s (median radius %.3g m)?", path, median, units, guess, others[guess])
 
 
 def _parse(lines: list[str], path: Path):
@@ -197,6 +221,8 @@ def write_data(snap: Snapshot, path: str | Path, atom_style: str = "bpm/sphere",
     box with image flags; the z bounds are [0, box z], grown to hold every centre (a centre below
 z = 0 moves the origin on reading back). Broken bridges are not
     written. Styles without molecule IDs cannot carry bonds."""
+    if not (np.isfinite(density) and density > 0):
+        raise LammpsDataError(f"density {density:g} kg/m^3: must be a positive number (TiO2: 4230)")
     if atom_style not in STYLES:
         raise LammpsDataError(f"atom style {atom_style!r}: supported are {', '.join(STYLES)}")
     length, mass, time = _units(units)

@@ -27,7 +27,6 @@ meta           ()        str      JSON: config hash, stage, step, time, ...
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -122,26 +121,57 @@ def _check_consistent(s: Snapshot) -> None:
 def save_snapshot(snapshot: Snapshot, path: str | Path) -> Path:
     """Write `path` atomically: to a temporary name in the same folder, then rename."""
     path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **snapshot_arrays(snapshot))
+    return path
+
+
+def snapshot_arrays(snapshot: Snapshot) -> dict[str, np.ndarray]:
+    """The arrays of a state file (`save_snapshot`; `snapshot_from_arrays` reads them back)."""
     arrays = {key: getattr(snapshot, key) for key in {**_PARTICLE_ARRAYS, **_BOND_ARRAYS}}
     arrays.update(format=np.array(FORMAT), format_version=np.array(FORMAT_VERSION),
                   box=snapshot.box, plate_z=np.array(snapshot.plate_z),
                   meta=np.array(json.dumps(snapshot.meta, sort_keys=True)))
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-    return path
+    return arrays
 
 
 def load_snapshot(path: str | Path) -> Snapshot:
     """Read a state file; a wrong, truncated or inconsistent file raises StateFileError."""
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as data:
-            contents = {key: data[key] for key in data.files}
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
     except FileNotFoundError:
         raise StateFileError(f"{path}: no such file") from None
-    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as exc:
-        raise StateFileError(f"{path}: not a readable state file (truncated or not .npz: {exc})") from None
+    except OSError as exc:
+        raise StateFileError(f"{path}: cannot read ({exc.strerror})") from None
+    if not magic.startswith(b"PK"):
+        what = ("a single numpy array (.npy), not a state archive" if magic == b"\x93NUMPY" else
+                "pickled Python data, which taichi-dem does not load" if magic[:1] == b"\x80" else
+                "not a .npz archive")
+        raise StateFileError(f"{path}: not a readable state file ({what}); a state file is the .npz that "
+                             "taichi-dem writes (README, Files)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            contents = {key: data[key] for key in data.files}
+    except Exception as exc:  # zipfile, zlib and numpy each have their own ways of refusing a damaged archive
+        raise StateFileError(f"{path}: not a readable state file (damaged, truncated or holding Python objects: "
+                             f"{type(exc).__name__}: {exc})") from None
+    return snapshot_from_arrays(contents, str(path))
+
+
+def snapshot_from_arrays(contents: dict[str, np.ndarray], path: str) -> Snapshot:
+    """A snapshot from the arrays of a state file (`snapshot_arrays`); `path` names it in errors."""
+    try:
+        return _from_arrays(contents, path)
+    except StateFileError:
+        raise
+    except (TypeError, ValueError, KeyError, IndexError) as exc:  # an entry of the wrong shape or kind
+        raise StateFileError(f"{path}: an entry has the wrong shape or type ({type(exc).__name__}: {exc})") from None
+
+
+def _from_arrays(contents: dict[str, np.ndarray], path: str) -> Snapshot:
     if str(contents.get("format", "")) != FORMAT:
         raise StateFileError(f"{path}: not a taichi-dem state file (no format={FORMAT!r} entry)")
     version = int(contents.get("format_version", -1))
@@ -157,7 +187,13 @@ def load_snapshot(path: str | Path) -> Snapshot:
     if missing:
         raise StateFileError(f"{path}: missing arrays {missing}")
     try:
+        meta = json.loads(str(contents["meta"]))
+    except ValueError as exc:
+        raise StateFileError(f"{path}: its 'meta' entry is not JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise StateFileError(f"{path}: its 'meta' entry is JSON but not an object: {str(contents['meta'])[:80]!r}")
+    try:
         return Snapshot(**{k: contents[k] for k in {*_PARTICLE_ARRAYS, *_BOND_ARRAYS, "box"}},
-                        plate_z=float(contents["plate_z"]), meta=json.loads(str(contents["meta"])))
-    except (StateFileError, ValueError) as exc:
+                        plate_z=float(contents["plate_z"]), meta=meta)
+    except (StateFileError, ValueError, TypeError) as exc:
         raise StateFileError(f"{path}: {exc}") from None
