@@ -14,9 +14,9 @@ from analysis.network import Electrical, film_resistance
 from analysis.plots import pore_size_distribution as plot_pore_sizes
 from analysis.plots import porosity_profile
 from analysis.pores import distribution_from_counts
-from analysis.porosity import PorosityResult, film_porosity, spheres_nm
+from analysis.porosity import PorosityResult, film_height, film_porosity, spheres_nm
 from analysis.thickness_stream import thickness_chunks
-from analysis.voxels import solid_chunk
+from analysis.voxels import Grid, solid_chunk
 from analysis.vtk_io import ImageStream, write_particles
 from taichi_dem.config import AnalysisSection, ContactSection
 from taichi_dem.files import write_csv
@@ -24,6 +24,7 @@ from taichi_dem.snapshot import Snapshot
 
 log = logging.getLogger("taichi_dem")
 CONTACT_SHELL = ContactSection().contact_shell  # m, the default DEM contact shell
+GRID_POINTS_PER_S = 1e6  # porosity, pore sizes and their image together, 2 CPU cores (rough; docs/analysis.md)
 
 
 def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path,
@@ -32,6 +33,13 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path,
     into `folder` and returns the results (SI). progress(fraction): the pore-size grid done.
     contact_shell (m): the run's contact.contact_shell, which sets the DEM contact circles of the
     resistance network."""
+    estimate = grid_estimate(snap, cfg)
+    if estimate["points"] > cfg.max_grid_points:
+        raise ValueError(
+            f"analysis grid of {estimate['points']:.3g} points ({' x '.join(map(str, estimate['shape']))} at "
+            f"analysis.grid_spacing = {cfg.grid_spacing * 1e9:g} nm) needs about {estimate['memory_bytes'] / 1e9:.3g} GB "
+            f"and {estimate['seconds'] / 3600:.2g} h, above analysis.max_grid_points = {cfg.max_grid_points:.3g}; "
+            "use a coarser analysis.grid_spacing, or raise analysis.max_grid_points")
     por = film_porosity(snap, h=cfg.grid_spacing * 1e9, top_skin=cfg.top_skin * 1e9,
                         height_quantile=cfg.height_quantile, max_chunk_points=cfg.max_chunk_points)
     write_csv(folder / "porosity_profile.csv", {"z_m": por.z * 1e-9, "porosity": por.profile})
@@ -58,7 +66,20 @@ def analyze(snap: Snapshot, cfg: AnalysisSection, folder: Path,
                          "definition": "grid points inside no sphere over all grid points, full periodic box "
                                        "laterally, substrate to film height minus the top skin"},
             "coordination": {**coord, "histogram_total": histogram(counts["total"])},
-            "particles": snap.n}
+            "grid_estimate": estimate, "particles": snap.n}
+
+
+def grid_estimate(snap: Snapshot, cfg: AnalysisSection) -> dict:
+    """The analysis grid before it is filled: its shape and points, the memory it holds at once
+    (one byte a point per porosity chunk; about 12 bytes a point of the pore-size grid, whole up
+    to max_pore_grid_points) and a rough time at GRID_POINTS_PER_S."""
+    pos, radius, box = spheres_nm(snap)
+    top = film_height(pos, radius, cfg.height_quantile) - cfg.top_skin * 1e9
+    grid = Grid.over((box[0], box[1]), (0.0, max(top, cfg.grid_spacing * 1e9)), cfg.grid_spacing * 1e9)
+    points = grid.nx * grid.ny * grid.nz
+    held = min(points, cfg.max_pore_grid_points) * 12 if cfg.pore_sizes else min(points, cfg.max_chunk_points)
+    return {"shape": [grid.nx, grid.ny, grid.nz], "points": points, "memory_bytes": held,
+            "seconds": points / GRID_POINTS_PER_S}
 
 
 def _pore_sizes(snap: Snapshot, cfg: AnalysisSection, por: PorosityResult, folder: Path,

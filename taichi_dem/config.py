@@ -8,15 +8,17 @@ from __future__ import annotations
 
 import difflib
 import json
+import math
 import sys
 import typing
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, StrictBool, Tag, ValidationError, model_validator
 
-from taichi_dem.quantity import Damping, Density, Energy, Force, Length, Pressure, QuantitySpec, Rate, Stiffness, Time, Velocity
+from taichi_dem.quantity import (Damping, Density, Energy, Force, Length, MacroLength, Pressure, QuantitySpec, Rate,
+                                 Stiffness, Time, Velocity, WallTime)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -40,6 +42,8 @@ class RunSection(Section):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")] = "run"
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     stages: Annotated[tuple[StageName, ...], Field(min_length=1)] = ("particles", "neighbors", "export")
+    max_steps: Annotated[int, Field(ge=1)] = 1_000_000_000  # a phase limit implying more steps is refused
+    checkpoint_every: Annotated[WallTime, Field(gt=0)] = 600.0  # wall time between checkpoints of a DEM stage
 
     @model_validator(mode="after")
     def _unique_stages(self) -> "RunSection":
@@ -55,7 +59,7 @@ class BackendSection(Section):
     arch: Arch = "cpu"
     precision: Precision = "f64"
     threads: Annotated[int, Field(ge=0, le=1024)] = 0  # 0: all cores
-    offline_cache: bool = True
+    offline_cache: StrictBool = True
     cache_dir: str | None = None  # None: Taichi's default (~/.cache/taichi/ticache)
 
 
@@ -130,10 +134,17 @@ class CountMonodisperse(Section):
     value: Annotated[int, Field(ge=1, le=100_000)]
 
 
-RadiusDistribution = Annotated[Union[RadiusTabulated, RadiusLognormal, RadiusMonodisperse],
-                               Field(discriminator="kind")]
-CountDistribution = Annotated[Union[CountTabulated, CountLognormal, CountMonodisperse],
-                              Field(discriminator="kind")]
+def _kind(value: Any) -> str:
+    """The `kind` of a distribution table; a table without one is "tabulated" (its default)."""
+    return value.get("kind", "tabulated") if isinstance(value, dict) else getattr(value, "kind", "tabulated")
+
+
+RadiusDistribution = Annotated[Union[Annotated[RadiusTabulated, Tag("tabulated")],
+                                     Annotated[RadiusLognormal, Tag("lognormal")],
+                                     Annotated[RadiusMonodisperse, Tag("monodisperse")]], Discriminator(_kind)]
+CountDistribution = Annotated[Union[Annotated[CountTabulated, Tag("tabulated")],
+                                    Annotated[CountLognormal, Tag("lognormal")],
+                                    Annotated[CountMonodisperse, Tag("monodisperse")]], Discriminator(_kind)]
 
 
 class DiffusiveSection(Section):
@@ -225,26 +236,33 @@ class ContactSection(Section):
     density: Annotated[Density, Field(gt=0)] = 4230.0  # of the DEM sphere (mass from d_DEM)
     water_shell: Annotated[Length, Field(ge=0)] = 0.285e-9
     contact_shell: Annotated[Length, Field(gt=0)] = 0.075e-9
-    relative_humidity: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.5
-    capillary: bool = True
-    solvation: bool = True
+    relative_humidity: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.5  # 0 (dry) only without capillary (model.py)
+    capillary: StrictBool = True
+    solvation: StrictBool = True
     solvation_force: Force = -11.0e-9  # F_0 = solvation_force + solvation_force_slope x R_c
     solvation_force_slope: Stiffness = -2.4
     solvation_period: Annotated[Length, Field(gt=0)] = 0.21e-9
     solvation_min_gap: Annotated[Length, Field(ge=0)] = 0.0525e-9
-    damping: bool = True
+    damping: StrictBool = True
     damping_coefficient: Annotated[Damping, Field(ge=0)] = 5e6  # gamma_n
-    tangential: bool = True
+    tangential: StrictBool = True
     shear_strength: Annotated[Pressure, Field(gt=0)] = 0.65e9  # tau_s
     slip_length: Annotated[Length, Field(gt=0)] = 0.5e-9  # lambda_t
-    rolling: bool = True
+    rolling: StrictBool = True
     rolling_strength: Annotated[Pressure, Field(gt=0)] = 0.25e9  # tau_r
-    van_der_waals: bool = False
+    van_der_waals: StrictBool = False
     hamaker: Annotated[Energy, Field(gt=0)] = 1.5e-19
     vdw_min_gap: Annotated[Length, Field(gt=0)] = 0.4e-9
     vdw_cutoff: Annotated[Length, Field(gt=0)] = 2.0e-9  # core gap beyond which vdW is left out
     table_gap_step: Annotated[Length, Field(gt=0, le=0.1e-9)] = 0.002e-9  # capillary table gap spacing (at most)
     table_radius_nodes: Annotated[int, Field(ge=2, le=4096)] = 32  # log-spaced (docs/capillary_table.md)
+
+    @model_validator(mode="after")
+    def _humid_for_capillary(self) -> "ContactSection":
+        if self.capillary and self.relative_humidity == 0.0:
+            raise ValueError("relative_humidity = 0 (dry) leaves no meniscus: set contact.capillary = false, or a "
+                             "humidity 0 < relative_humidity < 1")
+        return self
 
 
 class DemSection(Section):
@@ -259,8 +277,8 @@ class DemSection(Section):
     time_step: Annotated[Time, Field(gt=0)] | Literal["auto"] = "auto"
     time_step_safety: Annotated[float, Field(gt=0.0, le=1.0)] = 0.05
     max_safety: Annotated[float, Field(gt=0.0, le=1.0)] = 0.08  # energy error < 1 % (docs/time_step.md)
-    allow_unstable_time_step: bool = False
-    substrate: bool = True
+    allow_unstable_time_step: StrictBool = False
+    substrate: StrictBool = True
     max_overlap: Annotated[Length, Field(gt=0)] | None = None  # None: the cores touch
 
     @model_validator(mode="after")
@@ -316,13 +334,14 @@ class CompactionSection(Section):
     series: Literal["independent", "sequential"] = "independent"
     plate_speed: Annotated[Velocity, Field(gt=0, le=1000)] = 0.5
     start_gap: Annotated[Length, Field(gt=0)] = 2e-9
-    hold_time: Annotated[Time, Field(ge=0)] = 1e-9
+    hold_time: Annotated[Time, Field(gt=0)] = 1e-9
+    hold_tolerance: Annotated[float, Field(gt=0, lt=1)] = 0.05
     servo_time: Annotated[Time, Field(gt=0)] = 50e-12
     loading_damping: Annotated[Rate, Field(ge=0)] = 0.0
     control_every: Annotated[int, Field(ge=1, le=100_000)] = 10
     record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 1000
     max_time: Annotated[Time, Field(gt=0)] = 100e-9
-    plate_adhesion: bool = False
+    plate_adhesion: StrictBool = False
     relax: RelaxSection = RelaxSection()
 
 
@@ -332,15 +351,15 @@ class ResistanceSection(Section):
     in-plane (x = 0 and x = L_x) and through-plane (substrate and plate or film top), a sensor of
     electrode length and gap for the in-plane case, the relative residual of the AMG solve."""
 
-    enabled: bool = True
+    enabled: StrictBool = True
     directions: tuple[Literal["in_plane", "through_plane"], ...] = ("in_plane", "through_plane")
     resistivity_a: Annotated[float, Field(gt=0)] = 1.0
     resistivity_b: Annotated[float, Field(gt=0)] = 1.0
     tunnel_resistance: Annotated[float, Field(gt=0)] = 1e4
     tunnel_decay_length: Annotated[Length, Field(gt=0)] = 1e-9
     tunnel_range: Annotated[Length, Field(ge=0)] = 0.0
-    sensor_length: Annotated[Length, Field(gt=0)] = 1e-3
-    sensor_gap: Annotated[Length, Field(gt=0)] = 1e-4
+    sensor_length: Annotated[MacroLength, Field(gt=0)] = 1e-3
+    sensor_gap: Annotated[MacroLength, Field(gt=0)] = 1e-4
     rtol: Annotated[float, Field(gt=0, lt=1e-3)] = 1e-10
     solver: Literal["auto", "amg", "direct"] = "auto"  # auto: sparse LU up to 1e6 unknowns, pyamg above
 
@@ -352,26 +371,28 @@ class AnalysisSection(Section):
     `contact_factor` rule on nominal radii; the pore size distribution (local thickness, exact on
     the grid) on the same grid, whole up to `max_pore_grid_points` points and streamed along z in
     chunks of that many above, point for point the same; its VTK image for grids of at most
-    `max_image_points` points."""
+    `max_image_points` points. A grid of more than `max_grid_points` points is refused, with its
+    estimated memory and time, before it is filled."""
 
     grid_spacing: Annotated[Length, Field(gt=0)] = 1e-9
     top_skin: Annotated[Length, Field(ge=0)] = 0.0
     height_quantile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.99
     max_chunk_points: Annotated[int, Field(ge=1000, le=4_000_000_000)] = 64_000_000
     contact_factor: Annotated[float, Field(gt=1.0, le=1.5)] = 1.01
-    pore_sizes: bool = True
+    pore_sizes: StrictBool = True
     max_pore_grid_points: Annotated[int, Field(ge=1000, le=2_000_000_000)] = 100_000_000  # held at once, ~12 B each
     pore_size_bins: Annotated[int, Field(ge=2, le=1000)] = 40
     max_image_points: Annotated[int, Field(ge=0)] = 500_000_000  # vtk/pore_size.vti: 4 bytes a point
-    vtk: bool = True  # vtk/pore_size.vti and vtk/particles_analysis.vtp
+    max_grid_points: Annotated[int, Field(ge=1000)] = 20_000_000_000  # a larger grid is refused before it is filled
+    vtk: StrictBool = True  # vtk/pore_size.vti and vtk/particles_analysis.vtp
     resistance: ResistanceSection = ResistanceSection()
 
 
 class ExportSection(Section):
     """What the export stage writes."""
 
-    vtk: bool = True
-    lammps: bool = False
+    vtk: StrictBool = True
+    lammps: StrictBool = False
 
 
 class Config(Section):
@@ -398,7 +419,9 @@ class ConfigError(ValueError):
     def __init__(self, source: str, messages: list[str]):
         self.source = source
         self.messages = messages
-        super().__init__(f"invalid config {source}:\n" + "\n".join(f"  - {m}" for m in messages))
+        one = len(messages) == 1
+        super().__init__(f"invalid config {source}: {messages[0]}" if one else
+                         f"invalid config {source}:\n" + "\n".join(f"  - {m}" for m in messages))
 
 
 # ----------------------------------------------------------------------------- loading
@@ -418,10 +441,12 @@ def validate_config(raw: dict[str, Any], source: str = "<dict>", overrides: typi
     """Validate a raw mapping (with `section.key=value` overrides applied) into a frozen Config."""
     for item in overrides:
         _apply_override(raw, item, source)
+    if _non_finite(raw):
+        raise ConfigError(source, _non_finite(raw))
     try:
         return Config.model_validate(raw)
     except ValidationError as exc:
-        raise ConfigError(source, [_describe(err) for err in exc.errors()]) from None
+        raise ConfigError(source, _messages(exc.errors())) from None
 
 
 def embedded_config_path(name: str = "quickstart") -> Path:
@@ -435,6 +460,18 @@ def _read_source(path: str | Path | None) -> tuple[str, str]:
         return str(p), p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(str(p), [f"cannot read the file: {exc.strerror}"]) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(p), [f"not UTF-8 text (byte {exc.start}: {exc.object[exc.start:exc.start + 1]!r}); "
+                                   "a config is a UTF-8 TOML file"]) from None
+
+
+def _non_finite(node: Any, path: str = "") -> list[str]:
+    """Key paths of the inf and nan numbers of a raw TOML mapping (TOML spells them inf, nan)."""
+    if isinstance(node, dict):
+        return [p for key, value in node.items() for p in _non_finite(value, f"{path}.{key}" if path else str(key))]
+    if isinstance(node, list):
+        return [p for k, value in enumerate(node) for p in _non_finite(value, f"{path}.{k}")]
+    return [f"{path}: not a finite number; got {node}"] if isinstance(node, float) and not math.isfinite(node) else []
 
 
 def _apply_override(raw: dict[str, Any], item: str, source: str) -> None:
@@ -455,6 +492,29 @@ def _apply_override(raw: dict[str, Any], item: str, source: str) -> None:
     node[parts[-1]] = value
 
 
+_TAGS = {"tabulated", "lognormal", "monodisperse"}  # the tags of the distribution unions
+
+
+def _messages(errors: list[dict[str, Any]]) -> list[str]:
+    """One line per config key from pydantic's errors: the alternatives of a union (`X | None`,
+    a quantity or "auto") merged into one line, pydantic's internal location names left out."""
+    by_path: dict[str, list[dict[str, Any]]] = {}
+    for err in errors:
+        loc = [str(p) for p in err["loc"] if not ("[" in str(p) or str(p) in _TAGS or str(p) == "none")]
+        by_path.setdefault(".".join(loc) or "<top level>", []).append({**err, "loc": loc})
+    out = []
+    for path, group in by_path.items():
+        if any(other.startswith(path + ".") for other in by_path):  # a list too short for its failed items
+            group = [e for e in group if e["type"] != "too_short"]
+            if not group:
+                continue
+        main = [e for e in group if e["type"] not in ("literal_error", "none_required")] or group[:1]
+        line = _describe(main[0])
+        alternatives = [e["ctx"]["expected"] for e in group if e["type"] == "literal_error" and e is not main[0]]
+        out.append(line + "".join(f" (or {a})" for a in alternatives))
+    return out
+
+
 def _describe(err: dict[str, Any]) -> str:
     """One line for one pydantic error: key path, value, what is allowed."""
     loc = [str(p) for p in err["loc"]]
@@ -465,6 +525,12 @@ def _describe(err: dict[str, Any]) -> str:
         guess = difflib.get_close_matches(loc[-1], allowed, n=1)
         hint = f"; did you mean {guess[0]!r}?" if guess else ""
         return f"{path}: unknown key{hint} (allowed here: {', '.join(allowed)})"
+    if err["type"] == "union_tag_invalid":
+        return f"{path}.kind: {err['ctx']['tag']!r} is not a kind; allowed: {err['ctx']['expected_tags']}"
+    if err["type"] in ("model_type", "model_attributes_type", "dict_type"):
+        return f"{path}: expected a table of keys (a TOML section); got {json.dumps(value)}"
+    if err["type"] == "missing" and loc and loc[-1].isdigit():
+        return f"{'.'.join(loc[:-1])}: needs an item at position {int(loc[-1]) + 1}; got {json.dumps(value)}"
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]

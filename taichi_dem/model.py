@@ -20,6 +20,11 @@ CAPILLARY, SOLVATION, VDW, DAMPING, TANGENTIAL, ROLLING = 1, 2, 4, 8, 16, 32
 ADHESION = CAPILLARY | SOLVATION | VDW
 SINGLE, BRIDGES, RIGID = 0, 1, 2  # model modes (compile-time switch of the pair kernel)
 MODES = {"single": SINGLE, "bridges": BRIDGES, "rigid": RIGID}
+# A dry contact (relative_humidity = 0, capillary off) still calibrates k_n from the meniscus
+# force at contact (forces.repulsion_stiffness), which is the same at every humidity of the flat
+# start of the data tables (surface tension and water layer constant up to RH 0.12); it is taken
+# at this humidity, the dry limit.
+DRY_CALIBRATION_RH = 0.01
 TERM_NAMES = {"capillary": CAPILLARY, "solvation": SOLVATION, "van_der_waals": VDW, "damping": DAMPING,
               "tangential": TANGENTIAL, "rolling": ROLLING}
 
@@ -60,7 +65,8 @@ class ContactModel:
         length = lambda v: to_kernel(v, Dim.LENGTH)  # noqa: E731
         water_shell = length(cfg.water_shell)
         radii_nm = np.asarray(radii_nm, float)
-        table = _capillary_table(float(radii_nm.min()), float(radii_nm.max()), cfg.relative_humidity, water_shell,
+        rh = cfg.relative_humidity or DRY_CALIBRATION_RH  # dry (no capillary term): k_n in the dry limit
+        table = _capillary_table(float(radii_nm.min()), float(radii_nm.max()), rh, water_shell,
                                  length(cfg.table_gap_step), cfg.table_radius_nodes, walls)
         return cls(terms=terms, density=to_kernel(cfg.density, Dim.DENSITY), water_shell=water_shell,
                    contact_shell=length(cfg.contact_shell), solv_const=to_kernel(cfg.solvation_force, Dim.FORCE),

@@ -6,6 +6,8 @@ dimension and the unit used to print it back (`taichi-dem validate`).
 """
 from __future__ import annotations
 
+import math
+import re
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Annotated, Any
@@ -50,31 +52,53 @@ _SI_UNIT = {
 }
 
 
+_NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
+_QUANTITY = re.compile(rf"^\s*(?P<number>{_NUMBER})\s*(?P<unit>(?:[^\W\d_]|1\s*/).*?)?\s*$")
+
+
 @dataclass(frozen=True)
 class QuantitySpec:
     """Dimension of a config quantity and the unit it is displayed in."""
 
     dim: Dim
     display: str
+    limit: float | None = None  # largest magnitude (SI) that makes sense for the quantity
 
     def parse(self, value: Any) -> float:
-        """Unit string or SI number -> SI float; raises a pydantic error naming what is allowed."""
+        """Unit string or SI number -> finite SI float; raises a pydantic error naming what is
+        allowed. A string is a number followed by a unit ("5 nm", "5nm", "200 1/ns") or a bare
+        number; anything pint would only half-read ("5..nm", "nm", "inf nm") is refused."""
         if isinstance(value, bool):
             raise self._error(value, "a boolean is not a quantity")
         if isinstance(value, (int, float)):
-            return float(value)
+            return self._finite(float(value), value)
         if not isinstance(value, str):
             raise self._error(value, f"got a {type(value).__name__}")
+        match = _QUANTITY.match(value)
+        if match is None and re.match(r"\s*[+-]?(inf|nan)", value, re.IGNORECASE):
+            raise self._error(value, "not a finite number")
+        if match is None:
+            raise self._error(value, "not a number followed by a unit")
+        number = float(match["number"])
+        if not match["unit"]:
+            return self._finite(number, value)
         try:
-            q = registry().Quantity(value)
+            unit = registry().parse_units(match["unit"])
         except (pint.errors.PintError, ValueError, TypeError, AttributeError, SyntaxError) as exc:
-            raise self._error(value, f"not a quantity ({exc})") from None
-        if not isinstance(q, pint.Quantity):  # a bare number in a string, e.g. "5"
-            return float(q)
+            raise self._error(value, f"unknown unit {match['unit']!r} ({exc})") from None
+        q = registry().Quantity(number, unit)
         if q.dimensionality != registry().get_dimensionality(_PINT_DIM[self.dim]):
             raise self._error(value, f"its dimension is {q.dimensionality}")
         si = float(q.to_base_units().magnitude) if self.dim is not Dim.DIMENSIONLESS else float(q.to("").magnitude)
-        return float(f"{si:.15g}")  # drop the last-bit noise of the unit conversion ("2000 nm" == 2e-6)
+        return self._finite(float(f"{si:.15g}"), value)  # drop the last-bit noise ("2000 nm" == 2e-6)
+
+    def _finite(self, si: float, value: Any) -> float:
+        if not math.isfinite(si):
+            raise self._error(value, "not a finite number")
+        if self.limit is not None and abs(si) > self.limit:
+            raise self._error(value, f"{si:g} {_SI_UNIT[self.dim]} is far outside the scale this value has (at most "
+                                     f"{self.limit:g} {_SI_UNIT[self.dim]}); a plain number is read in SI units")
+        return si
 
     def format(self, value_si: float) -> str:
         """SI float -> unit string in the display unit, e.g. '0.5 nm'."""
@@ -93,14 +117,17 @@ class QuantitySpec:
         )
 
 
-def quantity(dim: Dim, display: str) -> Any:
-    """Annotated float type for a config quantity of dimension `dim`, printed in `display`."""
-    spec = QuantitySpec(dim, display)
+def quantity(dim: Dim, display: str, limit: float | None = None) -> Any:
+    """Annotated float type for a config quantity of dimension `dim`, printed in `display`, at
+    most `limit` (SI) in magnitude."""
+    spec = QuantitySpec(dim, display, limit)
     return Annotated[float, BeforeValidator(spec.parse), spec]
 
 
-Length = quantity(Dim.LENGTH, "nm")
+Length = quantity(Dim.LENGTH, "nm", limit=1e-3)  # the nanometre world: a film is at most a millimetre
+MacroLength = quantity(Dim.LENGTH, "mm")  # a sensor's electrodes
 Time = quantity(Dim.TIME, "ps")
+WallTime = quantity(Dim.TIME, "min")  # of the computer, not of the simulation
 Velocity = quantity(Dim.VELOCITY, "m/s")
 Pressure = quantity(Dim.PRESSURE, "MPa")
 Force = quantity(Dim.FORCE, "nN")

@@ -1,0 +1,142 @@
+"""Checks of a config beyond its schema, before any work (README, "Checking a config"): run by
+`taichi-dem validate` and at the start of `taichi-dem run`, so that a mistake costs seconds, not
+the hours of the stages before the one it breaks.
+
+`problems` needs no backend: the stage order, the size tables, the box against the largest
+particle, the kernel cache folder. `time_step_problems` needs the backend started (the contact
+model's force samples run as a kernel): an explicit `dem.time_step` against the stable limit of
+the config's radii, and the phase durations against `run.max_steps`.
+"""
+from __future__ import annotations
+
+import typing
+
+import numpy as np
+
+from taichi_dem.backend import cache_dir_problem
+from taichi_dem.config import Config, ConfigError, StageName
+
+ORDER = typing.get_args(StageName)  # a valid order of all stages
+GENERATORS = ("particles", "aggregates")
+DEM_STAGES = ("relax", "compaction")
+
+
+def check(cfg: Config, source: str, backend: bool = False) -> None:
+    """Raise ConfigError (every problem, one line each) when the config cannot run; with
+    `backend` (started) also the time-step checks."""
+    found = problems(cfg)
+    if backend and not found:
+        found = time_step_problems(cfg)
+    if found:
+        raise ConfigError(source, found)
+
+
+def problems(cfg: Config) -> list[str]:
+    """What makes the config unrunnable, found without the backend."""
+    found = [p for p in (stage_order_problem(cfg.run.stages), cache_dir_problem(cfg.backend.cache_dir)) if p]
+    radii, tables = _radius_range(cfg)
+    found += tables
+    if radii is not None:
+        largest = 2.0 * radii[1]
+        if "aggregates" in cfg.run.stages and "film" in cfg.run.stages and min(cfg.film.width) < largest:
+            found.append(f"film.width {[f'{w * 1e9:g} nm' for w in cfg.film.width]}: smaller than the largest "
+                         f"particle ({largest * 1e9:.4g} nm across, from aggregates.radius)")
+        if "particles" in cfg.run.stages and min(cfg.particles.box) < largest:
+            found.append(f"particles.box {[f'{b * 1e9:g} nm' for b in cfg.particles.box]}: smaller than the largest "
+                         f"particle ({largest * 1e9:.4g} nm across, particles.radius_max)")
+    return found
+
+
+def stage_order_problem(stages: tuple[str, ...]) -> str | None:
+    """Why the stages cannot run in this order (None if they can): every stage after a generating
+    one (particles or aggregates, one of them), film after aggregates."""
+    why = None
+    generated = None
+    for stage in stages:
+        if stage in GENERATORS:
+            if generated is not None:
+                why = f"{stage!r} would replace the particle set of {generated!r}: list one generating stage"
+                break
+            generated = stage
+        elif stage == "film" and generated != "aggregates":
+            why = "'film' deposits aggregates: list 'aggregates' before it"
+            break
+        elif generated is None:
+            why = f"{stage!r} needs a particle set: list a generating stage ('aggregates' or 'particles') before it"
+            break
+    if why is None:
+        return None
+    return f"run.stages {list(stages)}: {why}; a valid order: {_valid_order(stages)}"
+
+
+def _valid_order(stages: tuple[str, ...]) -> list[str]:
+    names = set(stages)
+    if "film" in names or "aggregates" in names:
+        names = (names - {"particles"}) | {"aggregates"}
+    elif "particles" not in names:
+        names.add("particles")
+    return sorted(names, key=ORDER.index)
+
+
+def _radius_range(cfg: Config) -> tuple[tuple[float, float] | None, list[str]]:
+    """((smallest, largest) nominal radius in m that the generating stage makes, or None), and
+    the problems of its size tables."""
+    from taichi_dem.generation.aggregates import count_distribution, radius_distribution
+    from taichi_dem.generation.sizes import SizeTableError
+
+    if "aggregates" in cfg.run.stages:
+        found = []
+        try:
+            count_distribution(cfg.aggregates.size)
+        except SizeTableError as exc:
+            found.append(f"aggregates.size.table: {exc}")
+        try:
+            radii = radius_distribution(cfg.aggregates.radius).sample(np.random.default_rng(0), 100_000) * 1e-9
+        except SizeTableError as exc:
+            return None, [*found, f"aggregates.radius.table: {exc}"]
+        return (float(radii.min()), float(radii.max())), found
+    if "particles" in cfg.run.stages:
+        return (cfg.particles.radius_min, cfg.particles.radius_max), []
+    return None, []
+
+
+def time_step_problems(cfg: Config) -> list[str]:
+    """With the backend started: an explicit dem.time_step above the stable limit of the
+    contacts between the config's radii (`choose_time_step`: an error, or a warning with the
+    ratio when dem.allow_unstable_time_step), and phase durations of more than run.max_steps
+    steps."""
+    from taichi_dem.dem import time_step_for
+    from taichi_dem.integrate import UnstableTimeStepError
+    from taichi_dem.model import ContactModel
+    from taichi_dem.units import Dim, to_kernel, to_si
+
+    if not any(s in cfg.run.stages for s in DEM_STAGES):
+        return []
+    radii, _ = _radius_range(cfg)
+    if radii is None:
+        return []
+    radii_nm = np.array(radii) * 1e9
+    try:
+        step = time_step_for(ContactModel.from_config(cfg.contact, radii_nm), radii_nm, cfg.dem)
+    except UnstableTimeStepError as exc:
+        return [f"{exc} (contacts between the radii {radii_nm.min():.3g}-{radii_nm.max():.3g} nm)"]
+    found = []
+    for key, duration in _durations(cfg):
+        steps = to_kernel(duration, Dim.TIME) / step.dt
+        if steps > cfg.run.max_steps:
+            found.append(f"{key} = {duration:.4g} s is {steps:.3g} steps of {to_si(step.dt, Dim.TIME):.3g} s, more than "
+                         f"run.max_steps = {cfg.run.max_steps:.3g}; shorten it or raise run.max_steps")
+    return found
+
+
+def _durations(cfg: Config) -> list[tuple[str, float]]:
+    """(key, seconds) of the phase limits of the DEM stages listed."""
+    out = []
+    if "relax" in cfg.run.stages:
+        out.append(("relax.max_time", cfg.relax.max_time))
+    if "compaction" in cfg.run.stages:
+        c = cfg.compaction
+        out += [("compaction.max_time", c.max_time), ("compaction.hold_time", c.hold_time),
+                ("compaction.relax.max_time", c.relax.max_time)]
+    return out
+
