@@ -8,10 +8,12 @@ import argparse
 import json
 import logging
 import runpy
+import shlex
+import signal
 import sys
 from pathlib import Path
 
-from taichi_dem import __version__
+from taichi_dem import __version__, interrupts, preflight
 
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
@@ -79,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from taichi_dem.config import ConfigError  # the other errors are ValueError or RuntimeError
 
@@ -86,13 +89,17 @@ def main(argv: list[str] | None = None) -> int:
                 "import": cmd_import,
                 "info": cmd_info, "bench": cmd_bench}
     try:
-        return handlers[args.command](args)
+        with interrupts.installed():
+            return handlers[args.command](args)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except (RuntimeError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
+    except interrupts.Interrupted as exc:
+        print(f"interrupted ({signal.Signals(exc.signum).name}): {exc.what}", file=sys.stderr)
+        return exc.exit_code
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -107,19 +114,53 @@ def cmd_run(args: argparse.Namespace) -> int:
         if value is not None:
             overrides.append(f"{key}={value!r}" if isinstance(value, str) else f"{key}={value}")
     cfg = load_config(args.config, overrides)
+    source = str(args.config or "quickstart")
+    preflight.check(cfg, source)
     b = cfg.backend
+
+    def start() -> dict:
+        described = init_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir).describe()
+        preflight.check(cfg, source, backend=True)
+        return described
+
     folder = args.out or default_run_folder(cfg)
-    run_pipeline(cfg, folder, STAGES,
-                 lambda: init_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir).describe(),
-                 overwrite=args.overwrite, resume=args.resume, argv=["taichi-dem", *sys.argv[1:]])
+    try:
+        run_pipeline(cfg, folder, STAGES, start, overwrite=args.overwrite, resume=args.resume,
+                     argv=["taichi-dem", *args.argv])
+    except interrupts.Interrupted as exc:
+        raise interrupts.Interrupted(exc.signum, _resume_hint(folder, args.argv, exc.what)) from None
     console.print(f"run complete: {folder}")
     return 0
 
 
+def _resume_hint(folder: Path, argv: list[str], saved: str) -> str:
+    """What an interrupted run kept (its completed stages; `saved`: what the stage in progress
+    saved, if it says), and the command (`argv`: the run's arguments) that continues it."""
+    try:
+        stages = [s["name"] for s in json.loads((folder / "manifest.json").read_text())["stages"] if s.get("completed")]
+    except (OSError, ValueError, KeyError):
+        stages = []
+    kept = f"{folder} keeps the completed stages {stages}" if stages else f"{folder} holds no completed stage yet"
+    if saved.startswith("saved "):
+        kept += f" and {saved}"
+    again = [a for a in argv if a not in ("--overwrite", "--resume")]
+    again += [] if "--out" in again else ["--out", str(folder)]
+    return f"{kept}; continue with: taichi-dem {shlex.join(again)} --resume"
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
+    """The resolved config, after every check `run` makes before its first stage (the time-step
+    checks start the backend when a DEM stage is listed)."""
+    from taichi_dem.backend import init_backend
     from taichi_dem.config import config_to_toml, load_config
 
-    print(config_to_toml(load_config(args.config, args.overrides)), end="")
+    cfg = load_config(args.config, args.overrides)
+    preflight.check(cfg, args.config)
+    if any(s in cfg.run.stages for s in preflight.DEM_STAGES):
+        b = cfg.backend
+        init_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir)
+        preflight.check(cfg, args.config, backend=True)
+    print(config_to_toml(cfg), end="")
     return 0
 
 
@@ -132,16 +173,22 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
     from analysis.report import analyze
     from taichi_dem.backend import init_backend
-    from taichi_dem.config import config_to_dict, validate_config
+    from taichi_dem.config import ConfigError, config_to_dict, validate_config
     from taichi_dem.files import write_json
     from taichi_dem.pipeline import RunFolderError, latest_state
-    from taichi_dem.snapshot import load_snapshot
+    from taichi_dem.snapshot import StateFileError, load_snapshot
 
     source = Path(args.state)
+    outside = [o for o in args.overrides if not o.strip().startswith("analysis.")]
+    if outside:
+        raise ConfigError("--set", [f"{o!r}: analyze takes only [analysis] keys (analysis.KEY=VALUE)" for o in outside])
     state = latest_state(source)
     manifest = source / "manifest.json"
     raw = json.loads(manifest.read_text())["config"] if source.is_dir() and manifest.exists() else {}
     cfg = validate_config(raw, str(source), args.overrides)
+    snap = load_snapshot(state)
+    if snap.n == 0:
+        raise StateFileError(f"{state}: holds no particles; nothing to analyse")
     out = args.out or (source / "analysis" if source.is_dir() else state.with_name(f"{state.stem}_analysis"))
     if out.exists() and any(out.iterdir()):
         if not args.overwrite:
@@ -153,8 +200,11 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                   disable=not cfg.analysis.pore_sizes, transient=True) as progress:
         task = progress.add_task("pore sizes (fraction of the grid)", total=1.0)
-        results = analyze(load_snapshot(state), cfg.analysis, out, lambda f: progress.update(task, completed=f),
-                          cfg.contact.contact_shell)
+        try:
+            results = analyze(snap, cfg.analysis, out, lambda f: progress.update(task, completed=f),
+                              cfg.contact.contact_shell)
+        except ValueError as exc:  # what the state cannot give: name it
+            raise ValueError(f"{state}: {exc}") from None
     write_json(out / "results.json", {"state": str(state), "analysis": config_to_dict(cfg.analysis), **results})
     print(f"{out}: porosity {results['porosity']['porosity']:.4f}, mean coordination "
           f"{results['coordination']['mean']['total']:.3f}")

@@ -22,7 +22,7 @@ from taichi_dem.config import Config, DemSection
 from taichi_dem.contact_history import ContactHistory
 from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_samples, pair_forces,
                                pair_stiffnesses, wall_stiffnesses)
-from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, first_unhealthy,
+from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, count_nonzero, first_unhealthy,
                                   kick_drift, kinetic_energies, largest_net_force, stiffness_from_samples)
 from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, RIGID, ROLLING, SINGLE, TANGENTIAL, ContactModel
 from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
@@ -414,13 +414,17 @@ class Simulation:
         """Bridges broken so far, those broken before the simulation started included."""
         return self.broken_at_start + int(self.bonds.n_breaks[None])
 
+    def _break_rows(self) -> dict[str, np.ndarray]:
+        """The break log as one set of columns (kernel units)."""
+        return {k: np.concatenate([r[k] for r in self.break_log]) for k in self.break_log[0]} if self.break_log \
+            else {"bond": np.zeros(0, int), "step": np.zeros(0, int), "kind": np.zeros(0, int),
+                  "sigma": np.zeros(0), "tau": np.zeros(0), "pos": np.zeros((0, 3))}
+
     def breaks(self) -> dict[str, np.ndarray]:
         """Every break of this simulation so far, by (step, bond): bond, i, j, step, time_s,
         criterion, sigma_Pa, tau_Pa, x_m, y_m, z_m (the bond point, wrapped into the periodic box)."""
         self._collect_breaks()
-        rows = {k: np.concatenate([r[k] for r in self.break_log]) for k in self.break_log[0]} if self.break_log \
-            else {"bond": np.zeros(0, int), "step": np.zeros(0, int), "kind": np.zeros(0, int),
-                  "sigma": np.zeros(0), "tau": np.zeros(0), "pos": np.zeros((0, 3))}
+        rows = self._break_rows()
         pos = rows["pos"].astype(np.float64)
         pos[:, :2] %= self.state.box[:2]
         pairs = self.bonds.pairs[rows["bond"]] if len(rows["bond"]) else np.zeros((0, 2), int)
@@ -446,15 +450,17 @@ class Simulation:
             self.plate.force = plate
         return sub, plate
 
-    def mean_plate_force(self) -> float:
+    def mean_plate_force(self) -> tuple[float, int]:
         """z force (ag nm/ps^2) the particles exert on the plate, averaged over the steps since the
-        last call (the instantaneous force when no step was made); restarts the average."""
+        last call (the instantaneous force when no step was made), and the number of particles that
+        pushed or pulled it in that time; restarts the average."""
         if self.plate_sum_steps == 0:
-            return self.wall_forces()[1]
+            return self.wall_forces()[1], count_nonzero(self.plate_fz, self.state.n)
         mean = blocked_sum(self.plate_fz_sum, self.state.n, self.blocks) / self.plate_sum_steps
+        contacts = count_nonzero(self.plate_fz_sum, self.state.n)
         self.plate_fz_sum.fill(0)
         self.plate_sum_steps = 0
-        return mean
+        return mean, contacts
 
     def force_balance(self) -> dict[str, float]:
         """How far the state is from static equilibrium, SI: the largest net force on a particle
@@ -503,6 +509,68 @@ class Simulation:
                 "plate or a lower target pressure, or raise dem.max_overlap")
         self.overlap[None] = -1.0
 
+    # --- checkpoints ------------------------------------------------------------------------
+    _STATE_FIELDS = ("force", "torque", "sub_fz", "plate_fz", "plate_fz_sum", "xi_wall", "theta_wall", "overlap")
+    _STATE_SCALARS = ("steps", "time", "rebuilds", "last_overlap", "plate_sum_steps", "background_damping")
+
+    def save_state(self) -> dict[str, np.ndarray]:
+        """Everything the integrator carries from one step to the next, as arrays (docs/dem.md,
+        checkpoints): particle motion, last forces, wall and pair histories, bridges and their
+        pending breaks, the neighbour list's build positions, counters, the plate. A simulation
+        made for the same start state and config and given these arrays (`restore_state`)
+        continues bit for bit as this one would."""
+        s, out = self.state, {}
+        for name in ("pos", "pos_lo", "vel", "omega"):
+            out[f"state.{name}"] = getattr(s, name).to_numpy()
+        for name in self._STATE_FIELDS:
+            out[f"sim.{name}"] = getattr(self, name).to_numpy()
+        out["nlist.pos_at_build"] = self.nlist.pos_at_build.to_numpy()
+        out["nlist.n_pairs"] = np.array(self.nlist.n_pairs)
+        for name in self.history.names:
+            out[f"history.{name}"] = getattr(self.history, name).to_numpy()[: self.nlist.n_pairs]
+        for table in ("data", "breaks"):
+            for key, value in getattr(self.bonds, table).to_numpy().items():
+                out[f"bonds.{table}.{key}"] = value
+        out["bonds.n_breaks"] = np.array(self.bonds.n_breaks[None])
+        out["bonds.breaks_read"] = np.array(self.bonds.breaks_read)
+        for name in self._STATE_SCALARS:
+            out[f"sim.{name}"] = np.array(getattr(self, name))
+        if self.plate is not None:
+            out["plate"] = np.array([self.plate.z, self.plate.v, self.plate.force])
+        for key, value in (self._break_rows() if self.break_log else {}).items():
+            out[f"break_log.{key}"] = value
+        return out
+
+    def restore_state(self, saved: dict[str, np.ndarray]) -> None:
+        """Continue from `save_state` arrays: the neighbour list is rebuilt from its saved build
+        positions (the same pairs in the same order), then every carried quantity is put back."""
+        s = self.state
+        for table in ("data", "breaks"):
+            getattr(self.bonds, table).from_numpy({k[len(f"bonds.{table}."):]: v for k, v in saved.items()
+                                                   if k.startswith(f"bonds.{table}.")})
+        s.pos.from_numpy(saved["nlist.pos_at_build"])
+        self.rebuild()
+        if self.nlist.n_pairs != int(saved["nlist.n_pairs"]):
+            raise ValueError(f"checkpoint: the rebuilt neighbour list has {self.nlist.n_pairs} pairs, the saved one "
+                             f"{int(saved['nlist.n_pairs'])}; the checkpoint does not belong to this start state")
+        for name in ("pos", "pos_lo", "vel", "omega"):
+            getattr(s, name).from_numpy(saved[f"state.{name}"])
+        for name in self._STATE_FIELDS:
+            getattr(self, name).from_numpy(saved[f"sim.{name}"])
+        for name in self.history.names:
+            field = getattr(self.history, name)
+            values = field.to_numpy()
+            values[: self.nlist.n_pairs] = saved[f"history.{name}"]
+            field.from_numpy(values)
+        self.bonds.n_breaks[None] = int(saved["bonds.n_breaks"])
+        self.bonds.breaks_read = int(saved["bonds.breaks_read"])
+        for name in self._STATE_SCALARS:
+            setattr(self, name, saved[f"sim.{name}"].item())
+        if self.plate is not None:
+            self.plate.z, self.plate.v, self.plate.force = (float(v) for v in saved["plate"])
+        log_keys = [k for k in saved if k.startswith("break_log.")]
+        self.break_log = [{k[len("break_log."):]: saved[k] for k in log_keys}] if log_keys else []
+
     def snapshot(self, meta: dict | None = None) -> Snapshot:
         """SI snapshot of the current state with its bridges (their intact flags and rest lengths;
         none in the single mode)."""
@@ -532,3 +600,17 @@ class RigidSimulation(Simulation):
         body_sums(b.n, b.start, b.members, b.offset, b.quat, self.force, self.torque, b.body_force, b.body_torque)
         if kick:
             body_kick(b.n, *b.args(), s.pos, s.vel, s.omega, self.nlist.pos_at_build, self.dt, decay)
+
+    def save_state(self) -> dict[str, np.ndarray]:
+        """`Simulation.save_state` and the bodies' fields (pose, momenta, body forces)."""
+        out = super().save_state()
+        for name, value in vars(self.bodies).items():
+            if isinstance(value, ti.lang.field.Field):
+                out[f"bodies.{name}"] = value.to_numpy()
+        return out
+
+    def restore_state(self, saved: dict[str, np.ndarray]) -> None:
+        super().restore_state(saved)
+        for key, value in saved.items():
+            if key.startswith("bodies."):
+                getattr(self.bodies, key[len("bodies."):]).from_numpy(value)

@@ -13,6 +13,7 @@ stable). Frozen particles do not move; driven particles move with their own v an
 the forces. Sums (kinetic energy, wall forces) run over fixed blocks in a fixed order, so they
 do not depend on thread scheduling. Kernel units (nm, ps, ag).
 """
+import logging
 import math
 
 import numpy as np
@@ -21,6 +22,7 @@ import taichi as ti
 from taichi_dem.state import FLAG_DRIVEN, FLAG_FROZEN
 
 SUM_BLOCKS = 256
+log = logging.getLogger("taichi_dem")
 
 
 class UnstableTimeStepError(ValueError):
@@ -94,6 +96,16 @@ def blocked_sum(src: ti.template(), n: ti.i32, blocks: ti.template()) -> ti.f64:
 
 
 @ti.kernel
+def count_nonzero(src: ti.template(), n: ti.i32) -> ti.i32:
+    """Number of entries of src[:n] that are not zero (an integer sum: order-independent)."""
+    count = 0
+    for k in range(n):
+        if src[k] != 0:
+            count += 1
+    return count
+
+
+@ti.kernel
 def kinetic_energies(n: ti.i32, vel: ti.template(), omega: ti.template(), mass: ti.template(),
                      inertia: ti.template(), out: ti.template()):
     """out[i] = translational + rotational kinetic energy of particle i (ag nm^2/ps^2)."""
@@ -136,7 +148,11 @@ def choose_time_step(period: float, time_step: float | None, safety: float, max_
     period is refused unless allow_unstable."""
     if time_step is None:
         return safety * period
-    if time_step > max_safety * period and not allow_unstable:
+    if time_step > max_safety * period and allow_unstable:
+        log.warning("dem.time_step = %.4g s is %.3g x the stable limit %.4g s (dem.max_safety x the period of the "
+                    "stiffest oscillator); running anyway, as dem.allow_unstable_time_step = true", time_step * 1e-12,
+                    time_step / (max_safety * period), max_safety * period * 1e-12)
+    elif time_step > max_safety * period:
         raise UnstableTimeStepError(
             f"dem.time_step = {time_step * 1e-12:.4g} s is above the stable limit {max_safety:g} x the "
             f"period of the stiffest oscillator {period * 1e-12:.4g} s = {max_safety * period * 1e-12:.4g} s; "

@@ -12,6 +12,7 @@ import json
 import logging
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -21,11 +22,12 @@ from pathlib import Path
 from typing import Any, Callable
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from taichi_dem import __version__
+from taichi_dem.checkpoint import Checkpoints
 from taichi_dem.config import Config, config_to_dict
-from taichi_dem.files import write_json
+from taichi_dem.files import remove_stale_temporaries, write_json
 from taichi_dem.snapshot import Snapshot, load_snapshot, save_snapshot
 
 log = logging.getLogger("taichi_dem")
@@ -45,13 +47,20 @@ class RunContext:
     progress: Progress
     backend: dict[str, Any] = field(default_factory=dict)
 
+    def checkpoints(self, stage: str) -> Checkpoints:
+        """The checkpoint file of a long stage (`taichi_dem.checkpoint`), every run.checkpoint_every."""
+        return Checkpoints(self.folder / f"checkpoint_{stage}.npz", self.config.run.checkpoint_every,
+                           config_hash(self.config))
+
 
 StageFn = Callable[[RunContext, "Snapshot | None"], tuple[Snapshot, dict[str, Any]]]
 
 
 def config_hash(cfg: Config) -> str:
-    """Hash of the resolved config without the backend section (which may change on resume)."""
+    """Hash of the resolved config without what may change on resume: the backend section and
+    the checkpoint interval."""
     data = {k: v for k, v in config_to_dict(cfg).items() if k != "backend"}
+    data["run"] = {k: v for k, v in data["run"].items() if k != "checkpoint_every"}
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -108,40 +117,50 @@ def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_ba
     """Run the config's stages into `folder`; returns the folder. `start_backend` initialises
     Taichi (after the folder checks, so a refused folder costs no start-up) and describes it."""
     previous = prepare_folder(folder, cfg, overwrite, resume)
-    backend = start_backend()
+    if previous is not None:
+        for stale in remove_stale_temporaries(folder):
+            log.info("removed %s, a temporary file of the interrupted run", stale)
+    now = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    done = {s["name"]: s for s in (previous or {}).get("stages", []) if s.get("completed")}
+    manifest = {
+        "taichi_dem_version": __version__, "git_revision": git_revision(), "config": config_to_dict(cfg),
+        "config_hash": config_hash(cfg), "seed": cfg.run.seed, "backend": None,
+        "python": sys.version.split()[0], "platform": platform.platform(), "argv": argv or sys.argv,
+        "started_utc": (previous or {}).get("started_utc", now),
+        "attempts": [*(previous or {}).get("attempts", []), {"started_utc": now, "argv": argv or sys.argv}],
+        "stages": list(done.values()),  # completed before, until this attempt redoes one
+    }
+    write_json(folder / "manifest.json", manifest)  # from here on the folder can be resumed or overwritten
+    manifest["backend"] = start_backend()
+    write_json(folder / "manifest.json", manifest)
     handler = logging.FileHandler(folder / "log.txt", encoding="utf-8")
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     log.addHandler(handler)
     log.setLevel(logging.INFO)
-    done = {s["name"]: s for s in (previous or {}).get("stages", []) if s.get("completed")}
-    manifest = {
-        "taichi_dem_version": __version__, "git_revision": git_revision(), "config": config_to_dict(cfg),
-        "config_hash": config_hash(cfg), "seed": cfg.run.seed, "backend": backend,
-        "python": sys.version.split()[0], "platform": platform.platform(), "argv": argv or sys.argv,
-        "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), "stages": [],
-    }
     results: dict[str, Any] = json.loads((folder / "results.json").read_text()) if previous and \
         (folder / "results.json").exists() else {}
     snapshot: Snapshot | None = None
     try:
         log.info("run %s into %s (config %s, seed %d)", cfg.run.name, folder, manifest["config_hash"], cfg.run.seed)
-        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                      TimeElapsedColumn(), console=console, transient=False) as progress:
+        with Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeElapsedColumn(),
+                      TextColumn("ETA"), TimeRemainingColumn(), console=console, transient=False) as progress:
             overall = progress.add_task("stages", total=len(cfg.run.stages))
-            ctx = RunContext(cfg, folder, progress, backend)
+            ctx = RunContext(cfg, folder, progress, manifest["backend"])
             for name in cfg.run.stages:
                 state_file = folder / f"state_{name}.npz"
                 if name in done and state_file.exists():
                     snapshot = load_snapshot(state_file)
-                    manifest["stages"].append({**done[name], "resumed": True})
+                    done[name]["resumed"] = True
                     log.info("stage %s: already complete, skipped", name)
                     progress.advance(overall)
                     continue
+                manifest["stages"] = [s for s in manifest["stages"] if s["name"] != name]
                 progress.update(overall, description=f"stage {name}")
                 t0 = time.perf_counter()
                 snapshot, stage_results = stages[name](ctx, snapshot)
                 snapshot = snapshot.with_meta(stage=name, config_hash=manifest["config_hash"])
                 save_snapshot(snapshot, state_file)
+                ctx.checkpoints(name).clear()  # the stage is complete: its state file supersedes it
                 wall = time.perf_counter() - t0
                 results[name] = stage_results
                 write_json(folder / "results.json", results)
@@ -152,6 +171,12 @@ def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_ba
                 progress.advance(overall)
         manifest["finished_utc"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
         write_json(folder / "manifest.json", manifest)
+    except BaseException as exc:  # the manifest says how the attempt ended; the error goes on up
+        signum = getattr(exc, "signum", signal.SIGINT if isinstance(exc, KeyboardInterrupt) else None)
+        ended = f"interrupted by {signal.Signals(signum).name}" if signum else f"{type(exc).__name__}: {exc}"
+        manifest["attempts"][-1]["ended"] = ended.splitlines()[0][:500]
+        write_json(folder / "manifest.json", manifest)
+        raise
     finally:
         log.removeHandler(handler)
         handler.close()

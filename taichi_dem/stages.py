@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from taichi_dem.pipeline import RunContext, StageFn
+from taichi_dem.scenes import SceneFailure
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel
 
@@ -18,8 +19,24 @@ log = logging.getLogger("taichi_dem")
 def _need(snapshot: Snapshot | None, stage: str) -> Snapshot:
     if snapshot is None:
         raise ValueError(f"stage {stage!r} needs a particle set: list a generating stage "
-                         "(e.g. 'particles') before it in run.stages")
+                         "('aggregates' or 'particles') before it in run.stages")
     return snapshot
+
+
+def _save_failure(ctx: RunContext, failure: SceneFailure, records_csv: str) -> NoReturn:
+    """Save what a failed DEM scene had (its CSV rows and bridge breaks so far, the state at the
+    failure as state_failed.npz) and raise its error, saying where they are."""
+    from taichi_dem.files import write_csv
+    from taichi_dem.snapshot import save_snapshot
+
+    write_csv(ctx.folder / records_csv, failure.records)
+    write_csv(ctx.folder / "broken_bridges.csv", failure.breaks)
+    saved = [records_csv, "broken_bridges.csv"]
+    if failure.snapshot is not None:
+        save_snapshot(failure.snapshot.with_meta(step=failure.step), ctx.folder / "state_failed.npz")
+        saved.append("state_failed.npz")
+    raise type(failure.error)(f"{failure.error}\n  saved {', '.join(saved)} (step {failure.step}) in "
+                              f"{ctx.folder}") from None
 
 
 def particles_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
@@ -172,8 +189,13 @@ def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, d
     from taichi_dem.scenes.relax import relax
 
     snap = _need(snapshot, "relax")
-    task = ctx.progress.add_task("relaxing (fraction of relax.max_time)", total=1.0)
-    out, results, records, breaks = relax(snap, ctx.config, progress=lambda f: ctx.progress.update(task, completed=f))
+    task = ctx.progress.add_task("relax", total=1.0)
+    try:
+        out, results, records, breaks = relax(snap, ctx.config, checkpoints=ctx.checkpoints("relax"),
+                                              progress=lambda f, text: ctx.progress.update(task, completed=f,
+                                                                                           description=text))
+    except SceneFailure as failure:
+        _save_failure(ctx, failure, "relax.csv")
     write_csv(ctx.folder / "relax.csv", records)
     write_csv(ctx.folder / "broken_bridges.csv", breaks)
     if not results["relaxed"]:
@@ -189,15 +211,19 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     compaction/state_<k>.npz. The next stage gets the film of the last pressure."""
     from analysis.plots import broken_bridges_against_pressure, stress_against_displacement
     from taichi_dem.files import write_csv
-    from taichi_dem.scenes.compaction import compact
+    from taichi_dem.scenes.compaction import compact, series_columns
     from taichi_dem.snapshot import save_snapshot
 
     snap = _need(snapshot, "compaction")
     cfg = ctx.config.compaction
     task = ctx.progress.add_task(f"compaction ({len(cfg.pressures)} pressure(s))", total=1.0)
-    runs = compact(snap, ctx.config, progress=lambda f: ctx.progress.update(task, completed=f))
-    records = {k: np.concatenate([r.records[k] for r in runs]) for k in runs[0].records}
-    breaks = {k: np.concatenate([r.breaks[k] for r in runs]) for k in runs[0].breaks}
+    try:
+        runs = compact(snap, ctx.config, progress=lambda f, text: ctx.progress.update(task, completed=f,
+                                                                                       description=text),
+                       checkpoints=ctx.checkpoints("compaction"))
+    except SceneFailure as failure:
+        _save_failure(ctx, failure, "compaction.csv")
+    records, breaks = series_columns([r.records for r in runs]), series_columns([r.breaks for r in runs])
     write_csv(ctx.folder / "compaction.csv", records)
     write_csv(ctx.folder / "broken_bridges.csv", breaks)
     if len(runs) > 1:

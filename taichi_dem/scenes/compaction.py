@@ -1,36 +1,46 @@
-"""The `compaction` scene (docs/dem.md, protocol; config sections [compaction], [dem],
+"""The `compaction` scene (docs/dem.md, protocol and servo; config sections [compaction], [dem],
 [contact], [sinter_bridge]): press a film with a plate to a target pressure, hold, unload and
 relax it.
 
-Per target pressure: the plate starts compaction.start_gap above the highest particle top and is
-driven by the target force (the target stress times the box area) against the film's force,
-with a mass set by compaction.servo_time and its speed capped at plate_speed: it approaches at
-plate_speed until the film stops it ("load") and holds the stress for hold_time ("hold"); its
-mass averages the contact spikes of a small film out. The plate is lifted
-at plate_speed until no particle is within reach of it, then by start_gap more ("unload"); the
-film relaxes with background damping until the mean kinetic energy per particle is below
-compaction.relax.kinetic_energy ("relax"). A series of pressures starts each from the
-as-deposited film or from the previous relaxed one. Kernel units inside, SI in the results.
+Per target pressure: the plate starts compaction.start_gap above the highest particle top and
+comes down at plate_speed, slowing as the film pushes back, until the film carries the target
+force (the target stress times the box area) within hold_tolerance ("load"). A servo then holds
+the target for hold_time, and longer until the mean plate stress over the hold is within
+hold_tolerance of it ("hold"; otherwise CompactionError at max_time). The plate is lifted at
+plate_speed until no particle is within reach of it, then by start_gap more ("unload"); the film
+relaxes with background damping until it is at rest ("relax", `scenes.relax.at_rest`). A series
+of pressures starts each from the as-deposited film or from the previous relaxed one.
+
+Every loop of the phases ends at a safe point, where a checkpoint (`taichi_dem.checkpoint`) holds
+all the protocol needs to go on: a resumed compaction gives the result of an uninterrupted one,
+bit for bit. Kernel units inside, SI in the results.
 """
+import json
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
 from analysis.porosity import film_height
+from taichi_dem import interrupts
+from taichi_dem.checkpoint import Checkpoints, prefixed, safe_point, unprefixed
 from taichi_dem.config import Config
-from taichi_dem.dem import Simulation, simulation_for
+from taichi_dem.dem import InstabilityError, Simulation, simulation_for
 from taichi_dem.physics.walls import Plate
+from taichi_dem.scenes import SceneFailure, failed_snapshot
 from taichi_dem.scenes.relax import at_rest
-from taichi_dem.snapshot import Snapshot
+from taichi_dem.snapshot import Snapshot, snapshot_arrays, snapshot_from_arrays
 from taichi_dem.units import Dim, to_kernel, to_si
 
 RECORD_COLUMNS = ("run", "pressure_target_Pa", "phase", "step", "time_s", "plate_z_m", "plate_stress_Pa",
                   "substrate_stress_Pa", "film_height_m", "kinetic_energy_J", "bridge_energy_J", "intact_bridges",
                   "broken_bridges", "contacts")
 CONTACT_FACTOR = 1.01  # the contact rule of the analysis (docs/analysis.md)
+SERVO_GAIN = 0.5  # proportional part of the plate servo: the fraction of the stiffness-cancelling move
+PHASES = ("load", "hold", "unload", "relax")
+Progress = Callable[[float, str], None]  # (fraction done, what is happening)
 
 
 class CompactionError(RuntimeError):
@@ -48,59 +58,79 @@ class CompactionResult:
     breaks: dict[str, np.ndarray]
 
 
-def compact(snap: Snapshot, config: Config, progress: Callable[[float], None] | None = None
-            ) -> list[CompactionResult]:
-    """Run the protocol for every pressure of compaction.pressures (a series)."""
+def compact(snap: Snapshot, config: Config, progress: Progress | None = None,
+            checkpoints: Checkpoints | None = None) -> list[CompactionResult]:
+    """Run the protocol for every pressure of compaction.pressures (a series), from the stage's
+    checkpoint when `checkpoints` holds one, writing checkpoints as it goes."""
     cfg = config.compaction
-    out: list[CompactionResult] = []
-    start = snap
-    for k, pressure in enumerate(cfg.pressures):
-        def part(fraction: float, k: int = k) -> None:
-            if progress is not None:
-                progress((k + fraction) / len(cfg.pressures))
-        out.append(_Protocol(start, config, k, pressure, part).run())
-        if cfg.series == "sequential":
-            start = out[-1].snapshot
+    saved = checkpoints.load() if checkpoints is not None else None
+    out = [] if saved is None else [_done_result(saved[0], saved[1], k) for k in range(saved[1]["done"])]
+    with interrupts.deferred():
+        for k in range(len(out), len(cfg.pressures)):
+            start = out[-1].snapshot if cfg.series == "sequential" and out else snap
+
+            def part(fraction: float, text: str, k: int = k) -> None:
+                if progress is not None:
+                    progress((k + fraction) / len(cfg.pressures), text)
+            protocol = _Protocol(start, config, k, cfg.pressures[k], part, checkpoints, out)
+            try:
+                out.append(protocol.run(saved if saved is not None and saved[1]["index"] == k else None))
+            except (InstabilityError, CompactionError) as exc:
+                if not hasattr(protocol, "sim"):  # failed while setting up: nothing ran
+                    raise
+                raise protocol.failure(exc) from None
     return out
+
+
+def series_columns(tables: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Columns of several pressures' records (or breaks) one after the other."""
+    return {k: np.concatenate([np.asarray(t[k]) for t in tables]) for k in tables[0]}
+
+
+def _done_result(arrays: dict[str, np.ndarray], meta: dict, k: int) -> CompactionResult:
+    """Pressure k of a series, completed before the checkpoint was written."""
+    return CompactionResult(snapshot_from_arrays(unprefixed(f"done{k}.snapshot", arrays), f"checkpoint, pressure {k}"),
+                            meta["done_results"][k], unprefixed(f"done{k}.records", arrays),
+                            unprefixed(f"done{k}.breaks", arrays))
+
+
+def _json(value: Any) -> Any:
+    """A JSON round trip that keeps floats exactly (NaN included) and numpy scalars as numbers."""
+    return json.loads(json.dumps(value, default=lambda v: v.tolist()))
 
 
 @dataclass
 class _Protocol:
-    """The four phases for one pressure (Pa) on one simulation."""
+    """The four phases for one pressure (Pa) on one simulation; `done`: the series' pressures
+    completed before this one (they go into its checkpoints)."""
 
     snap: Snapshot
     config: Config
     index: int
     pressure: float
-    progress: Callable[[float], None]
+    progress: Progress
+    checkpoints: Checkpoints | None
+    done: list[CompactionResult]
     records: dict[str, list] = field(default_factory=lambda: {c: [] for c in RECORD_COLUMNS})
 
-    def run(self) -> CompactionResult:
+    def run(self, saved: tuple[dict[str, np.ndarray], dict] | None = None) -> CompactionResult:
+        """The protocol from its start, or from a checkpoint of it (`Checkpoints.load`)."""
         t0 = time.perf_counter()
-        cfg = self.config.compaction
-        snap = self.snap
-        self.area = float(np.prod(to_kernel(snap.box[:2], Dim.LENGTH)))  # nm^2
-        self.target = to_kernel(self.pressure, Dim.PRESSURE) * self.area  # plate force, kernel units
-        self.speed = to_kernel(cfg.plate_speed, Dim.VELOCITY)
-        self.gap = to_kernel(cfg.start_gap, Dim.LENGTH)
-        self.max_time = to_kernel(cfg.max_time, Dim.TIME)
-        top = float(np.max(snap.pos[:, 2] + snap.radius)) * 1e9
-        self.plate = Plate(top + self.gap)
-        self.sim, self.step = simulation_for(snap, self.config, plate=self.plate, plate_adhesion=cfg.plate_adhesion,
-                                             background_damping=to_kernel(cfg.loading_damping, Dim.ANGULAR_VELOCITY))
+        self._setup()
         setup_s = time.perf_counter() - t0
-        self.phase, self.phase_start = "load", 0.0
-        self._record()
-        load = self._load()
-        hold = self._hold()
-        self._unload()
-        relax = self._relax()
+        if saved is None:
+            self._record()
+        else:
+            self._restore(*saved)
+        for phase in PHASES[PHASES.index(self.phase):]:
+            getattr(self, f"_{phase}")()
+            self.fresh = True
         wall_s = time.perf_counter() - t0
-        sim = self.sim
+        sim, snap = self.sim, self.snap
         out = sim.snapshot(meta={**snap.meta, "scene": "compaction", "pressure_Pa": self.pressure})
         height = film_height(out.pos * 1e9, out.radius * 1e9, self.config.analysis.height_quantile) * 1e-9
         results = {
-            "pressure_target_Pa": self.pressure, **load, **hold, **relax,
+            "pressure_target_Pa": self.pressure, **self.phase_results,
             "film_height_before_m": film_height(snap.pos * 1e9, snap.radius * 1e9,
                                                 self.config.analysis.height_quantile) * 1e-9,
             "film_height_m": height, "bridges": sim.bonds.n, "broken_bridges": sim.broken_bridges(),
@@ -110,89 +140,201 @@ class _Protocol:
             "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
             "particle_steps_per_s": snap.n * sim.steps / max(wall_s - setup_s, 1e-9),
         }
-        breaks = sim.breaks()
-        breaks = {"run": np.full(len(breaks["bond"]), self.index), "pressure_target_Pa":
-                  np.full(len(breaks["bond"]), self.pressure), **breaks}
-        self.progress(1.0)
-        return CompactionResult(out, results, {k: np.asarray(v) for k, v in self.records.items()}, breaks)
+        self._report(1.0)
+        return CompactionResult(out, results, {k: np.asarray(v) for k, v in self.records.items()}, self._breaks())
 
-    # --- phases ---------------------------------------------------------------------------
+    def _setup(self) -> None:
+        cfg, snap = self.config.compaction, self.snap
+        self.area = float(np.prod(to_kernel(snap.box[:2], Dim.LENGTH)))  # nm^2
+        self.target = to_kernel(self.pressure, Dim.PRESSURE) * self.area  # plate force, kernel units
+        self.speed = to_kernel(cfg.plate_speed, Dim.VELOCITY)
+        self.gap = to_kernel(cfg.start_gap, Dim.LENGTH)
+        self.max_time = to_kernel(cfg.max_time, Dim.TIME)
+        top = float(np.max(snap.pos[:, 2] + snap.radius)) * 1e9
+        self.plate = Plate(top + self.gap)
+        self.sim, self.step = simulation_for(snap, self.config, plate=self.plate, plate_adhesion=cfg.plate_adhesion,
+                                             background_damping=to_kernel(cfg.loading_damping, Dim.ANGULAR_VELOCITY))
+        # the loop state of the phases: all of it goes into a checkpoint
+        self.phase, self.phase_start, self.fresh = "load", 0.0, True
+        self.plate_mass = self.target * to_kernel(cfg.servo_time, Dim.TIME) / self.speed
+        self.momentum, self.loop, self.phase_results = 0.0, {}, {}
+        self.hold_plate: list[float] = []
+        self.hold_substrate: list[float] = []
+
+    # --- checkpoints ----------------------------------------------------------------------
+    _LOOP_STATE = ("phase", "phase_start", "fresh", "plate_mass", "momentum", "loop", "phase_results")
+
+    def _safe_point(self) -> None:
+        safe_point(self.checkpoints, self._payload)
+
+    def _payload(self) -> tuple[dict[str, np.ndarray], dict]:
+        arrays = {**prefixed("sim", self.sim.save_state()), **prefixed("records", self.records),
+                  "hold.plate": np.array(self.hold_plate, float), "hold.substrate": np.array(self.hold_substrate, float)}
+        for k, r in enumerate(self.done):
+            arrays.update({**prefixed(f"done{k}.snapshot", snapshot_arrays(r.snapshot)),
+                           **prefixed(f"done{k}.records", r.records), **prefixed(f"done{k}.breaks", r.breaks)})
+        meta = {"scene": "compaction", "index": self.index, "step": self.sim.steps, "done": len(self.done),
+                "done_results": _json([r.results for r in self.done]),
+                "protocol": _json({name: getattr(self, name) for name in self._LOOP_STATE})}
+        return arrays, meta
+
+    def _restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        self.sim.restore_state(unprefixed("sim", arrays))
+        self.records = {k: v.tolist() for k, v in unprefixed("records", arrays).items()}
+        self.hold_plate, self.hold_substrate = arrays["hold.plate"].tolist(), arrays["hold.substrate"].tolist()
+        for name, value in meta["protocol"].items():
+            setattr(self, name, value)
+
+    def failure(self, error: Exception) -> SceneFailure:
+        """The scene's failure with the state now and the records and breaks of the pressures
+        done and of this one so far."""
+        return SceneFailure(error, failed_snapshot(self.sim, {**self.snap.meta, "scene": "compaction",
+                                                              "pressure_Pa": self.pressure}), self.sim.steps,
+                            series_columns([r.records for r in self.done] + [self.records]),
+                            series_columns([r.breaks for r in self.done] + [self._breaks()]))
+
+    def _breaks(self) -> dict[str, np.ndarray]:
+        breaks = self.sim.breaks()
+        return {"run": np.full(len(breaks["bond"]), self.index),
+                "pressure_target_Pa": np.full(len(breaks["bond"]), self.pressure), **breaks}
+
+    # --- phases: each starts (when fresh) or goes on (from a checkpoint) ----------------------
+    def _interval(self) -> tuple[float, int]:
+        """Advance one control interval (compaction.control_every steps); the film force on the
+        plate averaged over it (kernel units) and the number of particles that touched the plate."""
+        self._advance(self.config.compaction.control_every)
+        return self.sim.mean_plate_force()
+
     def _servo(self) -> float:
-        """One control interval of the force-driven plate: advance, then change the plate velocity
-        by the impulse of (film force - target force) over the interval, capped at plate_speed.
-        Returns the mean film force on the plate over the interval (kernel units)."""
-        steps = self.config.compaction.control_every
-        self._advance(steps)
-        force = self._plate_force()
-        self.plate.v += (force - self.target) * steps * self.sim.dt / self.plate_mass
-        self.plate.v = float(np.clip(self.plate.v, -self.speed, self.speed))
+        """One control interval dt_c of the hold servo (docs/dem.md, servo): advance, then set
+        the plate velocity from the film force F (mean over the interval) against the target F_t,
+        e = F - F_t (> 0: the film pushes harder, the plate backs off), with N_c plate contacts:
+
+            p += e dt_c                                 integral part: the plate momentum
+            M  = max(M, 4 N_c k dt_c^2)                 (never lighter than before)
+            v  = clip(p / M + G e, -v_max, v_max),      G = SERVO_GAIN / (max(N_c, 1) k dt_c)
+
+        k is the stiffest contact's (the time step's); the mass bound keeps the plate's
+        oscillation on its contacts resolved (omega dt_c <= 1/2) and the proportional part moves
+        the plate by at most SERVO_GAIN x the displacement that cancels e. The momentum is kept
+        within +-M v_max (no wind-up while the speed is capped). Without that clip the mean of e
+        over any stretch of control intervals is (p_end - p_start) / duration exactly, which is
+        what makes the hold's mean the target. Returns F (kernel units)."""
+        force, contacts = self._interval()
+        interval = self.config.compaction.control_every * self.sim.dt
+        error = force - self.target
+        k = self.step.k_max * max(contacts, 1)
+        self.plate_mass = max(self.plate_mass, 4.0 * k * interval**2)
+        cap = self.speed * self.plate_mass
+        self.momentum = min(max(self.momentum + error * interval, -cap), cap)
+        v = self.momentum / self.plate_mass + SERVO_GAIN * error / (k * interval)
+        self.plate.v = min(max(v, -self.speed), self.speed)
         return force
 
-    def _load(self) -> dict:
+    def _load(self) -> None:
+        """Approach: the plate comes down at v = -v_max (1 - F_s / F_t), slowing as the film pushes
+        back, so it carries no momentum into the film; F_s is the film force smoothed over
+        servo_time (an exponential average: a single particle's spike does not stop the plate).
+        Loading ends once F_s >= F_t (1 - hold_tolerance)."""
         cfg = self.config.compaction
-        self.plate_mass = self.target * to_kernel(cfg.servo_time, Dim.TIME) / self.speed
-        self.plate.v = -self.speed
-        peak = 0.0
-        while self.plate.v < 0.0:
-            force = self._servo()
-            peak = max(peak, force)
-            self._limit("loading", f"the plate stress reached {self._mpa(peak)} of the target "
+        if self.fresh:
+            self.phase, self.phase_start, self.fresh = "load", self.sim.time, False
+            self.plate.v, self.loop = -self.speed, {"smooth": 0.0}
+        weight = min(cfg.control_every * self.sim.dt / to_kernel(cfg.servo_time, Dim.TIME), 1.0)
+        while self.loop["smooth"] < self.target * (1.0 - cfg.hold_tolerance):
+            force, _ = self._interval()
+            self.loop["smooth"] += weight * (force - self.loop["smooth"])
+            self.plate.v = -self.speed * min(max(1.0 - self.loop["smooth"] / self.target, 0.0), 1.0)
+            self._report(0.5 * max(min(self.loop["smooth"] / self.target, 1.0), 0.0), self.loop["smooth"])
+            self._limit("loading", f"the plate stress reached {self._mpa(self.loop['smooth'])} of the target "
                         f"{self._mpa(self.target)}", "lower compaction.pressures or raise compaction.plate_speed")
-            self.progress(0.5 * max(min(force / self.target, 1.0), 0.0))
-        self._record()
-        return {"reached": True, "load_steps": self.sim.steps, "plate_z_at_target_m": to_si(self.plate.z, Dim.LENGTH),
-                "plate_mass_kg": to_si(self.plate_mass, Dim.MASS)}
-
-    def _hold(self) -> dict:
-        cfg = self.config.compaction
-        self.phase, self.phase_start = "hold", self.sim.time
-        end = self.sim.time + to_kernel(cfg.hold_time, Dim.TIME)
-        stresses, substrate = [], []
-        while self.sim.time < end:
-            stresses.append(self._servo())
-            substrate.append(-self.sim.wall_forces()[0])  # the substrate pushes up: compressive > 0
-        stresses, substrate = np.asarray(stresses) / self.area, np.asarray(substrate) / self.area
-        self._record()
-        self.progress(0.7)
-        mean = float(stresses.mean()) if len(stresses) else math.nan
-        below = float(substrate.mean()) if len(substrate) else math.nan
-        target = self.target / self.area
-        return {"hold_stress_mean_Pa": to_si(mean, Dim.PRESSURE),
-                "hold_substrate_stress_mean_Pa": to_si(below, Dim.PRESSURE),
-                "hold_stress_imbalance": abs(mean - below) / target if len(stresses) else None,
-                "hold_stress_relative_error": abs(mean / target - 1.0) if len(stresses) else None,
-                "hold_stress_min_Pa": to_si(float(stresses.min()), Dim.PRESSURE) if len(stresses) else None,
-                "hold_stress_max_Pa": to_si(float(stresses.max()), Dim.PRESSURE) if len(stresses) else None,
-                "plate_z_min_m": to_si(self.plate.z, Dim.LENGTH)}
-
-    def _unload(self) -> None:
-        cfg = self.config.compaction
-        self.phase, self.phase_start = "unload", self.sim.time
-        self.plate.v = self.speed
-        while self._plate_force() != 0.0:  # exactly zero once no particle is within reach of the plate
-            self._advance(cfg.control_every)
-            self._limit("unloading", "particles still touch the lifted plate",
-                        "set compaction.plate_adhesion = false")
-        self._advance(max(int(math.ceil(self.gap / (self.speed * self.sim.dt))), 1))
+            self._safe_point()
         self.plate.v = 0.0
         self._record()
-        self.progress(0.8)
+        self.phase_results.update(load_steps=self.sim.steps, plate_z_at_target_m=to_si(self.plate.z, Dim.LENGTH))
 
-    def _relax(self) -> dict:
+    def _hold(self) -> None:
+        """Hold the target for hold_time, and for further hold_times until the mean plate stress
+        over the whole hold is within hold_tolerance of it (bounded by max_time): then it is reached."""
+        cfg = self.config.compaction
+        if self.fresh:
+            self.phase, self.phase_start, self.fresh = "hold", self.sim.time, False
+            self.momentum = 0.0
+        window = max(int(math.ceil(to_kernel(cfg.hold_time, Dim.TIME) / (cfg.control_every * self.sim.dt))), 1)
+        while True:
+            self.hold_plate.append(self._servo())
+            self.hold_substrate.append(-self.sim.wall_forces()[0])  # the substrate pushes up: compressive > 0
+            mean = float(np.mean(self.hold_plate))
+            if len(self.hold_plate) % window == 0 and abs(mean / self.target - 1.0) <= cfg.hold_tolerance:
+                break
+            if self.sim.time - self.phase_start > self.max_time:
+                raise CompactionError(
+                    f"compaction at {self.pressure:g} Pa: the plate stress over the hold "
+                    f"averaged {to_si(mean / self.area, Dim.PRESSURE):.4g} Pa, {abs(mean / self.target - 1):.1%} off "
+                    f"the target (compaction.hold_tolerance = {cfg.hold_tolerance:g}) after compaction.max_time = "
+                    f"{to_si(self.max_time, Dim.TIME):.3g} s of hold; lower compaction.plate_speed, raise "
+                    "compaction.servo_time or compaction.max_time, or relax the film before compaction")
+            self._report(0.5 + 0.2 * min(len(self.hold_plate) / window, 1.0), mean)
+            self._safe_point()
+        held, below = np.asarray(self.hold_plate) / self.area, np.asarray(self.hold_substrate) / self.area
+        self._record()
+        target = self.target / self.area
+        self.phase_results.update({
+            "reached": True, "hold_time_s": to_si(self.sim.time - self.phase_start, Dim.TIME),
+            "hold_stress_mean_Pa": to_si(float(held.mean()), Dim.PRESSURE),
+            "hold_substrate_stress_mean_Pa": to_si(float(below.mean()), Dim.PRESSURE),
+            "hold_stress_imbalance": abs(float(held.mean() - below.mean())) / target,
+            "hold_stress_relative_error": abs(float(held.mean()) / target - 1.0),
+            "hold_tolerance": cfg.hold_tolerance,
+            "hold_stress_min_Pa": to_si(float(held.min()), Dim.PRESSURE),
+            "hold_stress_max_Pa": to_si(float(held.max()), Dim.PRESSURE),
+            "plate_z_min_m": to_si(self.plate.z, Dim.LENGTH), "plate_mass_kg": to_si(self.plate_mass, Dim.MASS)})
+
+    def _unload(self) -> None:
+        """Lift the plate at plate_speed until no particle touches it, then by start_gap more."""
+        cfg = self.config.compaction
+        if self.fresh:
+            self.phase, self.phase_start, self.fresh = "unload", self.sim.time, False
+            self.plate.v, self.loop = self.speed, {"clear": False, "remaining": 0}
+        while not self.loop["clear"]:
+            if self._plate_force() == 0.0:  # exactly zero once no particle is within reach of the plate
+                self.loop["clear"] = True
+                self.loop["remaining"] = max(int(math.ceil(self.gap / (self.speed * self.sim.dt))), 1)
+                break
+            self._advance(cfg.control_every)
+            self._limit("unloading", "particles still touch the lifted plate", "set compaction.plate_adhesion = false")
+            self._report(0.75)
+            self._safe_point()
+        while self.loop["remaining"] > 0:
+            steps = min(self.loop["remaining"], cfg.control_every)
+            self._advance(steps)
+            self.loop["remaining"] -= steps
+            self._safe_point()
+        self.plate.v = 0.0
+        self._record()
+        self._report(0.8)
+
+    def _relax(self) -> None:
+        """Relax with background damping until at rest (`at_rest`) or compaction.relax.max_time."""
         cfg = self.config.compaction.relax
-        self.phase = "relax"
         sim = self.sim
+        if self.fresh:
+            self.phase, self.phase_start, self.fresh = "relax", sim.time, False
         sim.background_damping = to_kernel(cfg.background_damping, Dim.ANGULAR_VELOCITY)
         threshold = to_kernel(cfg.kinetic_energy, Dim.ENERGY) * self.snap.n
-        end = sim.time + to_kernel(cfg.max_time, Dim.TIME)
+        end = self.phase_start + to_kernel(cfg.max_time, Dim.TIME)
         energy, balance = sim.kinetic_energy(), sim.force_balance()
         while not at_rest(energy, threshold, balance, cfg) and sim.time < end:
             self._advance(cfg.record_every)
             energy, balance = sim.kinetic_energy(), sim.force_balance()
+            self._report(0.8 + 0.2 * (sim.time - self.phase_start) / (end - self.phase_start),
+                         text=f"relax: kinetic energy {energy / threshold:.3g} x its threshold")
+            self._safe_point()
         self._record()
-        return {"relaxed": at_rest(energy, threshold, balance, cfg), "kinetic_energy_J": to_si(energy, Dim.ENERGY),
-                "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY), "force_balance": balance,
-                "force_tolerance": cfg.force_tolerance}
+        self.phase_results.update({
+            "relaxed": at_rest(energy, threshold, balance, cfg), "kinetic_energy_J": to_si(energy, Dim.ENERGY),
+            "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY), "force_balance": balance,
+            "force_tolerance": cfg.force_tolerance})
 
     # --- helpers --------------------------------------------------------------------------
     def _advance(self, steps: int) -> None:
@@ -208,13 +350,20 @@ class _Protocol:
                 self._record()
 
     def _plate_force(self) -> float:
-        return self.sim.mean_plate_force()
+        return self.sim.mean_plate_force()[0]
 
     def _limit(self, what: str, state: str, advice: str) -> None:
         if self.sim.time - self.phase_start > self.max_time:
             raise CompactionError(
                 f"compaction at {self.pressure / 1e6:g} MPa: {state} after compaction.max_time = "
                 f"{to_si(self.max_time, Dim.TIME):.3g} s of {what}; raise compaction.max_time, or {advice}")
+
+    def _report(self, fraction: float, force: float | None = None, text: str | None = None) -> None:
+        """Progress: the fraction of this pressure's protocol and what is happening."""
+        if text is None:
+            text = f"{self.phase}: plate {self._mpa(force)} of {self._mpa(self.target)}" if force is not None \
+                else self.phase
+        self.progress(fraction, f"compaction {self.index + 1}/{len(self.config.compaction.pressures)}, {text}")
 
     def _mpa(self, force: float) -> str:
         return f"{to_si(force / self.area, Dim.PRESSURE) / 1e6:.4g} MPa"

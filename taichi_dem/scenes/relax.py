@@ -11,9 +11,12 @@ from typing import Callable
 
 import numpy as np
 
+from taichi_dem import interrupts
+from taichi_dem.checkpoint import Checkpoints, prefixed, safe_point, unprefixed
 from taichi_dem.config import Config, RelaxSection
-from taichi_dem.dem import simulation_for
+from taichi_dem.dem import InstabilityError, simulation_for
 from taichi_dem.physics.walls import Plate
+from taichi_dem.scenes import SceneFailure, failed_snapshot
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
 
@@ -25,10 +28,12 @@ def at_rest(energy: float, threshold: float, balance: dict, cfg: RelaxSection) -
     return bool(energy < threshold and balance["force_ratio"] < cfg.force_tolerance)
 
 
-def relax(snap: Snapshot, config: Config, progress: Callable[[float], None] | None = None
+def relax(snap: Snapshot, config: Config, progress: Callable[[float, str], None] | None = None,
+          checkpoints: Checkpoints | None = None
           ) -> tuple[Snapshot, dict, dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Relax `snap`; returns the relaxed snapshot, a results dict, the records (columns of
-    relax.csv, SI) taken every relax.record_every steps and the bridge breaks (columns of
+    """Relax `snap` (from the stage's checkpoint when `checkpoints` holds one, writing
+    checkpoints as it goes); returns the relaxed snapshot, a results dict, the records (columns
+    of relax.csv, SI) taken every relax.record_every steps and the bridge breaks (columns of
     broken_bridges.csv)."""
     cfg = config.relax
     t0 = time.perf_counter()
@@ -40,21 +45,36 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float], None] | No
     max_time = to_kernel(cfg.max_time, Dim.TIME)
     records: dict[str, list] = {"step": [], "time_s": [], "kinetic_energy_J": [], "max_overlap_m": [],
                                 "substrate_force_N": [], "force_ratio": [], "wall_imbalance": []}
-    while True:
-        sim.run(cfg.record_every)
-        energy, balance = sim.kinetic_energy(), sim.force_balance()
-        records["step"].append(sim.steps)
-        records["time_s"].append(to_si(sim.time, Dim.TIME))
-        records["kinetic_energy_J"].append(to_si(energy, Dim.ENERGY))
-        records["max_overlap_m"].append(to_si(sim.max_overlap_seen(), Dim.LENGTH))
-        records["substrate_force_N"].append(balance["substrate_force_N"])
-        records["force_ratio"].append(balance["force_ratio"])
-        records["wall_imbalance"].append(balance["wall_imbalance"])
-        if progress is not None:
-            progress(min(sim.time / max_time, 1.0))
-        relaxed = at_rest(energy, threshold, balance, cfg)
-        if relaxed or sim.time >= max_time:
-            break
+    saved = checkpoints.load() if checkpoints is not None else None
+    if saved is not None:
+        sim.restore_state(unprefixed("sim", saved[0]))
+        records = {k: v.tolist() for k, v in unprefixed("records", saved[0]).items()}
+
+    def payload() -> tuple[dict[str, np.ndarray], dict]:
+        return {**prefixed("sim", sim.save_state()), **prefixed("records", records)}, \
+            {"scene": "relax", "step": sim.steps}
+    with interrupts.deferred():
+        while True:
+            try:
+                sim.run(cfg.record_every)
+            except InstabilityError as exc:
+                raise SceneFailure(exc, failed_snapshot(sim, {**snap.meta, "scene": "relax"}), sim.steps,
+                                   {k: np.asarray(v) for k, v in records.items()}, sim.breaks()) from None
+            energy, balance = sim.kinetic_energy(), sim.force_balance()
+            records["step"].append(sim.steps)
+            records["time_s"].append(to_si(sim.time, Dim.TIME))
+            records["kinetic_energy_J"].append(to_si(energy, Dim.ENERGY))
+            records["max_overlap_m"].append(to_si(sim.max_overlap_seen(), Dim.LENGTH))
+            records["substrate_force_N"].append(balance["substrate_force_N"])
+            records["force_ratio"].append(balance["force_ratio"])
+            records["wall_imbalance"].append(balance["wall_imbalance"])
+            if progress is not None:
+                progress(min(sim.time / max_time, 1.0), f"relax: kinetic energy {energy / threshold:.3g} x its "
+                         f"threshold, net force {balance['force_ratio']:.3g} x typical (tolerance {cfg.force_tolerance:g})")
+            relaxed = at_rest(energy, threshold, balance, cfg)
+            if relaxed or sim.time >= max_time:
+                break
+            safe_point(checkpoints, payload)
     wall_s = time.perf_counter() - t0
     out = sim.snapshot(meta={**snap.meta, "scene": "relax"})
     results = {

@@ -1,0 +1,128 @@
+"""Interrupted runs: a signal inside a DEM stage writes its checkpoint and stops with exit 130;
+`--resume` continues from the checkpoint to the uninterrupted result, bit for bit; a folder
+stopped in its first stage can be resumed or overwritten. The real signals (SIGINT, SIGTERM from
+outside the process) on the compaction are the slow test at the end."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from taichi_dem import interrupts
+from taichi_dem.checkpoint import Checkpoints
+from taichi_dem.cli import main
+from taichi_dem.config import embedded_config_path
+from taichi_dem.snapshot import load_snapshot
+
+PRECISION = os.environ.get("TAICHI_DEM_TEST_PRECISION", "f64")
+RELAX = ["--set", "run.stages=['aggregates', 'film', 'relax']", "--set", "relax.max_time='600 ps'",
+         "--precision", PRECISION]  # not to rest: 600 ps (2,400 steps) are enough to stop and go on
+
+
+def run_relax(out, *extra):
+    return main(["run", str(embedded_config_path("relax_small")), "--out", str(out), *RELAX, *extra])
+
+
+def signal_at_safe_point(monkeypatch, count: int, signum=signal.SIGINT):
+    """Make a signal arrive (as the handler notes it) just before the count-th safe point."""
+    calls = {"n": 0}
+    original = Checkpoints.safe_point
+
+    def safe_point(self, payload):
+        calls["n"] += 1
+        if calls["n"] == count:
+            interrupts._pending = signum
+        return original(self, payload)
+    monkeypatch.setattr(Checkpoints, "safe_point", safe_point)
+    return calls
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(backend, tmp_path_factory):
+    out = tmp_path_factory.mktemp("relax") / "whole"
+    assert run_relax(out) == 0
+    return out
+
+
+def test_resume_from_a_checkpoint_is_bit_identical(uninterrupted, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "interrupted"
+    signal_at_safe_point(monkeypatch, 3)
+    assert run_relax(out) == 130
+    err = capsys.readouterr().err
+    assert "interrupted (SIGINT)" in err and "saved checkpoint_relax.npz at step 1500" in err
+    assert "--resume" in err and "Traceback" not in err
+    assert (out / "checkpoint_relax.npz").is_file() and not (out / "state_relax.npz").exists()
+    monkeypatch.undo()
+    assert run_relax(out, "--resume") == 0
+    assert not (out / "checkpoint_relax.npz").exists()  # removed once the stage completed
+    whole, resumed = load_snapshot(uninterrupted / "state_relax.npz"), load_snapshot(out / "state_relax.npz")
+    for key in ("pos", "vel", "omega", "bond_intact"):
+        assert np.array_equal(getattr(whole, key), getattr(resumed, key)), key
+    assert (out / "relax.csv").read_text() == (uninterrupted / "relax.csv").read_text()
+    assert (out / "broken_bridges.csv").read_text() == (uninterrupted / "broken_bridges.csv").read_text()
+    attempts = json.loads((out / "manifest.json").read_text())["attempts"]
+    assert [a.get("ended") for a in attempts] == ["interrupted by SIGINT", None]
+    assert attempts[0]["started_utc"] <= attempts[1]["started_utc"]
+
+
+def test_checkpoint_round_trip_and_config_check(tmp_path):
+    arrays = {"sim.state.pos": np.arange(6.0).reshape(2, 3), "records.phase": np.array(["load", "hold"])}
+    Checkpoints(tmp_path / "checkpoint_x.npz", 1.0, "abc").write(arrays, {"step": 7})
+    loaded, meta = Checkpoints(tmp_path / "checkpoint_x.npz", 1.0, "abc").load()
+    assert meta["step"] == 7 and loaded.keys() == arrays.keys()
+    assert all(np.array_equal(loaded[k], arrays[k]) for k in arrays)
+    with pytest.raises(ValueError, match="another config"):
+        Checkpoints(tmp_path / "checkpoint_x.npz", 1.0, "other").load()
+    assert Checkpoints(tmp_path / "none.npz", 1.0, "abc").load() is None
+
+
+def test_a_folder_stopped_in_its_first_stage_resumes_and_overwrites(backend, tmp_path, monkeypatch, capsys):
+    from taichi_dem import stages
+
+    def stopped(ctx, snapshot):
+        raise interrupts.Interrupted(signal.SIGTERM)
+    monkeypatch.setitem(stages.STAGES, "aggregates", stopped)
+    out = tmp_path / "first"
+    assert run_relax(out) == 143
+    assert "holds no completed stage yet" in capsys.readouterr().err
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["stages"] == [] and manifest["attempts"][0]["ended"] == "interrupted by SIGTERM"
+    monkeypatch.undo()
+    assert run_relax(out, "--overwrite") == 0
+    (out / ".state_relax.npz.abc.tmp").write_text("left by a killed process")
+    assert run_relax(out, "--resume") == 0
+    assert not list(out.rglob("*.tmp"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_real_signal_during_compaction(tmp_path, signum):
+    """The command line in its own process, stopped from outside once the compaction has written
+    a checkpoint: one line, exit 128 + signal, then --resume gives the uninterrupted film."""
+    config = embedded_config_path("relax_small").read_text().replace(
+        'stages = ["aggregates", "film", "relax", "analysis", "export"]', 'stages = ["aggregates", "film", "compaction"]')
+    config += '\n[compaction]\npressures = ["0.2 MPa"]\nplate_speed = "20 m/s"\nhold_time = "0.2 ns"\n' \
+              'record_every = 500\n\n[compaction.relax]\nbackground_damping = "200 1/ns"\nmax_time = "1 ns"\n'
+    (tmp_path / "c.toml").write_text(config)
+    command = [sys.executable, "-m", "taichi_dem", "run", str(tmp_path / "c.toml"), "--precision", PRECISION]
+    whole = tmp_path / "whole"
+    subprocess.run([*command, "--out", str(whole)], check=True, capture_output=True)
+    out = tmp_path / "stopped"
+    proc = subprocess.Popen([*command, "--out", str(out), "--set", "run.checkpoint_every='0.5 s'"],
+                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    deadline = time.monotonic() + 300
+    while not (out / "checkpoint_compaction.npz").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signum)
+    err = proc.communicate(timeout=300)[1]
+    assert proc.returncode == 128 + signum
+    assert "Traceback" not in err and "saved checkpoint_compaction.npz" in err
+    resumed = subprocess.run([*command, "--out", str(out), "--resume"], capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    a, b = load_snapshot(whole / "state_compaction.npz"), load_snapshot(out / "state_compaction.npz")
+    assert np.array_equal(a.pos, b.pos) and np.array_equal(a.vel, b.vel)
+    assert (whole / "compaction.csv").read_text() == (out / "compaction.csv").read_text()
