@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import taichi as ti
+from taichi.lang.field import Field
 
 from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
@@ -605,7 +606,7 @@ class RigidSimulation(Simulation):
         """`Simulation.save_state` and the bodies' fields (pose, momenta, body forces)."""
         out = super().save_state()
         for name, value in vars(self.bodies).items():
-            if isinstance(value, ti.lang.field.Field):
+            if isinstance(value, Field):
                 out[f"bodies.{name}"] = value.to_numpy()
         return out
 

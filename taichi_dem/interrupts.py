@@ -56,16 +56,21 @@ def installed() -> Iterator[None]:
 
 @contextmanager
 def deferred() -> Iterator[None]:
-    """Inside: a signal is noted for the next `pending` check instead of raised."""
+    """Inside: a signal is noted for the next `pending` check instead of raised. A signal still
+    pending when the block ends is raised then, unless an error is on its way out (it wins)."""
     global _deferring, _pending
     _deferring += 1
     try:
         yield
-    finally:
+    except BaseException:
         _deferring -= 1
-        if not _deferring and _pending is not None:
-            signum, _pending = _pending, None
-            raise Interrupted(signum)
+        if not _deferring:
+            _pending = None
+        raise
+    _deferring -= 1
+    if not _deferring and _pending is not None:
+        signum, _pending = _pending, None
+        raise Interrupted(signum)
 
 
 def pending() -> int | None:

@@ -126,3 +126,27 @@ def test_a_real_signal_during_compaction(tmp_path, signum):
     a, b = load_snapshot(whole / "state_compaction.npz"), load_snapshot(out / "state_compaction.npz")
     assert np.array_equal(a.pos, b.pos) and np.array_equal(a.vel, b.vel)
     assert (whole / "compaction.csv").read_text() == (out / "compaction.csv").read_text()
+
+
+@pytest.mark.parametrize("mode", ["bridges", pytest.param("rigid", marks=pytest.mark.slow)])
+def test_save_and_restore_continue_bit_for_bit(uninterrupted, mode):
+    """Simulation.save_state after 300 steps, given to a fresh simulation of the same start
+    state: 300 more steps there match 600 steps of one simulation, field for field (but the
+    largest overlap of the last `run` call, a report of that call)."""
+    from taichi_dem.config import validate_config
+    from taichi_dem.dem import simulation_for
+
+    film = load_snapshot(uninterrupted / "state_film.npz")
+    config = validate_config({"dem": {"mode": mode}, "relax": {"background_damping": "100 1/ns"}})
+    whole, _ = simulation_for(film, config, background_damping=0.1)
+    whole.run(600)
+    first, _ = simulation_for(film, config, background_damping=0.1)
+    first.run(300)
+    saved = first.save_state()
+    second, _ = simulation_for(film, config, background_damping=0.1)
+    second.restore_state(saved)
+    second.run(300)
+    assert second.steps == whole.steps == 600 and second.rebuilds == whole.rebuilds
+    continued = second.save_state()
+    for key, value in whole.save_state().items():
+        assert key == "sim.last_overlap" or np.array_equal(continued[key], value), key
