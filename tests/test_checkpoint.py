@@ -98,19 +98,29 @@ def test_a_folder_stopped_in_its_first_stage_resumes_and_overwrites(backend, tmp
     assert not list(out.rglob("*.tmp"))
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_a_real_signal_during_compaction(tmp_path, signum):
-    """The command line in its own process, stopped from outside once the compaction has written
-    a checkpoint: one line, exit 128 + signal, then --resume gives the uninterrupted film."""
+def compaction_command(folder):
+    """The command line of a small compaction (the relax_small film at 0.2 MPa) in `folder`."""
     config = embedded_config_path("relax_small").read_text().replace(
         'stages = ["aggregates", "film", "relax", "analysis", "export"]', 'stages = ["aggregates", "film", "compaction"]')
     config += '\n[compaction]\npressures = ["0.2 MPa"]\nplate_speed = "20 m/s"\nhold_time = "0.2 ns"\n' \
               'record_every = 500\n\n[compaction.relax]\nbackground_damping = "200 1/ns"\nmax_time = "1 ns"\n'
-    (tmp_path / "c.toml").write_text(config)
-    command = [sys.executable, "-m", "taichi_dem", "run", str(tmp_path / "c.toml"), "--precision", PRECISION]
-    whole = tmp_path / "whole"
-    subprocess.run([*command, "--out", str(whole)], check=True, capture_output=True)
+    (folder / "c.toml").write_text(config)
+    return [sys.executable, "-m", "taichi_dem", "run", str(folder / "c.toml"), "--precision", PRECISION]
+
+
+@pytest.fixture(scope="module")
+def whole_compaction(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("compaction")
+    subprocess.run([*compaction_command(folder), "--out", str(folder / "whole")], check=True, capture_output=True)
+    return folder / "whole"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_real_signal_during_compaction(whole_compaction, tmp_path, signum):
+    """The command line in its own process, stopped from outside once the compaction has written
+    a checkpoint: one line, exit 128 + signal, then --resume gives the uninterrupted film."""
+    command = compaction_command(tmp_path)
     out = tmp_path / "stopped"
     proc = subprocess.Popen([*command, "--out", str(out), "--set", "run.checkpoint_every='0.5 s'"],
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
@@ -123,9 +133,9 @@ def test_a_real_signal_during_compaction(tmp_path, signum):
     assert "Traceback" not in err and "saved checkpoint_compaction.npz" in err
     resumed = subprocess.run([*command, "--out", str(out), "--resume"], capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr
-    a, b = load_snapshot(whole / "state_compaction.npz"), load_snapshot(out / "state_compaction.npz")
+    a, b = load_snapshot(whole_compaction / "state_compaction.npz"), load_snapshot(out / "state_compaction.npz")
     assert np.array_equal(a.pos, b.pos) and np.array_equal(a.vel, b.vel)
-    assert (whole / "compaction.csv").read_text() == (out / "compaction.csv").read_text()
+    assert (whole_compaction / "compaction.csv").read_text() == (out / "compaction.csv").read_text()
 
 
 @pytest.mark.parametrize("mode", ["bridges", pytest.param("rigid", marks=pytest.mark.slow)])
