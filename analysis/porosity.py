@@ -58,11 +58,11 @@ def spheres_nm(snap: Snapshot) -> tuple[np.ndarray, np.ndarray, tuple[float, flo
     return snap.pos * 1e9, snap.radius * 1e9, (float(snap.box[0]) * 1e9, float(snap.box[1]) * 1e9)
 
 
-def film_porosity(snap: Snapshot, h: float = 1.0, top_skin: float = 0.0, height_quantile: float = 0.99,
-                  max_chunk_points: int = MAX_CHUNK_POINTS) -> PorosityResult:
-    """Porosity of a film state from the substrate to its film height minus `top_skin` (nm), on a
-    grid of spacing about h (nm)."""
-    pos, radius, box = spheres_nm(snap)
+def evaluation_slab(snap: Snapshot, h: float = 1.0, top_skin: float = 0.0, height_quantile: float = 0.99
+                    ) -> tuple[float, float]:
+    """(film height, top of the evaluated slab) of a film state (nm): the slab runs from the
+    substrate to the film height minus `top_skin` and must hold a grid spacing h."""
+    pos, radius, _ = spheres_nm(snap)
     height = film_height(pos, radius, height_quantile)
     z_top = height - top_skin
     if height <= h:
@@ -71,6 +71,15 @@ def film_porosity(snap: Snapshot, h: float = 1.0, top_skin: float = 0.0, height_
     if z_top <= h:
         raise ValueError(f"analysis.top_skin = {top_skin:g} nm leaves no evaluation volume below the film height "
                          f"{height:g} nm (grid spacing {h:g} nm); use a smaller top_skin")
+    return height, z_top
+
+
+def film_porosity(snap: Snapshot, h: float = 1.0, top_skin: float = 0.0, height_quantile: float = 0.99,
+                  max_chunk_points: int = MAX_CHUNK_POINTS) -> PorosityResult:
+    """Porosity of a film state from the substrate to its film height minus `top_skin` (nm), on a
+    grid of spacing about h (nm)."""
+    height, z_top = evaluation_slab(snap, h, top_skin, height_quantile)
+    pos, radius, box = spheres_nm(snap)
     value, z, profile, grid = porosity_of_spheres(pos, radius, box, (0.0, z_top), h,
                                                   max_chunk_points)
     return PorosityResult(value, z, profile, grid, height, z_top)

@@ -14,7 +14,7 @@ from analysis.network import Electrical, film_resistance
 from analysis.plots import pore_size_distribution as plot_pore_sizes
 from analysis.plots import porosity_profile
 from analysis.pores import distribution_from_counts
-from analysis.porosity import PorosityResult, film_height, film_porosity, spheres_nm
+from analysis.porosity import PorosityResult, evaluation_slab, film_porosity, spheres_nm
 from analysis.thickness_stream import thickness_chunks
 from analysis.voxels import Grid, solid_chunk
 from analysis.vtk_io import ImageStream, write_particles
@@ -73,9 +73,9 @@ def grid_estimate(snap: Snapshot, cfg: AnalysisSection) -> dict:
     """The analysis grid before it is filled: its shape and points, the memory it holds at once
     (one byte a point per porosity chunk; about 12 bytes a point of the pore-size grid, whole up
     to max_pore_grid_points) and a rough time at GRID_POINTS_PER_S."""
-    pos, radius, box = spheres_nm(snap)
-    top = film_height(pos, radius, cfg.height_quantile) - cfg.top_skin * 1e9
-    grid = Grid.over((box[0], box[1]), (0.0, max(top, cfg.grid_spacing * 1e9)), cfg.grid_spacing * 1e9)
+    h = cfg.grid_spacing * 1e9
+    _, top = evaluation_slab(snap, h, cfg.top_skin * 1e9, cfg.height_quantile)
+    grid = Grid.over(spheres_nm(snap)[2], (0.0, top), h)
     points = grid.nx * grid.ny * grid.nz
     held = min(points, cfg.max_pore_grid_points) * 12 if cfg.pore_sizes else min(points, cfg.max_chunk_points)
     return {"shape": [grid.nx, grid.ny, grid.nz], "points": points, "memory_bytes": held,

@@ -32,7 +32,6 @@ class Checkpoints:
     def __init__(self, path: Path, every_s: float, config_hash: str):
         self.path, self.every_s, self.config_hash = Path(path), float(every_s), config_hash
         self.last = time.monotonic()
-        self.written = 0
 
     def load(self) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
         """(arrays, meta) of the stage's checkpoint, or None without one; a checkpoint of another
@@ -64,7 +63,6 @@ class Checkpoints:
             with open(tmp, "wb") as fh:
                 np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
         self.last = time.monotonic()
-        self.written += 1
         log.info("%s: step %s, %.3g MB in %.3g s", self.path.name, meta.get("step"), self.path.stat().st_size / 1e6,
                  self.last - t0)
 

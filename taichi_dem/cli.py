@@ -120,7 +120,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     def start() -> dict:
         described = init_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir).describe()
-        preflight.check(cfg, source, backend=True)
+        preflight.check_time_step(cfg, source)
         return described
 
     folder = args.out or default_run_folder(cfg)
@@ -159,7 +159,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     if any(s in cfg.run.stages for s in preflight.DEM_STAGES):
         b = cfg.backend
         init_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir)
-        preflight.check(cfg, args.config, backend=True)
+        preflight.check_time_step(cfg, args.config)
     print(config_to_toml(cfg), end="")
     return 0
 

@@ -441,8 +441,9 @@ def validate_config(raw: dict[str, Any], source: str = "<dict>", overrides: typi
     """Validate a raw mapping (with `section.key=value` overrides applied) into a frozen Config."""
     for item in overrides:
         _apply_override(raw, item, source)
-    if _non_finite(raw):
-        raise ConfigError(source, _non_finite(raw))
+    non_finite = _non_finite(raw)
+    if non_finite:
+        raise ConfigError(source, non_finite)
     try:
         return Config.model_validate(raw)
     except ValidationError as exc:

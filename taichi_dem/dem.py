@@ -19,6 +19,7 @@ from taichi.lang.field import Field
 
 from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
+from taichi_dem.checkpoint import unprefixed
 from taichi_dem.config import Config, DemSection
 from taichi_dem.contact_history import ContactHistory
 from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_samples, pair_forces,
@@ -538,7 +539,7 @@ class Simulation:
             out[f"sim.{name}"] = np.array(getattr(self, name))
         if self.plate is not None:
             out["plate"] = np.array([self.plate.z, self.plate.v, self.plate.force])
-        for key, value in (self._break_rows() if self.break_log else {}).items():
+        for key, value in self._break_rows().items():
             out[f"break_log.{key}"] = value
         return out
 
@@ -547,8 +548,7 @@ class Simulation:
         positions (the same pairs in the same order), then every carried quantity is put back."""
         s = self.state
         for table in ("data", "breaks"):
-            getattr(self.bonds, table).from_numpy({k[len(f"bonds.{table}."):]: v for k, v in saved.items()
-                                                   if k.startswith(f"bonds.{table}.")})
+            getattr(self.bonds, table).from_numpy(unprefixed(f"bonds.{table}", saved))
         s.pos.from_numpy(saved["nlist.pos_at_build"])
         self.rebuild()
         if self.nlist.n_pairs != int(saved["nlist.n_pairs"]):
@@ -569,8 +569,8 @@ class Simulation:
             setattr(self, name, saved[f"sim.{name}"].item())
         if self.plate is not None:
             self.plate.z, self.plate.v, self.plate.force = (float(v) for v in saved["plate"])
-        log_keys = [k for k in saved if k.startswith("break_log.")]
-        self.break_log = [{k[len("break_log."):]: saved[k] for k in log_keys}] if log_keys else []
+        logged = unprefixed("break_log", saved)
+        self.break_log = [logged] if len(logged["bond"]) else []
 
     def snapshot(self, meta: dict | None = None) -> Snapshot:
         """SI snapshot of the current state with its bridges (their intact flags and rest lengths;
@@ -612,6 +612,5 @@ class RigidSimulation(Simulation):
 
     def restore_state(self, saved: dict[str, np.ndarray]) -> None:
         super().restore_state(saved)
-        for key, value in saved.items():
-            if key.startswith("bodies."):
-                getattr(self.bodies, key[len("bodies."):]).from_numpy(value)
+        for name, value in unprefixed("bodies", saved).items():
+            getattr(self.bodies, name).from_numpy(value)

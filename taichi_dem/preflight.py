@@ -21,12 +21,17 @@ GENERATORS = ("particles", "aggregates")
 DEM_STAGES = ("relax", "compaction")
 
 
-def check(cfg: Config, source: str, backend: bool = False) -> None:
-    """Raise ConfigError (every problem, one line each) when the config cannot run; with
-    `backend` (started) also the time-step checks."""
-    found = problems(cfg)
-    if backend and not found:
-        found = time_step_problems(cfg)
+def check(cfg: Config, source: str) -> None:
+    """Raise ConfigError (every problem, one line each) when the config cannot run (`problems`)."""
+    _raise(source, problems(cfg))
+
+
+def check_time_step(cfg: Config, source: str) -> None:
+    """With the backend started, after `check`: raise ConfigError for `time_step_problems`."""
+    _raise(source, time_step_problems(cfg))
+
+
+def _raise(source: str, found: list[str]) -> None:
     if found:
         raise ConfigError(source, found)
 

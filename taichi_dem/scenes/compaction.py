@@ -264,17 +264,18 @@ class _Protocol:
         while True:
             self.hold_plate.append(self._servo())
             self.hold_substrate.append(-self.sim.wall_forces()[0])  # the substrate pushes up: compressive > 0
-            mean = float(np.mean(self.hold_plate))
-            if len(self.hold_plate) % window == 0 and abs(mean / self.target - 1.0) <= cfg.hold_tolerance:
+            if len(self.hold_plate) % window == 0 and \
+                    abs(float(np.mean(self.hold_plate)) / self.target - 1.0) <= cfg.hold_tolerance:
                 break
             if self.sim.time - self.phase_start > self.max_time:
+                mean = float(np.mean(self.hold_plate))
                 raise CompactionError(
                     f"compaction at {self.pressure:g} Pa: the plate stress over the hold "
                     f"averaged {to_si(mean / self.area, Dim.PRESSURE):.4g} Pa, {abs(mean / self.target - 1):.1%} off "
                     f"the target (compaction.hold_tolerance = {cfg.hold_tolerance:g}) after compaction.max_time = "
                     f"{to_si(self.max_time, Dim.TIME):.3g} s of hold; lower compaction.plate_speed, raise "
                     "compaction.servo_time or compaction.max_time, or relax the film before compaction")
-            self._report(0.5 + 0.2 * min(len(self.hold_plate) / window, 1.0), mean)
+            self._report(0.5 + 0.2 * min(len(self.hold_plate) / window, 1.0), self.hold_plate[-1])
             self._safe_point()
         held, below = np.asarray(self.hold_plate) / self.area, np.asarray(self.hold_substrate) / self.area
         self._record()
@@ -297,7 +298,7 @@ class _Protocol:
             self.phase, self.phase_start, self.fresh = "unload", self.sim.time, False
             self.plate.v, self.loop = self.speed, {"clear": False, "remaining": 0}
         while not self.loop["clear"]:
-            if self._plate_force() == 0.0:  # exactly zero once no particle is within reach of the plate
+            if self.sim.mean_plate_force()[0] == 0.0:  # exactly zero once no particle is within reach of the plate
                 self.loop["clear"] = True
                 self.loop["remaining"] = max(int(math.ceil(self.gap / (self.speed * self.sim.dt))), 1)
                 break
@@ -348,9 +349,6 @@ class _Protocol:
             if sim.steps % every == 0:
                 sim.check()
                 self._record()
-
-    def _plate_force(self) -> float:
-        return self.sim.mean_plate_force()[0]
 
     def _limit(self, what: str, state: str, advice: str) -> None:
         if self.sim.time - self.phase_start > self.max_time:
