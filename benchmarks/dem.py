@@ -78,11 +78,12 @@ def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
     from taichi_dem import integrate
     from taichi_dem.backend import init_backend
     from taichi_dem.config import ContactSection, DemSection, SinterBridgeSection
-    from taichi_dem.dem import Simulation, bond_geometry, dem_state, time_step_for
+    from taichi_dem.dem import Simulation, dem_state
     from taichi_dem.model import ContactModel
     from taichi_dem.physics.sinter_bridge import BridgeModel, bridge_radius
     from taichi_dem.snapshot import Snapshot
     from taichi_dem.state import BondTable
+    from taichi_dem.time_step import bond_geometry, time_step_for
 
     backend = init_backend(arch, precision)
     film = np.load(film_path)
@@ -149,9 +150,12 @@ def _force_kernel_ms(sim) -> list[float]:
 
 def _kernel_timings(sim, integrate) -> dict:
     """Seconds per launch of the step's kernels on the current configuration."""
+    from taichi_dem.backend import active_backend
+
     s = sim.state
-    drift = _timed(lambda: integrate.kick_drift(s.n, s.pos, s.vel, s.omega, sim.force, sim.torque, s.mass,
-                                                s.inertia, s.flags, 0.0, 1.0, sim.nlist.pos_at_build), 20)
+    drift = _timed(lambda: integrate.kick_drift(s.n, s.pos, s.pos_lo, s.vel, s.omega, sim.force, sim.torque, s.mass,
+                                                s.inertia, s.flags, 0.0, 1.0, sim.nlist.pos_at_build,
+                                                active_backend().compensated), 20)
     return {"pair_forces": _timed(sim.pair_kernel, 20),
             "gather_and_kick": _timed(lambda: sim.gather_kernel(kick=False), 20), "kick_drift": drift}
 

@@ -10,15 +10,17 @@ import difflib
 import json
 import math
 import sys
+import types
 import typing
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, StrictBool, Tag, ValidationError, model_validator
+from pydantic import BaseModel, Discriminator, Field, StrictBool, Tag, ValidationError, model_validator
 
-from taichi_dem.quantity import (Damping, Density, Energy, Force, Length, MacroLength, Pressure, QuantitySpec, Rate,
-                                 Stiffness, Time, Velocity, WallTime)
+from taichi_dem.physics import registry
+from taichi_dem.quantity import (Energy, Length, MacroLength, Pressure, QuantitySpec, Rate, Section, Time, Velocity,
+                                 WallTime)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -28,12 +30,6 @@ else:  # pragma: no cover - Python 3.10
 StageName = Literal["particles", "aggregates", "film", "neighbors", "relax", "compaction", "analysis", "export"]
 Arch = Literal["cpu", "gpu", "cuda", "vulkan", "metal"]
 Precision = Literal["f64", "f32", "mixed"]
-
-
-class Section(BaseModel):
-    """Base of every config section: frozen, unknown keys forbidden."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
 
 class RunSection(Section):
@@ -224,44 +220,33 @@ class NeighborsSection(Section):
     pairs_per_particle: Annotated[float, Field(gt=0, le=1000)] = 16.0  # initial pair-list capacity
 
 
-class ContactSection(Section):
-    """Non-bonded contact model of TiO2 nanoparticles (docs/dem.md; Laube et al. 2018).
+ComponentContact = registry.override_section(
+    "ComponentContact", ("component", "pair"),
+    "Contact parameters of one component ([contact.A], [contact.B]); unset keys take [contact]'s value.")
+PairContact = registry.override_section(
+    "PairContact", ("pair",),
+    "Contact parameters of the A-B pair ([contact.AB]); unset keys are mixed from A and B (docs/models/pair_parameters.md).")
+
+
+class ContactSection(*reversed(registry.CONFIGS)):  # fields in registry order
+    """Non-bonded contact model of TiO2 nanoparticles (docs/models/; Laube et al. 2018): the keys of
+    every law of `physics/registry.py`, each law's switch among them.
 
     Radii: the nominal radius R includes the adsorbed water layer; the core radius is
-    R - water_shell, the DEM (contact) radius R + contact_shell. Each force term can be switched
-    off; a switched-off term is not compiled into the force kernel. The repulsion stiffness k_n
-    is calibrated per pair from the adhesion model (capillary + solvation) whatever the switches.
+    R - water_shell, the DEM (contact) radius R + contact_shell. A switched-off term is not
+    compiled into the force kernel. The repulsion stiffness k_n is calibrated per pair from the
+    adhesion model (capillary + solvation) whatever the switches. Per component, `[contact.A]` and
+    `[contact.B]` override the keys that may differ between materials, `[contact.AB]` the mixed
+    pair's (docs/models/pair_parameters.md).
     """
 
-    density: Annotated[Density, Field(gt=0)] = 4230.0  # of the DEM sphere (mass from d_DEM)
-    water_shell: Annotated[Length, Field(ge=0)] = 0.285e-9
-    contact_shell: Annotated[Length, Field(gt=0)] = 0.075e-9
-    relative_humidity: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.5  # 0 (dry) only without capillary (model.py)
-    capillary: StrictBool = True
-    solvation: StrictBool = True
-    solvation_force: Force = -11.0e-9  # F_0 = solvation_force + solvation_force_slope x R_c
-    solvation_force_slope: Stiffness = -2.4
-    solvation_period: Annotated[Length, Field(gt=0)] = 0.21e-9
-    solvation_min_gap: Annotated[Length, Field(ge=0)] = 0.0525e-9
-    damping: StrictBool = True
-    damping_coefficient: Annotated[Damping, Field(ge=0)] = 5e6  # gamma_n
-    tangential: StrictBool = True
-    shear_strength: Annotated[Pressure, Field(gt=0)] = 0.65e9  # tau_s
-    slip_length: Annotated[Length, Field(gt=0)] = 0.5e-9  # lambda_t
-    rolling: StrictBool = True
-    rolling_strength: Annotated[Pressure, Field(gt=0)] = 0.25e9  # tau_r
-    van_der_waals: StrictBool = False
-    hamaker: Annotated[Energy, Field(gt=0)] = 1.5e-19
-    vdw_min_gap: Annotated[Length, Field(gt=0)] = 0.4e-9
-    vdw_cutoff: Annotated[Length, Field(gt=0)] = 2.0e-9  # core gap beyond which vdW is left out
-    table_gap_step: Annotated[Length, Field(gt=0, le=0.1e-9)] = 0.002e-9  # capillary table gap spacing (at most)
-    table_radius_nodes: Annotated[int, Field(ge=2, le=4096)] = 32  # log-spaced (docs/capillary_table.md)
+    A: ComponentContact | None = None
+    B: ComponentContact | None = None
+    AB: PairContact | None = None
 
     @model_validator(mode="after")
-    def _humid_for_capillary(self) -> "ContactSection":
-        if self.capillary and self.relative_humidity == 0.0:
-            raise ValueError("relative_humidity = 0 (dry) leaves no meniscus: set contact.capillary = false, or a "
-                             "humidity 0 < relative_humidity < 1")
+    def _pairs_mix(self) -> "ContactSection":
+        registry.pair_values(self)  # raises ValueError naming the key a rule cannot mix
         return self
 
 
@@ -521,6 +506,8 @@ def _describe(err: dict[str, Any]) -> str:
     loc = [str(p) for p in err["loc"]]
     path = ".".join(loc) or "<top level>"
     value = err.get("input")
+    if err["type"] == "extra_forbidden" and _scope_hint(loc):
+        return f"{path}: {_scope_hint(loc)}"
     if err["type"] == "extra_forbidden":
         allowed = _field_names_at(Config, loc[:-1])
         guess = difflib.get_close_matches(loc[-1], allowed, n=1)
@@ -541,13 +528,28 @@ def _describe(err: dict[str, Any]) -> str:
     return f"{path}: {msg}; got {shown}"
 
 
+def _scope_hint(loc: list[str]) -> str:
+    """Why a [contact] key cannot stand in a component or pair table ("" when that is not the error)."""
+    if len(loc) != 3 or loc[0] != "contact" or loc[1] not in (*registry.COMPONENTS, registry.PAIR):
+        return ""
+    scope = {name: key.scope for name, (_, key) in registry.keys("run", "component", "pair").items()}.get(loc[2])
+    if scope == "run":
+        return "one value for the run (the same for every component): set it in [contact]"
+    if scope == "component" and loc[1] == registry.PAIR:
+        return "a property of each component: set it in [contact.A] or [contact.B], the pair's value follows " \
+               "from them (docs/models/pair_parameters.md)"
+    return ""
+
+
 def _field_names_at(model: type[BaseModel], loc: list[str]) -> list[str]:
-    """Field names of the (sub)model at a location inside Config."""
+    """Field names of the (sub)model at a location inside Config (an optional table unwrapped)."""
     for part in loc:
         field = model.model_fields.get(part)
-        if field is None or not (isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel)):
+        inner = [t for t in (field.annotation, *typing.get_args(field.annotation)) if field is not None
+                 and isinstance(t, type) and issubclass(t, BaseModel)] if field is not None else []
+        if not inner:
             return []
-        model = field.annotation
+        model = inner[0]
     return list(model.model_fields)
 
 
@@ -567,9 +569,11 @@ def config_to_dict(cfg: BaseModel) -> dict[str, Any]:
 
 def _display(value: Any, annotation: Any, metadata: list[Any]) -> Any:
     spec = next((m for m in metadata if isinstance(m, QuantitySpec)), None)
-    if spec is None and typing.get_origin(annotation) is Annotated:
-        spec = next((m for m in typing.get_args(annotation)[1:] if isinstance(m, QuantitySpec)), None)
-    if spec is not None and value is not None:
+    union = typing.get_origin(annotation) in (Union, types.UnionType)
+    for candidate in (annotation, *(typing.get_args(annotation) if union else ())):  # an optional quantity
+        if spec is None and typing.get_origin(candidate) is Annotated:
+            spec = next((m for m in typing.get_args(candidate)[1:] if isinstance(m, QuantitySpec)), None)
+    if spec is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
         return spec.format(value)
     if isinstance(value, tuple):
         args = typing.get_args(annotation)

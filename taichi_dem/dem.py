@@ -2,8 +2,9 @@
 
 `Simulation` owns the per-step buffers (forces, pair contributions, contact history, wall
 history), the neighbour list and the sinter bridges (`BondTable`, matched to the listed pairs at
-every rebuild), and runs steps; `RigidSimulation` moves whole aggregates as rigid bodies
-(`rigid.py`); `simulation_for` builds either from a snapshot and a config. The physics is in
+every rebuild), and runs steps with its integrator scheme: free spheres (`integrate.SphereScheme`)
+or, in the rigid mode, whole aggregates as rigid bodies (`rigid.RigidScheme`); `simulation_for`
+builds one from a snapshot and a config, with the time step of `time_step.py`. The physics is in
 `physics/`, the kernels in `forces.py`, `integrate.py` and `rigid.py`. Stability is checked at
 every neighbour rebuild and at the end of every `run`: a NaN, a particle outside the box, a
 run-away overlap or an intact bridge beyond the neighbour cutoff stops the run with an
@@ -11,32 +12,32 @@ run-away overlap or an intact bridge beyond the neighbour cutoff stops the run w
 """
 import logging
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import taichi as ti
-from taichi.lang.field import Field
 
 from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
 from taichi_dem.checkpoint import unprefixed
-from taichi_dem.config import Config, DemSection
+from taichi_dem.config import Config
 from taichi_dem.contact_history import ContactHistory
-from taichi_dem.forces import (bond_energies, gather, match_bonds, normal_force_samples, pair_forces,
+from taichi_dem.forces import (BondFields, PairBuffers, WallFields, bond_energies, gather, match_bonds, pair_forces,
                                pair_stiffnesses, wall_stiffnesses)
-from taichi_dem.integrate import (SUM_BLOCKS, blocked_sum, choose_time_step, count_nonzero, first_unhealthy,
-                                  kick_drift, kinetic_energies, largest_net_force, stiffness_from_samples)
-from taichi_dem.model import ADHESION, BRIDGES, CAPILLARY, MODES, RIGID, ROLLING, SINGLE, TANGENTIAL, ContactModel
-from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
+from taichi_dem.integrate import (SUM_BLOCKS, SphereScheme, blocked_sum, count_nonzero, first_unhealthy,
+                                  kinetic_energies, largest_net_force)
+from taichi_dem.measure import minimum_image
+from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel
 from taichi_dem.neighbors import NeighborList
+from taichi_dem.physics import registry
+from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
 from taichi_dem.physics.walls import PLATE, SUBSTRATE, Plate
-from taichi_dem.rigid import RigidBodies, body_kick, body_kick_drift, body_sums
+from taichi_dem.rigid import RigidScheme
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.state import BondTable, ParticleState
+from taichi_dem.time_step import TimeStep, bond_geometry, time_step_for
 from taichi_dem.units import Dim, to_kernel, to_si
 
 log = logging.getLogger(__name__)
-SPHERE_ROTATION = 3.5  # (1 + m a^2 / I) of a solid sphere: a tangential spring also turns it
 
 
 class InstabilityError(RuntimeError):
@@ -47,129 +48,12 @@ class OverlapError(ValueError):
     """The initial state has a contact deeper than the overlap limit; the message names it."""
 
 
-@dataclass(frozen=True)
-class TimeStep:
-    """dt (ps) and where it comes from: the period (ps) of the stiffest contact oscillator (the
-    stiffness k, ag/ps^2, on the reduced mass, ag, of the pair or wall contact whose
-    omega^2 = k / mass is largest) and of the stiffest sinter-bridge mode (inf without bridges);
-    safety = dt / the shorter period, so dt omega = 2 pi safety."""
-
-    dt: float
-    contact_period: float
-    k_max: float
-    mass: float
-    bridge_period: float = math.inf
-
-    @property
-    def period(self) -> float:
-        return min(self.contact_period, self.bridge_period)
-
-    @property
-    def stiffest(self) -> str:
-        return "sinter bridge" if self.bridge_period < self.contact_period else "contact"
-
-    @property
-    def safety(self) -> float:
-        return self.dt / self.period
-
-    def describe(self) -> dict:
-        return {"dt_s": to_si(self.dt, Dim.TIME), "period_s": to_si(self.period, Dim.TIME),
-                "safety": self.safety, "stiffest": self.stiffest,
-                "contact_period_s": to_si(self.contact_period, Dim.TIME),
-                "bridge_period_s": to_si(self.bridge_period, Dim.TIME) if math.isfinite(self.bridge_period) else None,
-                "contact_stiffness_N_per_m": to_si(self.k_max, Dim.STIFFNESS),
-                "contact_reduced_mass_kg": to_si(self.mass, Dim.MASS)}
-
-
-def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, bridges: BridgeModel | None = None,
-                  bond_geometry: tuple[np.ndarray, ...] | None = None) -> TimeStep:
-    """Time step from the stiffest oscillator: contacts (pairs of the smallest to the largest
-    radii present and wall contacts, each on its reduced mass, with the normal stiffness sampled
-    from the reach down to the largest overlap a contact may reach, dem.max_overlap or touching
-    cores, and the tangential spring with the rotation it drives) and, with `bridges`, every
-    bridge of `bond_geometry` = (r_sb, L0, R_i, R_j) (nm arrays; `BridgeModel.angular_frequencies_sq`);
-    checked against dem.time_step when given. docs/time_step.md has the energy error per safety."""
-    radii = np.unique(np.quantile(np.asarray(radii_nm, float), [0.0, 0.25, 0.5, 0.75, 1.0]))
-    a, b = (v.ravel() for v in np.meshgrid(radii, np.append(radii, -1.0), indexing="ij"))  # b = -1: a wall
-    deepest = model.max_overlap if cfg.max_overlap is None else to_kernel(cfg.max_overlap, Dim.LENGTH)
-    gaps = np.linspace(model.delta_h - deepest, model.reach, 1200)
-    forces = _normal_forces(model, a, b, gaps, model.terms)
-    # the capillary force drops to zero where the meniscus ruptures: a jump, not a spring
-    bridge = forces - _normal_forces(model, a, b, gaps, model.terms & ~CAPILLARY)
-    gone = np.abs(bridge) <= 1e-9 * max(float(np.abs(bridge).max()), 1e-300)
-    rupture = ~gone[:, :-1] & gone[:, 1:]
-    repulsion = _normal_forces(model, a, b, np.array([-model.delta_h, 0.0]), 0)
-    if not (repulsion[:, 0] > 0).all():
-        raise ValueError("contact model: the adhesion at the nominal centre distance is not attractive, so the "
-                         "calibrated repulsion stiffness k_n is not positive; check contact.relative_humidity and "
-                         "contact.solvation_force")
-    m_a = model.mass(a)
-    m_red = np.where(b > 0, m_a * model.mass(np.abs(b)) / (m_a + model.mass(np.abs(b))), m_a)
-    k = stiffness_from_samples(gaps, forces, ~rupture)
-    k_t = model.tau_s * _contact_areas(model, a, b, deepest) / model.slip_length
-    if model.terms & TANGENTIAL:  # the spring turns both bodies too: 1/m_i + 1/m_j + a_i^2/I_i + a_j^2/I_j
-        k = np.maximum(k, SPHERE_ROTATION * k_t)
-    w2 = k / m_red
-    if model.terms & ROLLING:  # the rolling spring k_t R*^2 on 1/I_i + 1/I_j, as an equivalent k on m_red
-        d_a, d_b = a + model.contact_shell, np.abs(b) + model.contact_shell
-        r_star = np.where(b > 0, d_a * d_b / (d_a + d_b), d_a)
-        inv_inertia = 1.0 / model.inertia(a) + np.where(b > 0, 1.0 / model.inertia(np.abs(b)), 0.0)
-        w2_roll = k_t * r_star**2 * inv_inertia
-        k = np.maximum(k, w2_roll * m_red)
-        w2 = np.maximum(w2, w2_roll)
-    worst = int(np.argmax(w2))
-    contact_period = 2.0 * math.pi / math.sqrt(float(w2[worst]))
-    bridge_period = math.inf
-    if bridges is not None and bond_geometry is not None and len(bond_geometry[0]):
-        r_sb, length0, r_i, r_j = (np.asarray(v, float) for v in bond_geometry)
-        a_i = length0 * r_i / (r_i + r_j)
-        w2 = bridges.angular_frequencies_sq(r_sb, length0, a_i, length0 - a_i, model.mass(r_i), model.mass(r_j),
-                                            model.inertia(r_i), model.inertia(r_j))
-        bridge_period = 2.0 * math.pi / math.sqrt(float(w2.max()))
-    period = min(contact_period, bridge_period)
-    given = None if cfg.time_step == "auto" else cfg.time_step / 1e-12
-    dt = choose_time_step(period, given, cfg.time_step_safety, cfg.max_safety, cfg.allow_unstable_time_step)
-    return TimeStep(dt, contact_period, float(k[worst]), float(m_red[worst]), bridge_period)
-
-
-def _contact_areas(model: ContactModel, r_i: np.ndarray, r_j: np.ndarray, delta: float) -> np.ndarray:
-    """Contact circle areas (nm^2) of the DEM spheres of nominal radii r_i, r_j (r_j <= 0: a wall)
-    at DEM overlap delta (nm): the numpy twin of `nonbonded.contact_area` for the time step."""
-    d_i, d_j = r_i + model.contact_shell, np.abs(r_j) + model.contact_shell
-    r = d_i + d_j - delta
-    x = (d_i**2 - d_j**2 + r**2) / (2.0 * r)
-    pair = np.pi * np.maximum(d_i**2 - x**2, 0.0)
-    return np.where(r_j > 0, pair, np.pi * np.maximum(d_i**2 - (d_i - delta) ** 2, 0.0))
-
-
-def bond_geometry(snap: Snapshot) -> tuple[np.ndarray, ...]:
-    """(r_sb, L0, R_i, R_j) in nm of the intact bridges of a snapshot (L0 the stored rest length,
-    or the minimum-image centre distance)."""
-    keep = snap.bond_intact
-    i, j = snap.bonds[keep, 0], snap.bonds[keep, 1]
-    d = snap.pos[j] - snap.pos[i]
-    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
-    length0 = np.where(np.isfinite(snap.bond_length0[keep]), snap.bond_length0[keep], np.linalg.norm(d, axis=1))
-    return snap.bond_r[keep] * 1e9, length0 * 1e9, snap.radius[i] * 1e9, snap.radius[j] * 1e9
-
-
-def _normal_forces(model: ContactModel, r_i: np.ndarray, r_j: np.ndarray, gaps: np.ndarray, terms: int) -> np.ndarray:
-    """Normal force (kernel units) of resting pairs r_i, r_j (nm; r_j <= 0 a wall) at nominal gaps:
-    rows pairs, columns gaps."""
-    ri = np.repeat(r_i, len(gaps)).astype(np.float64)
-    rj = np.repeat(r_j, len(gaps)).astype(np.float64)
-    s = np.tile(gaps, len(r_i)).astype(np.float64)
-    out = np.zeros_like(s)
-    params, grid = model.fields(out, 1.0)
-    normal_force_samples(ri, rj, s, out, model.table.values, grid, params, terms)
-    return out.reshape(len(r_i), len(gaps))
-
-
 def dem_state(snap: Snapshot, model: ContactModel, capacity: int | None = None) -> ParticleState:
-    """ParticleState of a snapshot with the masses and inertias of the model's DEM spheres."""
+    """ParticleState of a snapshot with the masses and inertias of the model's DEM spheres (of
+    each particle's component)."""
     r_nm = snap.radius * 1e9
-    return ParticleState.from_snapshot(snap, capacity, mass=to_si(model.mass(r_nm), Dim.MASS),
-                                       inertia=to_si(model.inertia(r_nm), Dim.INERTIA))
+    return ParticleState.from_snapshot(snap, capacity, mass=to_si(model.mass(r_nm, snap.component), Dim.MASS),
+                                       inertia=to_si(model.inertia(r_nm, snap.component), Dim.INERTIA))
 
 
 def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None, background_damping: float = 0.0,
@@ -177,19 +61,19 @@ def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None
     """The simulation of a snapshot under a run's config: the contact model of [contact], the model
     mode of dem.mode (bridges from the snapshot's intact bonds and [sinter_bridge]), the time step
     of [dem], the neighbour skin of [neighbors]; a plate and background damping (1/ps) as given.
-    In the rigid mode a RigidSimulation, whose time step comes from the contacts alone."""
+    In the rigid mode the time step comes from the contacts alone."""
     dem = config.dem
     radii_nm = snap.radius * 1e9
     model = ContactModel.from_config(config.contact, radii_nm, walls=True)
     bridges = BridgeModel.from_config(config.sinter_bridge) if dem.mode == "bridges" else None
-    step = time_step_for(model, radii_nm, dem, bridges, bond_geometry(snap) if bridges is not None else None)
-    cls = RigidSimulation if dem.mode == "rigid" else Simulation
-    sim = cls(dem_state(snap, model), model, step.dt, skin=to_kernel(config.neighbors.skin, Dim.LENGTH),
-              substrate=dem.substrate, plate=plate, background_damping=background_damping,
-              pairs_per_particle=config.neighbors.pairs_per_particle,
-              max_overlap=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
-              bonds=BondTable.from_snapshot(snap) if dem.mode != "single" else None, bridges=bridges,
-              mode=dem.mode, plate_adhesion=plate_adhesion)
+    step = time_step_for(model, radii_nm, dem, bridges, bond_geometry(snap) if bridges is not None else None,
+                         snap.component)
+    sim = Simulation(dem_state(snap, model), model, step.dt, skin=to_kernel(config.neighbors.skin, Dim.LENGTH),
+                     substrate=dem.substrate, plate=plate, background_damping=background_damping,
+                     pairs_per_particle=config.neighbors.pairs_per_particle,
+                     overlap_limit=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
+                     bonds=BondTable.from_snapshot(snap) if dem.mode != "single" else None, bridges=bridges,
+                     mode=dem.mode, plate_adhesion=plate_adhesion)
     return sim, step
 
 
@@ -197,26 +81,26 @@ class Simulation:
     """Velocity-Verlet DEM on a ParticleState.
 
     dt in ps; skin (nm) of the neighbour list; substrate at z = 0 when `substrate`; a `Plate`
-    when given; background_damping (1/ps) damps velocities and spins. `max_overlap` (nm): a DEM
+    when given; background_damping (1/ps) damps velocities and spins. `overlap_limit` (nm): a DEM
     overlap beyond it stops the run (default: the cores touch). `mode` "bridges" models the
     intact bonds of `bonds` as breakable sinter bridges of material `bridges` (the bonds need
-    not be given: then there are none); "single" treats every contact as non-bonded. Without
-    `plate_adhesion` the plate contacts have no adhesion terms (capillary, solvation, vdW).
+    not be given: then there are none); "single" treats every contact as non-bonded; "rigid"
+    moves each aggregate as one rigid body (`rigid.RigidScheme`). Without `plate_adhesion` the
+    plate contacts have no surface forces (`registry.SURFACE`: capillary, solvation, vdW,
+    electrostatic).
     """
-
-    modes = ("single", "bridges")
 
     def __init__(self, state: ParticleState, model: ContactModel, dt: float, *, skin: float = 0.5,
                  substrate: bool = True, plate: Plate | None = None, background_damping: float = 0.0,
-                 pairs_per_particle: float = 16.0, max_overlap: float | None = None,
+                 pairs_per_particle: float = 16.0, overlap_limit: float | None = None,
                  bonds: BondTable | None = None, bridges: BridgeModel | None = None, mode: str = "single",
                  plate_adhesion: bool = True):
         backend = active_backend()
         self.state, self.model, self.dt = state, model, float(dt)
-        if mode not in self.modes:
-            raise ValueError(f"{type(self).__name__} mode {mode!r}: allowed {', '.join(self.modes)} "
-                             "(rigid bodies: RigidSimulation)")
+        if mode not in MODES:
+            raise ValueError(f"Simulation mode {mode!r}: allowed {', '.join(MODES)}")
         self.mode = MODES[mode]
+        self.scheme = RigidScheme(state) if self.mode == RIGID else SphereScheme()
         if self.mode == BRIDGES and bonds is not None and bonds.n and bridges is None:
             raise ValueError("mode 'bridges' with bonds needs the bridge material (bridges=BridgeModel)")
         # rigid bodies keep their bonds (intact, exerting nothing) for the output
@@ -229,9 +113,9 @@ class Simulation:
         self.plate = plate
         self.skin = float(skin)
         self.background_damping = float(background_damping)
-        self.max_overlap = model.max_overlap if max_overlap is None else float(max_overlap)
+        self.overlap_limit = model.core_contact_overlap if overlap_limit is None else float(overlap_limit)
         self.walls = (SUBSTRATE if substrate else 0) | (PLATE if plate is not None else 0)
-        self.plate_terms = model.terms if plate_adhesion else model.terms & ~ADHESION
+        self.plate_terms = model.terms if plate_adhesion else model.terms & ~registry.SURFACE
         c, fr = state.capacity, backend.force_real
         self.force = fieldpool.field(self, "dem.force", fr, c, 3)
         self.torque = fieldpool.field(self, "dem.torque", fr, c, 3)
@@ -247,8 +131,11 @@ class Simulation:
         self.overlap = fieldpool.field(self, "dem.overlap", ti.f64, ())
         for f in (self.sub_fz, self.plate_fz, self.plate_fz_sum, self.xi_wall, self.theta_wall):
             f.fill(0)
-        self.params, self.grid = model.fields(self, self.dt)
-        wall_stiffnesses(state.n, state.radius, self.k_wall, model.table.values, self.grid, self.params)
+        self.model_fields = model.fields(self)
+        self.walls_fields = WallFields(self.xi_wall, self.theta_wall, self.k_wall, self.sub_fz, self.plate_fz,
+                                       self.plate_fz_sum)
+        self.bond_fields = BondFields(self.bonds.data, self.bonds.breaks, self.bonds.n_breaks, self.bparams)
+        wall_stiffnesses(state.n, state.fields(), self.k_wall, self.model_fields)
         self.reach = max(model.reach, self._bond_reach(bridges, state))
         self.nlist = NeighborList.for_state(state, reach=self.reach, skin=self.skin,
                                             pairs_per_particle=pairs_per_particle)
@@ -280,14 +167,13 @@ class Simulation:
     def _refuse_overlaps(self) -> None:
         """Raise OverlapError when the set-up evaluation found a DEM overlap beyond the limit,
         naming the deepest contact (found here in numpy: set-up only)."""
-        if not float(self.overlap[None]) > self.max_overlap:
+        if not float(self.overlap[None]) > self.overlap_limit:
             self.overlap[None] = -1.0
             return
         s = self.state
         pos, radius = s.positions(), s.radius.to_numpy()[: s.n].astype(np.float64)
         pairs = self.nlist.pairs_numpy()
-        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
-        d[:, :2] -= s.box[:2] * np.round(d[:, :2] / s.box[:2])
+        d = minimum_image(pos[pairs[:, 1]] - pos[pairs[:, 0]], s.box)
         delta = self.model.delta_h - (np.linalg.norm(d, axis=1) - radius[pairs[:, 0]] - radius[pairs[:, 1]])
         if self.mode == RIGID:  # pairs within a body exert nothing
             agg = s.aggregate.to_numpy()[: s.n]
@@ -306,7 +192,7 @@ class Simulation:
                 worst, what = wall[i], f"particle {i} (nominal radius {radius[i] * 1e-9:.4g} m) and the {name}"
         raise OverlapError(
             f"the initial state has overlapping particle cores: {what} overlap by {worst * 1e-9:.4g} m (DEM "
-            f"overlap), beyond the limit {self.max_overlap * 1e-9:.4g} m (dem.max_overlap; default: the cores "
+            f"overlap), beyond the limit {self.overlap_limit * 1e-9:.4g} m (dem.max_overlap; default: the cores "
             "touch); the run would start with particles flying apart: separate them in the input state")
 
     # --- stepping -------------------------------------------------------------------------
@@ -333,15 +219,11 @@ class Simulation:
     def evaluate_forces(self) -> None:
         """Forces and torques of the current state without advancing the contact and bridge
         histories (they advance by v dt only in a step): at set-up and after editing the state."""
-        self.params[None] = self.model.params(0.0)
-        self._forces(kick=False)
-        self.params[None] = self.model.params(self.dt)
+        self._forces(kick=False, advance=False)
 
     def _first_half(self, decay: float) -> float:
-        """First half kick and drift; the largest squared displacement since the last rebuild."""
-        s = self.state
-        return kick_drift(s.n, s.pos, s.pos_lo, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags,
-                          self.dt, decay, self.nlist.pos_at_build, active_backend().compensated)
+        """First half kick and drift (the scheme's); the largest squared displacement since the last rebuild."""
+        return self.scheme.first_half(self, decay)
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list (and its column index), carrying the contact history over."""
@@ -357,10 +239,11 @@ class Simulation:
             self.tq_j = fieldpool.field(self, "dem.tq_j", fr, self.pair_capacity, 3)
             self.k_n = fieldpool.field(self, "dem.k_n", fr, self.pair_capacity)
             self.pair_bond = fieldpool.field(self, "dem.pair_bond", ti.i32, self.pair_capacity)
+        self.pair_buffers = PairBuffers(self.nlist.pairs, self.history.xi, self.history.theta, self.k_n, self.f_pair,
+                                        self.tq_i, self.tq_j, self.pair_bond)
         if self.mode == BRIDGES:
             self._match_bonds()
-        pair_stiffnesses(self.nlist.n_pairs, self.nlist.pairs, self.state.radius, self.k_n, self.model.table.values,
-                         self.grid, self.params)
+        pair_stiffnesses(self.nlist.n_pairs, self.nlist.pairs, self.state.fields(), self.k_n, self.model_fields)
         self.rebuilds += 1
 
     def _match_bonds(self) -> None:
@@ -373,32 +256,30 @@ class Simulation:
                 f"than the neighbour cutoff at step {self.steps}: the bridge should have broken; the integration is "
                 "unstable: use a smaller dem.time_step_safety")
 
-    def _forces(self, decay: float = 1.0, kick: bool = True) -> None:
-        """Forces and torques of the current positions, then (when `kick`) the second half kick."""
-        self.pair_kernel()
-        self.gather_kernel(decay, kick)
+    def _forces(self, decay: float = 1.0, kick: bool = True, advance: bool = True) -> None:
+        """Forces and torques of the current positions, the contact histories advanced by a step
+        (when `advance`), then (when `kick`) the second half kick."""
+        self.pair_kernel(advance=advance)
+        self.gather_kernel(decay, kick, advance=advance)
+        self.scheme.after_forces(self, decay, kick)
 
-    def pair_kernel(self, terms: int | None = None) -> None:
+    def pair_kernel(self, terms: int | None = None, advance: bool = True) -> None:
         """The pair-force kernel on the current list (`terms`: another bit mask of the model's
         terms, for benchmarks; default the model's own)."""
         s, nl, m = self.state, self.nlist, self.model
-        pair_forces(nl.n_pairs, nl.pairs, s.pos, s.pos_lo, s.vel, s.omega, s.radius, s.aggregate, tuple(float(b) for b in nl.box),
-                    self.history.xi, self.history.theta, self.k_n, self.f_pair, self.tq_i, self.tq_j,
-                    self.overlap, self.pair_bond, self.bonds.data, self.bonds.breaks, self.bonds.n_breaks, self.steps,
-                    m.table.values, self.grid, self.params, self.bparams, m.terms if terms is None else terms,
-                    self.mode, active_backend().compensated)
+        pair_forces(nl.n_pairs, s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers, self.bond_fields,
+                    self.overlap, self.steps, self.model_fields, self.dt if advance else 0.0,
+                    m.terms if terms is None else terms, self.mode, active_backend().compensated)
 
-    def gather_kernel(self, decay: float = 1.0, kick: bool = True, terms: int | None = None) -> None:
+    def gather_kernel(self, decay: float = 1.0, kick: bool = True, terms: int | None = None,
+                      advance: bool = True) -> None:
         """Per-particle sums with the walls, and (when `kick`) the second half kick."""
         s, nl, m = self.state, self.nlist, self.model
         plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
-        gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.f_pair, self.tq_i, self.tq_j, s.pos, s.pos_lo,
-               s.vel,
-               s.omega, s.radius, s.inertia, self.force, self.torque, self.xi_wall, self.theta_wall, self.k_wall,
-               self.sub_fz,
-               self.plate_fz, self.plate_fz_sum, plate_z, plate_v, self.overlap, m.table.values, self.grid, self.params,
+        gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.pair_buffers, s.fields(), self.walls_fields,
+               self.force, self.torque, plate_z, plate_v, self.overlap, self.model_fields,
                m.terms if terms is None else terms, self.plate_terms if terms is None else terms & self.plate_terms,
-               self.walls, s.mass, s.flags, self.dt if kick else 0.0, decay, active_backend().compensated)
+               self.walls, self.dt if advance else 0.0, self.dt if kick else 0.0, decay, active_backend().compensated)
 
     # --- diagnostics ----------------------------------------------------------------------
     def kinetic_energy(self) -> float:
@@ -504,9 +385,9 @@ class Simulation:
         self._collect_breaks()
         worst = float(self.overlap[None])
         self.last_overlap = max(self.last_overlap, worst)
-        if worst > self.max_overlap:
+        if worst > self.overlap_limit:
             raise InstabilityError(
-                f"a contact overlap of {worst * 1e-9:.4g} m {where} exceeds the limit {self.max_overlap * 1e-9:.4g} m "
+                f"a contact overlap of {worst * 1e-9:.4g} m {where} exceeds the limit {self.overlap_limit * 1e-9:.4g} m "
                 "(the particle cores interpenetrate): use a smaller time step (dem.time_step_safety), a slower "
                 "plate or a lower target pressure, or raise dem.max_overlap")
         self.overlap[None] = -1.0
@@ -541,7 +422,7 @@ class Simulation:
             out["plate"] = np.array([self.plate.z, self.plate.v, self.plate.force])
         for key, value in self._break_rows().items():
             out[f"break_log.{key}"] = value
-        return out
+        return {**out, **self.scheme.arrays()}
 
     def restore_state(self, saved: dict[str, np.ndarray]) -> None:
         """Continue from `save_state` arrays: the neighbour list is rebuilt from its saved build
@@ -571,6 +452,7 @@ class Simulation:
             self.plate.z, self.plate.v, self.plate.force = (float(v) for v in saved["plate"])
         logged = unprefixed("break_log", saved)
         self.break_log = [logged] if len(logged["bond"]) else []
+        self.scheme.restore(saved)
 
     def snapshot(self, meta: dict | None = None) -> Snapshot:
         """SI snapshot of the current state with its bridges (their intact flags and rest lengths;
@@ -578,39 +460,3 @@ class Simulation:
         self.state.plate_z = self.plate.z if self.plate is not None else float("nan")
         return self.state.to_snapshot(self.bonds, meta={**(meta or {}), "step": self.steps,
                                                         "time_s": self.time * 1e-12})
-
-
-class RigidSimulation(Simulation):
-    """The `rigid` mode: each aggregate one rigid body (`taichi_dem.rigid`). Pairs within a body
-    exert nothing; its bonds stay intact and carry no load. Same arguments as Simulation."""
-
-    modes = ("rigid",)
-
-    def __init__(self, state: ParticleState, model: ContactModel, dt: float, **kw):
-        self.bodies = RigidBodies(state)
-        super().__init__(state, model, dt, **{**kw, "mode": "rigid"})
-
-    def _first_half(self, decay: float) -> float:
-        s, b = self.state, self.bodies
-        return body_kick_drift(b.n, *b.args(), s.pos, s.vel, s.omega, self.nlist.pos_at_build, self.dt, decay)
-
-    def _forces(self, decay: float = 1.0, kick: bool = True) -> None:
-        s, b = self.state, self.bodies
-        self.pair_kernel()
-        self.gather_kernel(decay, kick)
-        body_sums(b.n, b.start, b.members, b.offset, b.quat, self.force, self.torque, b.body_force, b.body_torque)
-        if kick:
-            body_kick(b.n, *b.args(), s.pos, s.vel, s.omega, self.nlist.pos_at_build, self.dt, decay)
-
-    def save_state(self) -> dict[str, np.ndarray]:
-        """`Simulation.save_state` and the bodies' fields (pose, momenta, body forces)."""
-        out = super().save_state()
-        for name, value in vars(self.bodies).items():
-            if isinstance(value, Field):
-                out[f"bodies.{name}"] = value.to_numpy()
-        return out
-
-    def restore_state(self, saved: dict[str, np.ndarray]) -> None:
-        super().restore_state(saved)
-        for name, value in unprefixed("bodies", saved).items():
-            getattr(self.bodies, name).from_numpy(value)

@@ -10,6 +10,7 @@ share a field. A reused field holds its previous contents: owners initialise wha
 import weakref
 from collections import defaultdict
 
+import numpy as np
 import taichi as ti
 
 _free: dict[tuple, list] = defaultdict(list)
@@ -31,6 +32,14 @@ def rounded(size: int) -> int:
     """The power of two at or above `size` (at least 1): capacities that vary a little between
     objects map to one pooled shape."""
     return 1 << max(int(size) - 1, 0).bit_length()
+
+
+def padded(values, capacity: int, dtype=np.int32) -> np.ndarray:
+    """`values` followed by zeros up to `capacity` rows: a host array for a field of that capacity."""
+    values = np.asarray(values)
+    out = np.zeros((capacity, *values.shape[1:]), dtype=dtype)
+    out[: len(values)] = values
+    return out
 
 
 def _new(dtype, shape: tuple, n: int | None):

@@ -1,5 +1,5 @@
 """Time integration: velocity Verlet for translation and rotation of spheres, optional viscous
-background damping, deterministic diagnostics, and time-step control (docs/dem.md).
+background damping and deterministic diagnostics (docs/dem.md); the time step: `time_step.py`.
 
 One step (the force kernels live in `taichi_dem.forces`):
 
@@ -13,20 +13,13 @@ stable). Frozen particles do not move; driven particles move with their own v an
 the forces. Sums (kinetic energy, wall forces) run over fixed blocks in a fixed order, so they
 do not depend on thread scheduling. Kernel units (nm, ps, ag).
 """
-import logging
-import math
-
 import numpy as np
 import taichi as ti
 
+from taichi_dem.backend import active_backend
 from taichi_dem.state import FLAG_DRIVEN, FLAG_FROZEN
 
 SUM_BLOCKS = 256
-log = logging.getLogger("taichi_dem")
-
-
-class UnstableTimeStepError(ValueError):
-    """The requested time step is above the stable limit."""
 
 
 @ti.func
@@ -142,27 +135,23 @@ def first_unhealthy(n: ti.i32, pos: ti.template(), vel: ti.template(), z_low: ti
     return bad
 
 
-def choose_time_step(period: float, time_step: float | None, safety: float, max_safety: float,
-                     allow_unstable: bool) -> float:
-    """dt = safety x period when time_step is None; a given time_step (ps) above max_safety x
-    period is refused unless allow_unstable."""
-    if time_step is None:
-        return safety * period
-    if time_step > max_safety * period and allow_unstable:
-        log.warning("dem.time_step = %.4g s is %.3g x the stable limit %.4g s (dem.max_safety x the period of the "
-                    "stiffest oscillator); running anyway, as dem.allow_unstable_time_step = true", time_step * 1e-12,
-                    time_step / (max_safety * period), max_safety * period * 1e-12)
-    elif time_step > max_safety * period:
-        raise UnstableTimeStepError(
-            f"dem.time_step = {time_step * 1e-12:.4g} s is above the stable limit {max_safety:g} x the "
-            f"period of the stiffest oscillator {period * 1e-12:.4g} s = {max_safety * period * 1e-12:.4g} s; "
-            f"use dem.time_step = \"auto\" (safety {safety:g}) or at most {max_safety * period:.4g} ps, "
-            "or set dem.allow_unstable_time_step = true")
-    return float(time_step)
+class SphereScheme:
+    """Velocity Verlet of free spheres, the integrator of the `single` and `bridges` modes. A
+    scheme gives a `Simulation` the step's first half (`first_half`), what follows the force
+    kernels (`after_forces`; here nothing: `forces.gather` ends with the second half kick) and the
+    arrays it carries between steps (`arrays`, `restore`: none here)."""
 
+    def first_half(self, sim, decay: float) -> float:
+        """First half kick and drift; the largest squared displacement (nm^2) since the last rebuild."""
+        s = sim.state
+        return kick_drift(s.n, s.pos, s.pos_lo, s.vel, s.omega, sim.force, sim.torque, s.mass, s.inertia, s.flags,
+                          sim.dt, decay, sim.nlist.pos_at_build, active_backend().compensated)
 
-def stiffness_from_samples(gaps: np.ndarray, forces: np.ndarray, use: np.ndarray) -> np.ndarray:
-    """Largest |dF/ds| per row of force samples (rows: pairs, columns: gaps), by finite
-    differences over the intervals where `use` (rows, columns - 1) is true."""
-    slope = np.abs(np.diff(forces, axis=1)) / np.diff(gaps)[None, :]
-    return np.where(use, slope, 0.0).max(axis=1)
+    def after_forces(self, sim, decay: float, kick: bool) -> None:
+        """Nothing: the gather kernel has kicked."""
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def restore(self, saved: dict[str, np.ndarray]) -> None:
+        """Nothing to put back."""

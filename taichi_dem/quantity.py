@@ -13,7 +13,7 @@ from functools import lru_cache
 from typing import Annotated, Any
 
 import pint
-from pydantic import BeforeValidator
+from pydantic import BaseModel, BeforeValidator, ConfigDict
 from pydantic_core import PydanticCustomError
 
 from taichi_dem.units import Dim
@@ -43,12 +43,13 @@ _PINT_DIM = {
     Dim.INERTIA: "[mass] * [length] ** 2",
     Dim.STIFFNESS: "[mass] / [time] ** 2",
     Dim.DAMPING: "[mass] / [length] ** 2 / [time]",
+    Dim.POTENTIAL: "[mass] * [length] ** 2 / [time] ** 3 / [current]",
 }
 _SI_UNIT = {
     Dim.DIMENSIONLESS: "", Dim.LENGTH: "m", Dim.AREA: "m^2", Dim.VOLUME: "m^3", Dim.TIME: "s",
     Dim.MASS: "kg", Dim.VELOCITY: "m/s", Dim.ACCELERATION: "m/s^2", Dim.ANGULAR_VELOCITY: "1/s",
     Dim.FORCE: "N", Dim.ENERGY: "J", Dim.PRESSURE: "Pa", Dim.DENSITY: "kg/m^3",
-    Dim.INERTIA: "kg m^2", Dim.STIFFNESS: "N/m", Dim.DAMPING: "N s/m^3",
+    Dim.INERTIA: "kg m^2", Dim.STIFFNESS: "N/m", Dim.DAMPING: "N s/m^3", Dim.POTENTIAL: "V",
 }
 
 
@@ -117,6 +118,12 @@ class QuantitySpec:
         )
 
 
+class Section(BaseModel):
+    """Base of every config section: frozen, unknown keys forbidden."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
 def quantity(dim: Dim, display: str, limit: float | None = None) -> Any:
     """Annotated float type for a config quantity of dimension `dim`, printed in `display`, at
     most `limit` (SI) in magnitude."""
@@ -136,3 +143,4 @@ Energy = quantity(Dim.ENERGY, "J")
 Rate = quantity(Dim.ANGULAR_VELOCITY, "1/ns")
 Stiffness = quantity(Dim.STIFFNESS, "N/m")
 Damping = quantity(Dim.DAMPING, "N*s/m^3")
+Potential = quantity(Dim.POTENTIAL, "mV", limit=10.0)  # a surface potential: tens of mV

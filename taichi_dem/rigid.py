@@ -16,8 +16,12 @@ aggregate are bodies of their own. Kernel units (nm, ps, ag).
 import numpy as np
 import taichi as ti
 
+from taichi.lang.field import Field
+
 from taichi_dem import fieldpool
+from taichi_dem.checkpoint import unprefixed
 from taichi_dem.backend import active_backend
+from taichi_dem.measure import minimum_image
 from taichi_dem.state import FLAG_DRIVEN, ParticleState
 
 
@@ -179,12 +183,12 @@ class RigidBodies:
         self.start = fieldpool.field(self, "rigid.start", ti.i32, nb + 1)
         self.members = fieldpool.field(self, "rigid.members", ti.i32, c)
         self.start.from_numpy(start)
-        self.members.from_numpy(_pad(order, c, np.int32))
+        self.members.from_numpy(fieldpool.padded(order, c, np.int32))
         for name, value in geometry.items():
             dims = value.shape[1] if value.ndim > 1 else None
             size = c if name == "offset" else nb
             setattr(self, name, fieldpool.field(self, f"rigid.{name}", real, size, dims))
-            getattr(self, name).from_numpy(_pad(value, size, np.float64).astype(_np(real)))
+            getattr(self, name).from_numpy(fieldpool.padded(value, size, np.float64).astype(_np(real)))
         for name in ("body_force", "body_torque"):
             setattr(self, name, fieldpool.field(self, f"rigid.{name}", real, nb, 3))
             getattr(self, name).fill(0)
@@ -204,8 +208,7 @@ class RigidBodies:
         i_s = state.inertia.to_numpy()[:n].astype(np.float64)
         first = np.full(nb, n)
         np.minimum.at(first, body, np.arange(n))
-        d = pos - pos[first[body]]
-        d[:, :2] -= box[:2] * np.round(d[:, :2] / box[:2])
+        d = minimum_image(pos - pos[first[body]], box)
         unwrapped = pos[first[body]] + d
         mass = np.bincount(body, m, nb)
         com = np.stack([np.bincount(body, m * unwrapped[:, a], nb) for a in range(3)], axis=1) / mass[:, None]
@@ -228,11 +231,34 @@ class RigidBodies:
                 self.angmom, self.body_force, self.body_torque)
 
 
-def _pad(values: np.ndarray, size: int, dtype) -> np.ndarray:
-    out = np.zeros((size, *values.shape[1:]), dtype)
-    out[: len(values)] = values
-    return out
-
-
 def _np(real):
     return np.float32 if real == ti.f32 else np.float64
+
+
+class RigidScheme:
+    """The `rigid` mode's integrator (`integrate.SphereScheme` has the interface): each aggregate
+    one rigid body, moved by its summed force and torque; pairs within a body exert nothing (the
+    pair kernel's RIGID mode), its bonds stay intact and carry no load."""
+
+    def __init__(self, state: ParticleState):
+        self.bodies = RigidBodies(state)
+
+    def first_half(self, sim, decay: float) -> float:
+        s, b = sim.state, self.bodies
+        return body_kick_drift(b.n, *b.args(), s.pos, s.vel, s.omega, sim.nlist.pos_at_build, sim.dt, decay)
+
+    def after_forces(self, sim, decay: float, kick: bool) -> None:
+        """Body sums of the particle forces, then (when `kick`) the bodies' second half kick."""
+        s, b = sim.state, self.bodies
+        body_sums(b.n, b.start, b.members, b.offset, b.quat, sim.force, sim.torque, b.body_force, b.body_torque)
+        if kick:
+            body_kick(b.n, *b.args(), s.pos, s.vel, s.omega, sim.nlist.pos_at_build, sim.dt, decay)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The bodies' fields (pose, momenta, body forces), prefixed "bodies."."""
+        return {f"bodies.{name}": value.to_numpy() for name, value in vars(self.bodies).items()
+                if isinstance(value, Field)}
+
+    def restore(self, saved: dict[str, np.ndarray]) -> None:
+        for name, value in unprefixed("bodies", saved).items():
+            getattr(self.bodies, name).from_numpy(value)

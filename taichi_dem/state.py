@@ -6,11 +6,15 @@ type (f64, or f32 in the f32 mode); integer data is i32 on every backend.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import taichi as ti
+from taichi.lang.field import Field
 
 from taichi_dem import fieldpool
 from taichi_dem.backend import active_backend
+from taichi_dem.measure import bond_vectors
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
 
@@ -22,12 +26,19 @@ class CapacityError(ValueError):
     """More entries than a fixed-capacity buffer holds."""
 
 
-def _padded(values: np.ndarray, capacity: int, dtype) -> np.ndarray:
-    """`values` followed by zeros up to `capacity` rows."""
-    values = np.asarray(values)
-    out = np.zeros((capacity, *values.shape[1:]), dtype=dtype)
-    out[: len(values)] = values
-    return out
+class StateFields(NamedTuple):
+    """The per-particle fields as one kernel argument (a template: named tuple of pooled fields)."""
+
+    pos: Field
+    pos_lo: Field
+    vel: Field
+    omega: Field
+    radius: Field
+    mass: Field
+    inertia: Field
+    component: Field
+    aggregate: Field
+    flags: Field
 
 
 class ParticleState:
@@ -73,18 +84,18 @@ class ParticleState:
         if inertia is None:
             inertia = 0.4 * np.asarray(mass) * snap.radius**2
         c = self.capacity
-        pos = _padded(to_kernel(snap.pos, Dim.LENGTH), c, np.float64)
+        pos = fieldpool.padded(to_kernel(snap.pos, Dim.LENGTH), c, np.float64)
         self.pos.from_numpy(pos.astype(self._np_real))
         self.pos_lo.from_numpy((pos - pos.astype(self._np_real)).astype(self._np_real) if active_backend().compensated
                                else np.zeros_like(pos, self._np_real))
-        self.vel.from_numpy(_padded(to_kernel(snap.vel, Dim.VELOCITY), c, self._np_real))
-        self.omega.from_numpy(_padded(to_kernel(snap.omega, Dim.ANGULAR_VELOCITY), c, self._np_real))
-        self.radius.from_numpy(_padded(to_kernel(snap.radius, Dim.LENGTH), c, self._np_real))
-        self.mass.from_numpy(_padded(to_kernel(mass, Dim.MASS), c, self._np_real))
-        self.inertia.from_numpy(_padded(to_kernel(inertia, Dim.INERTIA), c, self._np_real))
-        self.component.from_numpy(_padded(snap.component, c, np.int32))
-        self.aggregate.from_numpy(_padded(snap.aggregate, c, np.int32))
-        self.cluster.from_numpy(_padded(snap.cluster, c, np.int32))
+        self.vel.from_numpy(fieldpool.padded(to_kernel(snap.vel, Dim.VELOCITY), c, self._np_real))
+        self.omega.from_numpy(fieldpool.padded(to_kernel(snap.omega, Dim.ANGULAR_VELOCITY), c, self._np_real))
+        self.radius.from_numpy(fieldpool.padded(to_kernel(snap.radius, Dim.LENGTH), c, self._np_real))
+        self.mass.from_numpy(fieldpool.padded(to_kernel(mass, Dim.MASS), c, self._np_real))
+        self.inertia.from_numpy(fieldpool.padded(to_kernel(inertia, Dim.INERTIA), c, self._np_real))
+        self.component.from_numpy(fieldpool.padded(snap.component, c, np.int32))
+        self.aggregate.from_numpy(fieldpool.padded(snap.aggregate, c, np.int32))
+        self.cluster.from_numpy(fieldpool.padded(snap.cluster, c, np.int32))
         self.flags.from_numpy(np.zeros(c, np.int32))
         self.n = snap.n
         self.box = to_kernel(snap.box, Dim.LENGTH)
@@ -103,6 +114,11 @@ class ParticleState:
             cluster=self.cluster.to_numpy()[:n],
             box=to_si(self.box, Dim.LENGTH), plate_z=to_si(self.plate_z, Dim.LENGTH),
             meta=meta or {}, **kw)
+
+    def fields(self) -> StateFields:
+        """The kernels' handle of the per-particle fields."""
+        return StateFields(self.pos, self.pos_lo, self.vel, self.omega, self.radius, self.mass, self.inertia,
+                           self.component, self.aggregate, self.flags)
 
     def positions(self) -> np.ndarray:
         """Positions of the live particles (nm, float64): pos + pos_lo."""
@@ -155,20 +171,19 @@ class BondTable:
         if snap.n_bonds > table.capacity:
             raise CapacityError(f"{snap.n_bonds} bonds exceed the bond capacity {table.capacity}")
         pairs = np.sort(snap.bonds, axis=1).astype(np.int64)
-        d = snap.pos[pairs[:, 1]] - snap.pos[pairs[:, 0]]
-        d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
+        d, length0 = bond_vectors(snap)
+        d = np.where((pairs[:, :1] == snap.bonds[:, :1]), d, -d)  # from pairs[:, 0] to pairs[:, 1]
         r = np.linalg.norm(d, axis=1)
-        length0 = np.where(np.isfinite(snap.bond_length0), snap.bond_length0, r)
         real = np.float32 if active_backend().real == ti.f32 else np.float64
         zeros = np.zeros((snap.n_bonds, 3))
         table.data.from_numpy({
-            "i": _padded(pairs[:, 0], table.capacity, np.int32), "j": _padded(pairs[:, 1], table.capacity, np.int32),
-            "intact": _padded(snap.bond_intact.astype(np.int32), table.capacity, np.int32),
-            "r_sb": _padded(to_kernel(snap.bond_r, Dim.LENGTH), table.capacity, real),
-            "length0": _padded(to_kernel(length0, Dim.LENGTH), table.capacity, real),
+            "i": fieldpool.padded(pairs[:, 0], table.capacity, np.int32), "j": fieldpool.padded(pairs[:, 1], table.capacity, np.int32),
+            "intact": fieldpool.padded(snap.bond_intact.astype(np.int32), table.capacity, np.int32),
+            "r_sb": fieldpool.padded(to_kernel(snap.bond_r, Dim.LENGTH), table.capacity, real),
+            "length0": fieldpool.padded(to_kernel(length0, Dim.LENGTH), table.capacity, real),
             "f_n": np.zeros(table.capacity, real), "m_t": np.zeros(table.capacity, real),
-            "normal": _padded(d / np.maximum(r, 1e-300)[:, None], table.capacity, real),
-            "f_s": _padded(zeros, table.capacity, real), "m_b": _padded(zeros, table.capacity, real)})
+            "normal": fieldpool.padded(d / np.maximum(r, 1e-300)[:, None], table.capacity, real),
+            "f_s": fieldpool.padded(zeros, table.capacity, real), "m_b": fieldpool.padded(zeros, table.capacity, real)})
         table.n = snap.n_bonds
         table.pairs = pairs
         return table

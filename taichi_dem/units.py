@@ -15,9 +15,10 @@ energy, torque         ag nm^2/ps^2                1e-15 J
 pressure, stress       ag/(nm ps^2)                1e12 Pa
 density                ag/nm^3                     1e6 kg/m^3
 moment of inertia      ag nm^2                     1e-39 kg m^2
+electric potential     ag nm^2/(ps^3 A)            1e-3 V
 =====================  ==========================  ================
 
-A quantity is named by its dimension: exponents of (length, time, mass).
+A quantity is named by its dimension: exponents of (length, time, mass, current).
 """
 from __future__ import annotations
 
@@ -31,29 +32,31 @@ MASS_SI = 1e-21  # kg per kernel mass unit
 
 
 class Dim(Enum):
-    """Physical dimensions as exponents of (length, time, mass)."""
+    """Physical dimensions as exponents of (length, time, mass, electric current); the kernel
+    unit of current is the ampere, so the kernel unit of electric potential is 1 mV."""
 
-    DIMENSIONLESS = (0, 0, 0)
-    LENGTH = (1, 0, 0)
-    AREA = (2, 0, 0)
-    VOLUME = (3, 0, 0)
-    TIME = (0, 1, 0)
-    MASS = (0, 0, 1)
-    VELOCITY = (1, -1, 0)
-    ACCELERATION = (1, -2, 0)
-    ANGULAR_VELOCITY = (0, -1, 0)
-    FORCE = (1, -2, 1)
-    ENERGY = (2, -2, 1)
-    PRESSURE = (-1, -2, 1)
-    DENSITY = (-3, 0, 1)
-    INERTIA = (2, 0, 1)
-    STIFFNESS = (0, -2, 1)  # N/m
-    DAMPING = (-2, -1, 1)  # N s/m^3
+    DIMENSIONLESS = (0, 0, 0, 0)
+    LENGTH = (1, 0, 0, 0)
+    AREA = (2, 0, 0, 0)
+    VOLUME = (3, 0, 0, 0)
+    TIME = (0, 1, 0, 0)
+    MASS = (0, 0, 1, 0)
+    VELOCITY = (1, -1, 0, 0)
+    ACCELERATION = (1, -2, 0, 0)
+    ANGULAR_VELOCITY = (0, -1, 0, 0)
+    FORCE = (1, -2, 1, 0)
+    ENERGY = (2, -2, 1, 0)
+    PRESSURE = (-1, -2, 1, 0)
+    DENSITY = (-3, 0, 1, 0)
+    INERTIA = (2, 0, 1, 0)
+    STIFFNESS = (0, -2, 1, 0)  # N/m
+    DAMPING = (-2, -1, 1, 0)  # N s/m^3
+    POTENTIAL = (2, -3, 1, -1)  # V
 
     @property
     def si_per_kernel(self) -> float:
         """SI value of one kernel unit of this dimension."""
-        length, time, mass = self.value
+        length, time, mass, _current = self.value
         return LENGTH_SI**length * TIME_SI**time * MASS_SI**mass
 
 

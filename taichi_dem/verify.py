@@ -10,7 +10,8 @@ conserves it up to an error bounded in time and of order (omega dt)^2 (docs/time
 import numpy as np
 
 from taichi_dem.backend import active_backend
-from taichi_dem.dem import Simulation, _normal_forces, dem_state, time_step_for
+from taichi_dem.dem import Simulation, dem_state
+from taichi_dem.time_step import normal_forces, time_step_for
 from taichi_dem.config import ContactSection, DemSection
 from taichi_dem.model import ContactModel
 from taichi_dem.snapshot import Snapshot
@@ -21,8 +22,8 @@ SCENE_CAPACITY = 64
 def pair_potential(model: ContactModel, r_i: float, r_j: float, samples: int = 40_001):
     """(gaps, U): the normal-force potential (energy units) of a resting pair of nominal radii
     r_i, r_j (nm) from the deepest overlap (cores touching) to 0.01 nm beyond the reach."""
-    gaps = np.linspace(model.delta_h - model.max_overlap, model.reach + 0.01, samples)
-    f = _normal_forces(model, np.array([r_i]), np.array([r_j]), gaps, model.terms)[0]
+    gaps = np.linspace(model.delta_h - model.core_contact_overlap, model.reach + 0.01, samples)
+    f = normal_forces(model, np.array([r_i]), np.array([r_j]), gaps, model.terms)[0]
     work = 0.5 * (f[1:] + f[:-1]) * np.diff(gaps)
     return gaps, np.append(np.cumsum(work[::-1])[::-1], 0.0)
 

@@ -16,10 +16,11 @@ def make_sim(pos_nm, radii_nm, box_nm=(100.0, 100.0, 100.0), *, substrate=False,
     the material `bridge` (a SinterBridgeSection; default the TiO2 one), in the bridges mode.
     `sim_class`: a Simulation subclass to build instead."""
     from taichi_dem.config import SinterBridgeSection
-    from taichi_dem.dem import Simulation, bond_geometry, dem_state, time_step_for
+    from taichi_dem.dem import Simulation, dem_state
     from taichi_dem.model import ContactModel
     from taichi_dem.physics.sinter_bridge import BridgeModel, bridge_radius
     from taichi_dem.state import BondTable
+    from taichi_dem.time_step import bond_geometry, time_step_for
 
     pos = np.asarray(pos_nm, float).reshape(-1, 3)
     radii = np.asarray(radii_nm, float).reshape(-1)
@@ -46,9 +47,10 @@ def positions(sim) -> np.ndarray:
     return sim.state.positions()
 
 
-def normal_forces(model, r_i, r_j, gaps, terms):
-    """Normal force (kernel units) of resting pairs at nominal gaps, by the kernels' laws."""
-    from taichi_dem.dem import _normal_forces
+def normal_forces(model, r_i, r_j, gaps, terms, c_i=0, c_j=0):
+    """Normal force (kernel units) of resting pairs of components c_i, c_j at nominal gaps, by the
+    kernels' laws."""
+    from taichi_dem.time_step import normal_forces as kernel_normal_forces
 
-    return _normal_forces(model, np.atleast_1d(np.asarray(r_i, float)), np.atleast_1d(np.asarray(r_j, float)),
-                          np.asarray(gaps, float), terms)
+    return kernel_normal_forces(model, np.atleast_1d(np.asarray(r_i, float)), np.atleast_1d(np.asarray(r_j, float)),
+                          np.asarray(gaps, float), terms, c_i, c_j)

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taichi_dem.physics.adhesion import capillary_force, size_class, surface_tension, water_layer
+from taichi_dem.physics.capillary import capillary_force, size_class, surface_tension, water_layer
 
 @lru_cache(maxsize=None)
 def default_model(radius_nm: float):

@@ -180,7 +180,7 @@ def test_rigid_mode_keeps_every_aggregate_exact(compacted):
 
 def test_free_rigid_aggregate_conserves_angular_momentum_and_energy(backend):
     from taichi_dem.config import ContactSection
-    from taichi_dem.dem import RigidSimulation, dem_state
+    from taichi_dem.dem import Simulation, dem_state
     from taichi_dem.model import ContactModel
     from taichi_dem.snapshot import Snapshot
 
@@ -190,8 +190,8 @@ def test_free_rigid_aggregate_conserves_angular_momentum_and_energy(backend):
                     vel=np.array([[1.0, 0, 0]] * 5), omega=np.zeros((5, 3)))
     model = ContactModel.from_config(ContactSection(), radius * 1e9)
     state = dem_state(snap, model, 64)
-    sim = RigidSimulation(state, model, 0.2, substrate=False)
-    b = sim.bodies
+    sim = Simulation(state, model, 0.2, substrate=False, mode="rigid")
+    b = sim.scheme.bodies
     b.angmom.from_numpy(np.pad(np.array([[3e-2, -2e-2, 5e-2]]), ((0, b.angmom.shape[0] - 1), (0, 0))))
     energy0 = None
     for _ in range(20):

@@ -84,7 +84,7 @@ def test_sliding_gives_a_sawtooth_of_the_slip_length(backend):
     f = np.abs(np.array(force))
     r_dem = 2.575
     area = math.pi * (r_dem**2 - 2.5**2)
-    peak = sim.model.tau_s * area
+    peak = sim.model.pair()["shear_strength"] * area
     assert f.max() == pytest.approx(peak, rel=0.005)
     resets = np.flatnonzero(f[1:] < 0.1 * f[:-1]) + 1
     assert len(resets) >= 3
@@ -103,8 +103,8 @@ def test_rolling_torque_opposes_the_rolling_rotation(backend):
                       flags=[FLAG_FROZEN, FLAG_DRIVEN], tangential=False)
     r_dem = 2.575
     area = math.pi * (r_dem**2 - 2.5**2)
-    cap = sim.model.tau_r * area * r_dem / 2
-    k_r = sim.model.tau_s * area / sim.model.slip_length * (r_dem / 2) ** 2
+    cap = sim.model.pair()["rolling_strength"] * area * r_dem / 2
+    k_r = sim.model.pair()["shear_strength"] * area / sim.model.pair()["slip_length"] * (r_dem / 2) ** 2
     sim.run(1)
     torque = sim.torque.to_numpy()[1]
     assert torque[1] == pytest.approx(-k_r * w * sim.dt, rel=1e-6)
@@ -165,8 +165,8 @@ def test_history_survives_a_rebuild(backend):
 
 def test_time_step_above_the_limit_is_refused(backend):
     from taichi_dem.config import ContactSection, DemSection
-    from taichi_dem.dem import time_step_for
-    from taichi_dem.integrate import UnstableTimeStepError
+    from taichi_dem.time_step import time_step_for
+    from taichi_dem.time_step import UnstableTimeStepError
     from taichi_dem.model import ContactModel
 
     model = ContactModel.from_config(ContactSection(), np.array([2.5]))
@@ -230,7 +230,7 @@ def test_tangential_history_turns_with_the_contact_plane(backend):
     """rotate_into_plane keeps the length of the history and makes it normal to the new contact normal."""
     import taichi as ti
 
-    from taichi_dem.physics.nonbonded import rotate_into_plane
+    from taichi_dem.physics.geometry import rotate_into_plane
 
     @ti.kernel
     def turned(xi: ti.types.vector(3, ti.f64), n: ti.types.vector(3, ti.f64)) -> ti.types.vector(3, ti.f64):

@@ -7,7 +7,6 @@ moments."""
 import contextlib
 import io
 import shutil
-import sys
 import tomllib
 from pathlib import Path
 

@@ -33,10 +33,10 @@ class Torqued(Simulation):
 
     external = (0.0, 0.0, 0.0)
 
-    def _forces(self, decay: float = 1.0, kick: bool = True) -> None:
+    def _forces(self, decay: float = 1.0, kick: bool = True, advance: bool = True) -> None:
         s = self.state
-        self.pair_kernel()
-        self.gather_kernel(1.0, kick=False)
+        self.pair_kernel(advance=advance)
+        self.gather_kernel(1.0, kick=False, advance=advance)
         _torque_and_kick(s.n, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags,
                          self.dt if kick else 0.0, decay, self.external)
 
@@ -47,14 +47,15 @@ def _laws(sim):
     d = R + m.contact_shell
     area = math.pi * (d * d - R * R)  # spheres of radius d at centre distance 2R
     r_star = d / 2
-    return m.tau_r * area * r_star, m.tau_s * area / m.slip_length * r_star**2, float(sim.state.inertia[1])
+    p = m.pair()
+    return p["rolling_strength"] * area * r_star, p["shear_strength"] * area / p["slip_length"] * r_star**2, \
+        float(sim.state.inertia[1])
 
 
 def _scene(fraction, dt_scale=1.0, damping=0.0):
     sim, step = make_sim([[C, C, C], [C + 2 * R, C, C]], [R, R], flags=[FLAG_FROZEN, 0], tangential=False,
                          sim_class=Torqued, background_damping=damping)
     sim.dt = step.dt * dt_scale
-    sim.params, sim.grid = sim.model.fields(sim, sim.dt)
     m_r, k_r, inertia = _laws(sim)
     sim.external = (0.0, fraction * m_r, 0.0)
     sim.evaluate_forces()

@@ -36,7 +36,6 @@ def test_axial_oscillation_frequency(backend):
     sim, step = bonded_pair(vel=[[-v, 0, 0], [v, 0, 0]])
     dt = 0.01 * step.period
     sim.dt = dt
-    sim.params, sim.grid = sim.model.fields(sim, dt)
     gaps = []
     for _ in range(300):
         sim.run(10, check=False)
@@ -190,7 +189,6 @@ def test_undamped_bonded_pair_conserves_energy(backend):
     vel -= vel.mean(axis=0)
     sim, step = bonded_pair(vel=vel, omega=omega)
     sim.dt = 1e-4 * step.period
-    sim.params, sim.grid = sim.model.fields(sim, sim.dt)
     energies = []
     for _ in range(100):
         sim.run(1000)

@@ -36,13 +36,13 @@ def test_period_from_the_stiffest_overlap_on_the_reduced_mass(backend):
     sphere on a wall (mass m); no tangential spring, so the normal contact sets the period."""
     from dem_helpers import normal_forces
     from taichi_dem.config import ContactSection, DemSection
-    from taichi_dem.dem import time_step_for
+    from taichi_dem.time_step import time_step_for
     from taichi_dem.model import CAPILLARY, ContactModel
 
     model = ContactModel.from_config(ContactSection(tangential=False, rolling=False), np.array([1.5]))
     step = time_step_for(model, np.array([1.5]), DemSection())
     mass = float(model.mass(1.5))
-    gaps = np.linspace(model.delta_h - model.max_overlap, model.reach, 20_001)
+    gaps = np.linspace(model.delta_h - model.core_contact_overlap, model.reach, 20_001)
     w2 = []
     for other, reduced in ((1.5, mass / 2), (-1.0, mass)):
         f = normal_forces(model, 1.5, other, gaps, model.terms)[0]

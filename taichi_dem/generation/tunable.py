@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
+from taichi_dem.fieldpool import padded
 from taichi_dem.state import CapacityError
 
 log = logging.getLogger(__name__)
@@ -200,13 +201,13 @@ class TunableGrower:
         agg_start = np.concatenate([[0], np.cumsum(agg_sizes)[:-1]])
         aggregate_of = np.repeat(np.arange(na), agg_sizes)
         p_cap, c_cap, a_cap = self.capacity
-        self.rad.from_numpy(_padded(radius, p_cap, np.float64))
-        self.c_start.from_numpy(_padded(np.concatenate([[0], np.cumsum(sizes)[:-1]]), c_cap))
-        self.c_size.from_numpy(_padded(sizes, c_cap))
-        self.c_agg.from_numpy(_padded(np.repeat(np.arange(na), n_clusters), c_cap))
-        self.a_start.from_numpy(_padded(agg_start, a_cap))
-        self.a_size.from_numpy(_padded(agg_sizes, a_cap))
-        self.a_mean_r.from_numpy(_padded(np.bincount(aggregate_of, radius, minlength=na) / agg_sizes, a_cap,
+        self.rad.from_numpy(padded(radius, p_cap, np.float64))
+        self.c_start.from_numpy(padded(np.concatenate([[0], np.cumsum(sizes)[:-1]]), c_cap))
+        self.c_size.from_numpy(padded(sizes, c_cap))
+        self.c_agg.from_numpy(padded(np.repeat(np.arange(na), n_clusters), c_cap))
+        self.a_start.from_numpy(padded(agg_start, a_cap))
+        self.a_size.from_numpy(padded(agg_sizes, a_cap))
+        self.a_mean_r.from_numpy(padded(np.bincount(aggregate_of, radius, minlength=na) / agg_sizes, a_cap,
                                          np.float64))
         self.a_status.fill(PENDING)
         self.a_attempt.fill(0)
@@ -349,7 +350,7 @@ class TunableGrower:
         m = len(pairs.agg)
         for field, values in ((self.q_agg, pairs.agg), (self.q_start, pairs.start), (self.q_size_a, pairs.size_a),
                               (self.q_size_b, pairs.size_b)):
-            field.from_numpy(_padded(values, self.pair_capacity))
+            field.from_numpy(padded(values, self.pair_capacity))
         self.n_pairs = m
 
     @ti.func
@@ -527,7 +528,7 @@ class TunableGrower:
             log.warning("touching-pair buffer overflow: %d pairs for capacity %d; re-allocating", total,
                         self.touch_capacity)
             self._allocate_touching(2 * total)
-        self.a_touch_start.from_numpy(_padded(np.concatenate([[0], np.cumsum(counts)[:-1]]), self.capacity[2]))
+        self.a_touch_start.from_numpy(padded(np.concatenate([[0], np.cumsum(counts)[:-1]]), self.capacity[2]))
         self._fill_touching(factor, self.touching)
         return self.touching.to_numpy()[:total].astype(np.int64)
 
@@ -608,12 +609,6 @@ def pairing_levels(cluster_sizes: list[np.ndarray]) -> list[Pairs]:
 
 def _power_of_two(x: int, least: int = 64) -> int:
     return max(least, 1 << max(int(x) - 1, 0).bit_length())
-
-
-def _padded(values: np.ndarray, capacity: int, dtype=np.int32) -> np.ndarray:
-    out = np.zeros(capacity, dtype)
-    out[: len(values)] = values
-    return out
 
 
 def split_clusters(n_particles: int, cluster_size: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Capillary adhesion of TiO2 nanoparticles (docs/dem.md, Laube et al. 2018): the toroidal
+"""Capillary adhesion of TiO2 nanoparticles (docs/models/capillary.md, Laube et al. 2018): the toroidal
 meniscus in equilibrium with the vapour (Kelvin equation), tabulated once per run over the gap
 and the effective radius, and read in the kernels by rupture-aligned interpolation
 (`CapillaryTable`, docs/capillary_table.md).
@@ -22,18 +22,36 @@ TIP3P to real water. The code keeps this value unrounded (0.1335 N/m for the 4 n
 nominal gap s = r - R_1 - R_2 (so D = s + 2 water_shell - 2 h_w) as a fraction of the way from
 touching cores to that radius's rupture gap, and holds one slab per surface-tension class.
 
-The solvation force is a closed form and is evaluated in the kernels (`nonbonded.solvation`).
+The law's keys (relative humidity, table resolution) are one value for the run: the meniscus is
+water, and its surface tension depends on the size class, not on the component.
 """
 
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 
+from typing import Annotated
+
 import numpy as np
 import taichi as ti
+from pydantic import Field, StrictBool, model_validator
 
 from taichi_dem import fieldpool
+from taichi_dem.physics.law import Key
+from taichi_dem.quantity import Length, Section
 from taichi_dem.units import Dim, to_kernel
+
+NAME = "capillary"
+BIT = 1
+KEYS = (Key("relative_humidity", Dim.DIMENSIONLESS, "run", table=False),
+        Key("table_gap_step", Dim.LENGTH, "run", table=False),
+        Key("table_radius_nodes", Dim.DIMENSIONLESS, "run", table=False))
+# A dry contact (relative_humidity = 0, capillary off) still calibrates k_n from the meniscus
+# force at contact (hertz.repulsion_stiffness), which is the same at every humidity of the flat
+# start of the data tables (surface tension and water layer constant up to RH 0.12); it is taken
+# at this humidity, the dry limit.
+DRY_CALIBRATION_RH = 0.01
+GridT = ti.types.struct(s_lo=ti.f64, ns=ti.i32, r_lo=ti.f64, dlogr=ti.f64, nr=ti.i32)  # CapillaryGrid in a kernel
 
 MOLAR_VOLUME = 1.8047731e-5  # m^3/mol, water
 GAS_CONSTANT = 8.314462618  # J/(mol K)
@@ -274,8 +292,31 @@ def _along(rows: np.ndarray, u: np.ndarray, ns: int) -> np.ndarray:
     return rows[:, i[0]] * (1 - w) + rows[:, i[0] + 1] * w
 
 
+class Config(Section):
+    """The meniscus: relative humidity (0, dry, only with the capillary term off) and the force
+    table's gap spacing (at most) and number of log-spaced radius nodes (docs/capillary_table.md)."""
+
+    capillary: StrictBool = True
+    relative_humidity: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.5
+    table_gap_step: Annotated[Length, Field(gt=0, le=0.1e-9)] = 0.002e-9
+    table_radius_nodes: Annotated[int, Field(ge=2, le=4096)] = 32
+
+    @model_validator(mode="after")
+    def _humid_for_capillary(self) -> "Config":
+        if self.capillary and self.relative_humidity == 0.0:
+            raise ValueError("relative_humidity = 0 (dry) leaves no meniscus: set contact.capillary = false, or a "
+                             "humidity 0 < relative_humidity < 1")
+        return self
+
+
 @ti.func
-def capillary(values: ti.template(), grid: ti.template(), s, r_w, cls: ti.i32):
+def normal(c, P: ti.template(), M: ti.template()):
+    """F_cap of a contact (ContactT) from the run's table M.table, M.grid."""
+    return interpolate(M.table, M.grid[None], c.s, c.r_w, c.cls)
+
+
+@ti.func
+def interpolate(values: ti.template(), grid: ti.template(), s, r_w, cls: ti.i32):
     """F_cap (kernel force units, < 0 attraction) at nominal gap s (nm) and meniscus radius r_w
     (nm) for surface-tension class cls, rupture-aligned (`CapillaryTable`): the rupture gap of r_w
     is interpolated between its radius nodes (log-spaced), then both nodes are read at the same

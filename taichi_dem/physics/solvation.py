@@ -1,0 +1,49 @@
+"""Oscillatory solvation force of the structured water between TiO2 cores
+(docs/models/solvation.md):
+
+    F_solv = F_0 cos(2 pi D / p) exp(-D / p),   F_0 = solvation_force + solvation_force_slope R_c,
+
+for core gap D >= solvation_min_gap (else 0); R_c = 2 r_1 r_2 / (r_1 + r_2) the harmonic core
+radius (2 r_1 for a wall). Kernel units: D, R_c, p in nm, forces ag nm/ps^2.
+"""
+import math
+from typing import Annotated
+
+import taichi as ti
+from pydantic import Field, StrictBool
+
+from taichi_dem.physics.law import Key, arithmetic, geometric
+from taichi_dem.quantity import Force, Length, Section, Stiffness
+from taichi_dem.units import Dim
+
+NAME = "solvation"
+BIT = 2
+KEYS = (Key("solvation_force", Dim.FORCE, mix=geometric),
+        Key("solvation_force_slope", Dim.STIFFNESS, mix=geometric),
+        Key("solvation_period", Dim.LENGTH, mix=arithmetic),
+        Key("solvation_min_gap", Dim.LENGTH, mix=arithmetic))
+
+
+class Config(Section):
+    """F_0 = solvation_force + solvation_force_slope x R_c, period p, smallest core gap."""
+
+    solvation: StrictBool = True
+    solvation_force: Force = -11.0e-9
+    solvation_force_slope: Stiffness = -2.4
+    solvation_period: Annotated[Length, Field(gt=0)] = 0.21e-9
+    solvation_min_gap: Annotated[Length, Field(ge=0)] = 0.0525e-9
+
+
+@ti.func
+def force(core_gap, r_core, f0_const, f0_slope, period, min_gap):
+    """F_solv at core gap D (nm) for harmonic core radius R_c (nm); 0 below min_gap."""
+    f = 0.0
+    if core_gap >= min_gap:
+        f = (f0_const + f0_slope * r_core) * ti.cos(2.0 * math.pi * core_gap / period) * ti.exp(-core_gap / period)
+    return f
+
+
+@ti.func
+def normal(c, P: ti.template(), M: ti.template()):
+    return force(c.core_gap, c.r_c, P.solvation_force, P.solvation_force_slope, P.solvation_period,
+                 P.solvation_min_gap)
