@@ -1,2 +1,8 @@
-"""Analysis of saved states: reads `state.npz` snapshots (taichi_dem.snapshot) and plain arrays,
-never the DEM internals. Writers for VTK live in `analysis.vtk_io`."""
+"""Analysis of saved states (`taichi_dem.analysis`, installed from the repository's `analysis/`
+folder): reads `state.npz` snapshots (taichi_dem.snapshot) and plain arrays, never the DEM
+internals. `analyze` runs the whole analysis of a state (the CLI's `analyze`); writers for VTK live
+in `taichi_dem.analysis.vtk_io`. The porosity, pore-size and projection kernels need Taichi
+started (`taichi_dem.init`, or a `taichi_dem.run` before)."""
+from taichi_dem.analysis.report import analyze
+
+__all__ = ["analyze"]

@@ -3,41 +3,14 @@ ensemble fit of N = kf (Rg/a)^Df, and bonded coordination by kind (docs/analysis
 
 Rg is the law's radius of gyration, Rg^2 = (1/N) sum |r_i - r_cm|^2 + a^2 with a the aggregate's
 arithmetic mean radius; `rg_point_mass` is the first term alone. Aggregates are made contiguous
-along their bonds (`unwrapped_positions`), so they may be wider than the box.
+along their bonds (`measure.unwrapped_positions`), so they may be wider than the box.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from taichi_dem.measure import unwrapped_positions
 from taichi_dem.snapshot import Snapshot
-
-
-def unwrapped_positions(snap: Snapshot) -> np.ndarray:
-    """Positions with every aggregate made contiguous: walking its bonds from its first particle,
-    each bonded neighbour is put at the minimum image (x, y) of its partner. Vectorised over
-    bonds, one pass per level of the bond graph; particles without bonds keep their position."""
-    pos = snap.pos.copy()
-    bonds = snap.bonds[(snap.aggregate[snap.bonds[:, 0]] == snap.aggregate[snap.bonds[:, 1]])
-                       & (snap.aggregate[snap.bonds[:, 0]] >= 0)] if snap.n_bonds else np.zeros((0, 2), int)
-    placed = np.zeros(snap.n, bool)
-    first = np.unique(snap.aggregate, return_index=True)[1]
-    placed[first] = True
-    placed[np.bincount(bonds.reshape(-1), minlength=snap.n) == 0] = True
-    box = snap.box[:2]
-    while len(bonds):
-        forward = placed[bonds[:, 0]] & ~placed[bonds[:, 1]]
-        backward = placed[bonds[:, 1]] & ~placed[bonds[:, 0]]
-        if not (forward.any() or backward.any()):
-            break
-        for src, dst in ((bonds[forward, 0], bonds[forward, 1]), (bonds[backward, 1], bonds[backward, 0])):
-            dst, keep = np.unique(dst, return_index=True)
-            src = src[keep]
-            d = pos[dst] - pos[src]
-            d[:, :2] -= box * np.round(d[:, :2] / box)
-            pos[dst] = pos[src] + d
-            placed[dst] = True
-        bonds = bonds[~(placed[bonds[:, 0]] & placed[bonds[:, 1]])]
-    return pos
 
 
 def aggregate_table(snap: Snapshot) -> dict[str, np.ndarray]:
@@ -79,3 +52,23 @@ def coordination(snap: Snapshot) -> dict[str, float]:
     n = max(snap.n, 1)
     return {"bonded": 2.0 * len(b) / n, "homogeneous": 2.0 * float((~het).sum()) / n,
             "heterogeneous": 2.0 * float(het.sum()) / n}
+
+
+def morphology(snap: Snapshot, fractal_dimension: float, prefactor: float) -> tuple[dict[str, np.ndarray], dict]:
+    """(table, summary) of the aggregates of a state: `aggregate_table` with Rg/a and the error of
+    each aggregate against the target law N = prefactor (Rg/a)^fractal_dimension ("law_error"),
+    and the ensemble fits (Rg with and without the a^2 term), bonded coordination and composition."""
+    table = aggregate_table(snap)
+    rg_a, rgpm_a = table["rg"] / table["a"], table["rg_point_mass"] / table["a"]
+    df, kf = fit_fractal(table["n"], rg_a)
+    multi = table["n"] > 1
+    df_pm, kf_pm = fit_fractal(table["n"][multi], rgpm_a[multi]) if multi.sum() > 1 else (float("nan"),) * 2
+    table = {**table, "rg_over_a": rg_a, "law_error": table["n"] / (prefactor * rg_a**fractal_dimension) - 1.0}
+    return table, {
+        "aggregates": int(len(table["n"])), "particles": snap.n, "bridges": snap.n_bonds,
+        "fit": {"fractal_dimension": df, "prefactor": kf, "definition": "Rg^2 = point-mass Rg^2 + a^2, "
+                "a = mean radius of the aggregate"},
+        "fit_point_mass_rg": {"fractal_dimension": df_pm, "prefactor": kf_pm},
+        "coordination": coordination(snap), "fraction_a": float((snap.component == 0).mean()),
+        "mean_primary_radius_m": float(snap.radius.mean()), "mean_particles_per_aggregate": float(table["n"].mean()),
+    }

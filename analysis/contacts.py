@@ -9,6 +9,7 @@ Coordination numbers are contacts per particle, averaged over all particles.
 import numpy as np
 from scipy.spatial import cKDTree
 
+from taichi_dem.measure import is_bonded, minimum_image
 from taichi_dem.snapshot import Snapshot
 
 KINDS = ("total", "bonded", "non_bonded", "homogeneous", "heterogeneous")
@@ -25,8 +26,7 @@ def pairs_within(snap: Snapshot, factor: float = 1.0, reach: float = 0.0) -> np.
     cut = factor * 2.0 * float(snap.radius.max()) + reach
     tree = cKDTree(p, boxsize=[snap.box[0], snap.box[1], p[:, 2].max() + 2.0 * cut])  # z too tall to wrap
     pairs = tree.query_pairs(cut, output_type="ndarray")
-    d = p[pairs[:, 1]] - p[pairs[:, 0]]
-    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
+    d = minimum_image(p[pairs[:, 1]] - p[pairs[:, 0]], snap.box)
     close = np.linalg.norm(d, axis=1) < factor * (snap.radius[pairs[:, 0]] + snap.radius[pairs[:, 1]]) + reach
     pairs = np.sort(pairs[close], axis=1).astype(np.int64)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
@@ -40,9 +40,7 @@ def contact_pairs(snap: Snapshot, factor: float = 1.01) -> np.ndarray:
 def contact_kinds(snap: Snapshot, pairs: np.ndarray) -> dict[str, np.ndarray]:
     """Boolean masks over `pairs`: bonded (an intact bridge joins the pair), non_bonded,
     homogeneous, heterogeneous, and total (all True)."""
-    intact = np.sort(snap.bonds[snap.bond_intact], axis=1).astype(np.int64)
-    keys = pairs[:, 0].astype(np.int64) * snap.n + pairs[:, 1]
-    bonded = np.isin(keys, intact[:, 0] * snap.n + intact[:, 1])
+    bonded = is_bonded(pairs, snap)
     het = snap.component[pairs[:, 0]] != snap.component[pairs[:, 1]]
     return {"total": np.ones(len(pairs), bool), "bonded": bonded, "non_bonded": ~bonded,
             "homogeneous": ~het, "heterogeneous": het}

@@ -17,7 +17,7 @@ Kernels take ndarrays, so they compile once per process whatever the grid.
 import numpy as np
 import taichi as ti
 
-from analysis.pages import small_pages
+from taichi_dem.analysis.pages import small_pages
 
 UNREACHED = 2**31 - 1  # squared distance of a point no solid point reaches (a grid without solid)
 _ENVELOPE_INF = 1e30  # beyond any bound (a representable f32 too)

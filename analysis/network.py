@@ -28,7 +28,8 @@ import pyamg
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from analysis.contacts import pairs_within
+from taichi_dem.analysis.contacts import pairs_within
+from taichi_dem.measure import is_bonded, minimum_image
 from taichi_dem.snapshot import Snapshot
 
 
@@ -152,10 +153,9 @@ def film_edges(snap: Snapshot, el: Electrical) -> tuple[np.ndarray, np.ndarray, 
     half = rho / (np.pi * snap.radius)  # bulk of one particle half, ohm
     bonds = np.sort(snap.bonds[snap.bond_intact], axis=1).astype(np.int64)
     pairs = pairs_within(snap, 1.0, max(2.0 * el.contact_shell, el.tunnel_range))
-    pairs = pairs[~np.isin(pairs[:, 0] * snap.n + pairs[:, 1], bonds[:, 0] * snap.n + bonds[:, 1])]
+    pairs = pairs[~is_bonded(pairs, snap)]
     i, j = pairs[:, 0], pairs[:, 1]
-    d = snap.pos[j] - snap.pos[i]
-    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
+    d = minimum_image(snap.pos[j] - snap.pos[i], snap.box)
     r = np.linalg.norm(d, axis=1)
     d_i, d_j = snap.radius[i] + el.contact_shell, snap.radius[j] + el.contact_shell
     x = (r**2 + d_i**2 - d_j**2) / (2 * r)

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from analysis.distance import spread, squared_distance, worker_runs
-from analysis.pages import small_pages
+from taichi_dem.analysis.distance import spread, squared_distance, worker_runs
+from taichi_dem.analysis.pages import small_pages
 
 BLOCK = 4  # points per block edge: 4^3 = 64 bits of a mask word
 FIELD = (1 << 21) - 1  # a centre packs its i, j, k in 21 bits each

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.voxels import Grid, chunks, solid_chunk
+from taichi_dem.analysis.voxels import Grid, chunks, solid_chunk
+from taichi_dem.measure import film_height
 from taichi_dem.snapshot import Snapshot
 
 MAX_CHUNK_POINTS = 64_000_000  # grid points per chunk (one byte each)
@@ -33,11 +34,6 @@ class PorosityResult:
         return {"porosity": self.porosity, "film_height_m": self.film_height * 1e-9,
                 "evaluated_to_m": self.z_top * 1e-9, "grid_points": [self.grid.nx, self.grid.ny, self.grid.nz],
                 "grid_spacing_m": [self.grid.hx * 1e-9, self.grid.hy * 1e-9, self.grid.hz * 1e-9]}
-
-
-def film_height(pos_nm: np.ndarray, radius_nm: np.ndarray, quantile: float = 0.99) -> float:
-    """The given quantile of the particle tops z + R (nm)."""
-    return float(np.quantile(pos_nm[:, 2] + radius_nm, quantile))
 
 
 def porosity_of_spheres(pos_nm: np.ndarray, radius_nm: np.ndarray, box_xy: tuple[float, float],

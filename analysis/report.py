@@ -9,15 +9,15 @@ from typing import Callable
 
 import numpy as np
 
-from analysis.contacts import KINDS, coordination, histogram
-from analysis.network import Electrical, film_resistance
-from analysis.plots import pore_size_distribution as plot_pore_sizes
-from analysis.plots import porosity_profile
-from analysis.pores import distribution_from_counts
-from analysis.porosity import PorosityResult, evaluation_slab, film_porosity, spheres_nm
-from analysis.thickness_stream import thickness_chunks
-from analysis.voxels import Grid, solid_chunk
-from analysis.vtk_io import ImageStream, write_particles
+from taichi_dem.analysis.contacts import KINDS, coordination, histogram
+from taichi_dem.analysis.network import Electrical, film_resistance
+from taichi_dem.analysis.plots import pore_size_distribution as plot_pore_sizes
+from taichi_dem.analysis.plots import porosity_profile
+from taichi_dem.analysis.pores import distribution_from_counts
+from taichi_dem.analysis.porosity import PorosityResult, evaluation_slab, film_porosity, spheres_nm
+from taichi_dem.analysis.thickness_stream import thickness_chunks
+from taichi_dem.analysis.voxels import Grid, solid_chunk
+from taichi_dem.analysis.vtk_io import ImageStream, write_particles
 from taichi_dem.config import AnalysisSection, ContactSection
 from taichi_dem.files import write_csv
 from taichi_dem.snapshot import Snapshot

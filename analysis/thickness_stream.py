@@ -28,9 +28,9 @@ from typing import Callable, Iterator
 import numpy as np
 import taichi as ti
 
-from analysis.distance import UNREACHED, PoreRing, pore_flags, squared_distance
-from analysis.pages import small_pages
-from analysis.pores import FIELD, containing_ball, cover_counts, cover_levels, reach_of, ridge_by_level
+from taichi_dem.analysis.distance import UNREACHED, PoreRing, pore_flags, squared_distance
+from taichi_dem.analysis.pages import small_pages
+from taichi_dem.analysis.pores import FIELD, containing_ball, cover_counts, cover_levels, reach_of, ridge_by_level
 
 PoreSlab = Callable[[int, int], np.ndarray]  # (a, b) -> bool pore flags of the slices a..b-1 (nx, ny, b - a)
 

@@ -23,6 +23,7 @@ from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
 from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
 
 from taichi_dem.files import atomic_path, write_text
+from taichi_dem.measure import minimum_image
 from taichi_dem.snapshot import Snapshot
 
 
@@ -89,8 +90,7 @@ def write_bonds(path: str | Path, snap: Snapshot, cell_data: Mapping[str, np.nda
     A bond across the periodic boundary is drawn to the minimum image of its second particle
     (that end point is an extra point, so the line is short, not a box-wide streak)."""
     i, j = snap.bonds[:, 0], snap.bonds[:, 1]
-    d = snap.pos[j] - snap.pos[i]
-    d[:, :2] -= snap.box[:2] * np.round(d[:, :2] / snap.box[:2])
+    d = minimum_image(snap.pos[j] - snap.pos[i], snap.box)
     pts = np.concatenate([snap.pos[i], snap.pos[i] + d]) if snap.n_bonds else np.zeros((0, 3))
     m = snap.n_bonds
     poly = vtkPolyData()

@@ -33,7 +33,7 @@ def cases(thesis_count: int) -> list[tuple[str, dict]]:
 
 
 def worker(arch: str, thesis_count: int) -> list[dict]:
-    from analysis.aggregates import aggregate_table, fit_fractal
+    from taichi_dem.analysis.aggregates import aggregate_table, fit_fractal
     from taichi_dem.backend import init_backend
     from taichi_dem.config import validate_config
     from taichi_dem.generation.aggregates import make_aggregates, plan

@@ -88,7 +88,7 @@ def worker(task: str, arg: str) -> list[dict]:
             row["mean_diameter"] = float(2 * radius[image].mean())
         row.update({"points": int(image.size), "wall_s": time.perf_counter() - t0})
     elif task.startswith(("film_h=", "porosity_h=")):
-        from analysis.report import analyze
+        from taichi_dem.analysis.report import analyze
         from taichi_dem.config import validate_config
         from taichi_dem.snapshot import load_snapshot
 
@@ -105,7 +105,7 @@ def worker(task: str, arg: str) -> list[dict]:
         pores = out["pore_sizes"]
         row.update({k: pores[k] for k in ("diameter_mode_m", "diameter_median_m", "chunks", "skipped") if k in pores})
     elif task in ("resistance_amg", "resistance_direct"):
-        from analysis.network import Electrical, film_resistance
+        from taichi_dem.analysis.network import Electrical, film_resistance
         from taichi_dem.snapshot import load_snapshot
 
         snap = load_snapshot(arg)
@@ -121,8 +121,8 @@ def worker(task: str, arg: str) -> list[dict]:
 def _our_pore_sizes(image: np.ndarray) -> dict:
     """Our local thickness of the image three times after compiling on a corner: the row's wall
     time is the first run's (it pays for fresh memory, as a user's one run does), with the best."""
-    from analysis.distance import squared_distance
-    from analysis.pores import cover, local_thickness
+    from taichi_dem.analysis.distance import squared_distance
+    from taichi_dem.analysis.pores import cover, local_thickness
 
     local_thickness(image[:64, :64, :64], periodic_xy=False, solid_below=False)  # compiles
     runs = []
@@ -141,7 +141,7 @@ def _our_pore_sizes(image: np.ndarray) -> dict:
 def _image256() -> np.ndarray:
     """A 256^3 pore image: a ballistic-like random packing of spheres (radius 4-8 points)."""
     rng = np.random.default_rng(0)
-    from analysis.voxels import Grid, solid_grid
+    from taichi_dem.analysis.voxels import Grid, solid_grid
 
     n = 2600
     pos = rng.uniform(0, 256, (n, 3))

@@ -46,7 +46,7 @@ def film_state(precision: str) -> Path:
 
 
 def worker(arch: str, precision: str, speed: float, safety: float) -> list[dict]:
-    from analysis.porosity import film_porosity
+    from taichi_dem.analysis.porosity import film_porosity
     from taichi_dem.backend import init_backend
     from taichi_dem.config import validate_config
     from taichi_dem.scenes.compaction import compact

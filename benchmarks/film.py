@@ -23,11 +23,11 @@ from common import machine, run_worker, write_results  # noqa: E402
 def worker(arch: str, count: int, blocks: int) -> list[dict]:
     import taichi as ti
 
-    from analysis.aggregates import unwrapped_positions
+    from taichi_dem.measure import unwrapped_positions
     from taichi_dem.backend import init_backend
     from taichi_dem.config import validate_config
     from taichi_dem.generation.aggregates import make_aggregates
-    from analysis.porosity import film_height
+    from taichi_dem.measure import film_height
     from taichi_dem.generation.deposition import Depositor
 
     backend = init_backend(arch, "f64")

@@ -103,10 +103,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from taichi_dem.backend import init_backend
     from taichi_dem.config import load_config
-    from taichi_dem.pipeline import console, default_run_folder, run_pipeline
-    from taichi_dem.stages import STAGES
+    from taichi_dem.pipeline import console, default_run_folder
+    from taichi_dem.stages import run
 
     overrides = list(args.overrides)
     for key, value in (("run.seed", args.seed), ("backend.arch", args.arch),
@@ -114,19 +113,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         if value is not None:
             overrides.append(f"{key}={value!r}" if isinstance(value, str) else f"{key}={value}")
     cfg = load_config(args.config, overrides)
-    source = str(args.config or "quickstart")
-    preflight.check(cfg, source)
-    b = cfg.backend
-
-    def start() -> dict:
-        described = init_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir).describe()
-        preflight.check_time_step(cfg, source)
-        return described
-
     folder = args.out or default_run_folder(cfg)
     try:
-        run_pipeline(cfg, folder, STAGES, start, overwrite=args.overwrite, resume=args.resume,
-                     argv=["taichi-dem", *args.argv])
+        run(cfg, folder, overwrite=args.overwrite, resume=args.resume, source=str(args.config or "quickstart"),
+            argv=["taichi-dem", *args.argv])
     except interrupts.Interrupted as exc:
         raise interrupts.Interrupted(exc.signum, _resume_hint(folder, args.argv, exc.what)) from None
     console.print(f"run complete: {folder}")
@@ -171,7 +161,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from analysis.report import analyze
+    from taichi_dem.analysis.report import analyze
     from taichi_dem.backend import init_backend
     from taichi_dem.config import ConfigError, config_to_dict, validate_config
     from taichi_dem.files import write_json
@@ -212,7 +202,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from analysis.vtk_io import export_vtk
+    from taichi_dem.analysis.vtk_io import export_vtk
     from taichi_dem.lammps_data import write_data
     from taichi_dem.pipeline import latest_state
     from taichi_dem.snapshot import load_snapshot

@@ -194,3 +194,8 @@ def latest_state(path: str | Path) -> Path:
         if stages:
             return path / stages[-1]["state"]
     raise RunFolderError(f"{path}: neither a state file nor a run folder with a completed stage")
+
+
+def load_state(path: str | Path) -> Snapshot:
+    """The Snapshot of a state file, or of the last completed stage of a run folder."""
+    return load_snapshot(latest_state(path))

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
-from taichi_dem.pipeline import RunContext, StageFn
+from taichi_dem import preflight
+from taichi_dem.config import Config
+from taichi_dem.pipeline import RunContext, StageFn, default_run_folder, run_pipeline
 from taichi_dem.scenes import SceneFailure
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel
@@ -50,9 +53,9 @@ def particles_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsho
 
 def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Fractal aggregates (config section [aggregates]): state, aggregates.csv, plots, statistics."""
-    from analysis.aggregates import aggregate_table, coordination, fit_fractal
-    from analysis.mixing import predicted_c_het
-    from analysis.plots import histograms_against_targets, rg_against_n
+    from taichi_dem.analysis.aggregates import morphology
+    from taichi_dem.analysis.mixing import predicted_c_het
+    from taichi_dem.analysis.plots import histograms_against_targets, rg_against_n
     from taichi_dem.files import write_csv
     from taichi_dem.generation.aggregates import count_distribution, make_aggregates, radius_distribution
 
@@ -61,19 +64,14 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     task = ctx.progress.add_task("aggregates grown" if cfg.method == "tunable" else "merges", total=total)
     snap, growth = make_aggregates(cfg, ctx.config.run.seed,
                                    progress=lambda done: ctx.progress.update(task, completed=done))
-    table = aggregate_table(snap)
-    rg_a, rgpm_a = table["rg"] / table["a"], table["rg_point_mass"] / table["a"]
-    df, kf = fit_fractal(table["n"], rg_a)
-    multi = table["n"] > 1
-    df_pm, kf_pm = fit_fractal(table["n"][multi], rgpm_a[multi]) if multi.sum() > 1 else (float("nan"),) * 2
-    law_error = table["n"] / (cfg.prefactor * rg_a**cfg.fractal_dimension) - 1.0  # tunable target
-    coord = coordination(snap)
+    table, summary = morphology(snap, cfg.fractal_dimension, cfg.prefactor)
     write_csv(ctx.folder / "aggregates.csv", {
         "aggregate": np.arange(len(table["n"])), "n": table["n"], "a_m": table["a"], "rg_m": table["rg"],
-        "rg_point_mass_m": table["rg_point_mass"], "law_error": law_error, "fraction_a": table["fraction_a"],
+        "rg_point_mass_m": table["rg_point_mass"], "law_error": table["law_error"], "fraction_a": table["fraction_a"],
         "bonds": table["bonds"], "het_bonds": table["het_bonds"], "restarts": growth["restarts"]})
     plots = ctx.folder / "plots"
-    rg_against_n(plots / "aggregates_rg.png", table["n"], rg_a, df, kf, cfg.fractal_dimension, cfg.prefactor)
+    rg_against_n(plots / "aggregates_rg.png", table["n"], table["rg_over_a"], summary["fit"]["fractal_dimension"],
+                 summary["fit"]["prefactor"], cfg.fractal_dimension, cfg.prefactor)
     reference = np.random.default_rng([ctx.config.run.seed, 99])
     radius_panel = ("primary-particle radius (nm)", snap.radius * 1e9,
                     radius_distribution(cfg.radius).sample(reference, 100_000))
@@ -83,15 +81,9 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     histograms_against_targets(plots / "aggregates_sizes.png",
                                [size_panel, radius_panel] if cfg.method == "tunable" else [radius_panel])
     results = {
-        "aggregates": int(len(table["n"])), "particles": snap.n, "bridges": snap.n_bonds,
-        "fit": {"fractal_dimension": df, "prefactor": kf, "definition": "Rg^2 = point-mass Rg^2 + a^2, "
-                "a = mean radius of the aggregate"},
-        "fit_point_mass_rg": {"fractal_dimension": df_pm, "prefactor": kf_pm},
-        "method": cfg.method,
-        "law_error_max": float(np.abs(law_error).max()) if cfg.method == "tunable" else None,
+        **summary, "method": cfg.method,
+        "law_error_max": float(np.abs(table["law_error"]).max()) if cfg.method == "tunable" else None,
         "restarts": {"total": int(growth["restarts"].sum()), "max": int(growth["restarts"].max())},
-        "coordination": coord, "fraction_a": float((snap.component == 0).mean()),
-        "mean_primary_radius_m": float(snap.radius.mean()), "mean_particles_per_aggregate": float(table["n"].mean()),
     }
     if cfg.method == "diffusive":
         results["diffusive"] = {"sweeps": growth["sweeps"], "box_m": growth["box_nm"] * 1e-9,
@@ -104,47 +96,27 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
 
 def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Ballistic deposition of the previous stage's aggregates (config section [film])."""
-    from analysis.aggregates import unwrapped_positions
-    from analysis.contacts import contact_pairs
-    from analysis.plots import film_side_view
-    from analysis.porosity import film_height
-    from taichi_dem.generation.deposition import deposit_film, monte_carlo_porosity
+    from taichi_dem.analysis.contacts import contact_pairs
+    from taichi_dem.analysis.plots import film_side_view
+    from taichi_dem.generation.deposition import film_of_aggregates, monte_carlo_porosity
 
     snap = _need(snapshot, "film")
     if (snap.aggregate < 0).any():
         raise ValueError("stage 'film' deposits aggregates: list 'aggregates' before it in run.stages")
     cfg, agg_cfg = ctx.config.film, ctx.config.aggregates
-    order = np.argsort(snap.aggregate, kind="stable")  # aggregate-major
-    rank = np.empty_like(order)
-    rank[order] = np.arange(snap.n)
-    pos = unwrapped_positions(snap)[order] * 1e9
-    radius = snap.radius[order] * 1e9
-    agg = snap.aggregate[order]
-    bounds = np.flatnonzero(np.diff(agg)) + 1
-    pieces = [(p - p.mean(axis=0), r) for p, r in zip(np.split(pos, bounds), np.split(radius, bounds))]
     wx, wy = (w * 1e9 for w in cfg.width)
-    task = ctx.progress.add_task("aggregates deposited", total=len(pieces))
-    film_pos, film_r, used = deposit_film(pieces, wx, wy, agg_cfg.placement_factor, ctx.config.run.seed,
-                                          progress=lambda k: ctx.progress.update(task, completed=k),
-                                          max_height=None if cfg.max_height is None else cfg.max_height * 1e9)
-    n = len(film_r)  # aggregates beyond max_height are left out, with their bridges
-    order, agg = order[:n], agg[:n]
-    keep = (rank[snap.bonds] < n).all(axis=1)
-    height = film_height(film_pos, film_r, cfg.height_quantile)
-    porosity, porosity_error = monte_carlo_porosity(film_pos, film_r, (wx, wy), height, cfg.porosity_samples,
-                                                    ctx.config.run.seed)
-    box_z = float((film_pos[:, 2] + film_r).max()) + 2.0 * float(film_r.max())
-    film = Snapshot(pos=film_pos * 1e-9, radius=film_r * 1e-9, box=[wx * 1e-9, wy * 1e-9, box_z * 1e-9],
-                    component=snap.component[order], aggregate=agg, cluster=snap.cluster[order],
-                    bonds=np.sort(rank[snap.bonds[keep]], axis=1), bond_intact=snap.bond_intact[keep],
-                    bond_r=snap.bond_r[keep], bond_length0=snap.bond_length0[keep],
-                    meta={**snap.meta, "film_height_m": height * 1e-9})
+    task = ctx.progress.add_task("aggregates deposited", total=int(np.unique(snap.aggregate).size))
+    film, height, used, offered = film_of_aggregates(
+        snap, (wx, wy), agg_cfg.placement_factor, ctx.config.run.seed, cfg.height_quantile,
+        None if cfg.max_height is None else cfg.max_height * 1e9, lambda k: ctx.progress.update(task, completed=k))
+    porosity, porosity_error = monte_carlo_porosity(film.pos * 1e9, film.radius * 1e9, (wx, wy), height,
+                                                    cfg.porosity_samples, ctx.config.run.seed)
     contacts = contact_pairs(film, agg_cfg.contact_factor)
     film_side_view(ctx.folder / "plots" / "film_side.png", film.pos[:, 0] * 1e9, film.pos[:, 2] * 1e9, film.radius * 1e9,
                    film.aggregate, wx, height)
     between = film.aggregate[contacts[:, 0]] != film.aggregate[contacts[:, 1]]
     return film, {
-        "particles": film.n, "aggregates": used, "aggregates_left_out": len(pieces) - used,
+        "particles": film.n, "aggregates": used, "aggregates_left_out": offered - used,
         "box_m": film.box.tolist(),
         "film_height_m": height * 1e-9,
         "film_height_definition": f"{cfg.height_quantile:g} quantile of the particle tops z + R",
@@ -209,7 +181,7 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     compaction.csv (plate, stresses, film height, energies, bridges, contacts against time),
     broken_bridges.csv (every break), the plots, and with several pressures each relaxed film as
     compaction/state_<k>.npz. The next stage gets the film of the last pressure."""
-    from analysis.plots import broken_bridges_against_pressure, stress_against_displacement
+    from taichi_dem.analysis.plots import broken_bridges_against_pressure, stress_against_displacement
     from taichi_dem.files import write_csv
     from taichi_dem.scenes.compaction import compact, series_columns
     from taichi_dem.snapshot import save_snapshot
@@ -246,7 +218,7 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
 
 def analysis_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Porosity and coordination of the current state (config section [analysis])."""
-    from analysis.report import analyze
+    from taichi_dem.analysis.report import analyze
 
     snap = _need(snapshot, "analysis")
     task = ctx.progress.add_task("pore sizes (fraction of the grid)", total=1.0, visible=ctx.config.analysis.pore_sizes)
@@ -256,7 +228,7 @@ def analysis_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot
 
 def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """VTK files for ParaView (and a LAMMPS data file when export.lammps)."""
-    from analysis.vtk_io import export_vtk
+    from taichi_dem.analysis.vtk_io import export_vtk
     from taichi_dem.lammps_data import write_data
 
     snap = _need(snapshot, "export")
@@ -277,3 +249,27 @@ STAGES: dict[str, StageFn] = {
     "analysis": analysis_stage,
     "export": export_stage,
 }
+
+
+def run(cfg: Config, out: str | Path | None = None, *, overwrite: bool = False, resume: bool = False,
+        source: str = "<config>", argv: list[str] | None = None) -> Path:
+    """Run the stages of `cfg` into a run folder and return it (`taichi-dem run`; README, "Python").
+
+    The config is checked first (`preflight.check`, naming `source` in errors); Taichi starts on
+    cfg.backend (or goes on with the backend already active, when it is the same), then each stage
+    runs with its checkpoints, progress and manifest. out: the run folder (default
+    outputs/<run.name>-<config hash>); overwrite / resume: what to do with a folder that exists.
+    Raises ConfigError, preflight.PreflightError, RunFolderError or a stage's error."""
+    from taichi_dem.backend import init_backend
+
+    preflight.check(cfg, source)
+    b = cfg.backend
+
+    def start() -> dict:
+        described = init_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir).describe()
+        preflight.check_time_step(cfg, source)
+        return described
+
+    folder = Path(out) if out is not None else default_run_folder(cfg)
+    run_pipeline(cfg, folder, STAGES, start, overwrite=overwrite, resume=resume, argv=argv)
+    return folder

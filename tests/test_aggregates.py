@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from analysis.aggregates import aggregate_table, coordination, fit_fractal
-from analysis.mixing import predicted_c_het
+from taichi_dem.analysis.aggregates import aggregate_table, coordination, fit_fractal
+from taichi_dem.analysis.mixing import predicted_c_het
 from helpers import assert_aggregates_connected
 from taichi_dem.config import ConfigError, validate_config
 

@@ -42,7 +42,7 @@ def test_analyze_a_state_file(backend, tmp_path):
     assert res["in_plane"]["current_balance"] < 1e-8
     # pore sizes and the VTK files
     assert 0 < results["pore_sizes"]["diameter_mode_m"] < 20e-9
-    from analysis.vtk_io import read_image, read_polydata
+    from taichi_dem.analysis.vtk_io import read_image, read_polydata
 
     image = read_image(out / "vtk" / "pore_size.vti")
     assert list(image["dimensions"]) == results["porosity"]["grid_points"]
@@ -80,7 +80,7 @@ def test_pore_sizes_in_chunks_equal_the_whole_grid(backend, tmp_path):
         assert chunks[key] == whole[key]
     # the largest sphere in the cubic cell's pore: radius (sqrt(3) - 1) r
     assert whole["diameter_mode_m"] == pytest.approx(2 * (np.sqrt(3) - 1) * r * 1e-9, rel=0.15)
-    from analysis.vtk_io import read_image
+    from taichi_dem.analysis.vtk_io import read_image
 
     images = [read_image(tmp_path / name / "vtk" / "pore_size.vti") for name in ("whole", "chunks")]
     assert np.array_equal(images[0]["pore_diameter"], images[1]["pore_diameter"])
@@ -89,7 +89,7 @@ def test_pore_sizes_in_chunks_equal_the_whole_grid(backend, tmp_path):
 
 def test_analysis_reports_its_progress_through_the_pore_grid(backend, tmp_path):
     """analyze(..., progress) hears the fraction of the pore-size grid done, up to 1, chunk by chunk."""
-    from analysis.report import analyze
+    from taichi_dem.analysis.report import analyze
     from taichi_dem.config import validate_config
     from taichi_dem.snapshot import load_snapshot
 

@@ -73,7 +73,7 @@ def test_config_checks():
 def test_fractal_dimension_of_large_clusters(backend):
     """20,000 monomers (5 nm) at volume fraction 0.01 down to 100 clusters: the aggregates of
     >= 100 particles have an ensemble Df in 1.70-1.90 (DLCA: ~1.78). About 90 s."""
-    from analysis.aggregates import aggregate_table, fit_fractal
+    from taichi_dem.analysis.aggregates import aggregate_table, fit_fractal
     from taichi_dem.generation.diffusive import DiffusionParams, diffuse
 
     snap, _ = diffuse(np.full(20_000, 5.0), DiffusionParams(volume_fraction=0.01, target_clusters=100, seed=1))

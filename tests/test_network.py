@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from analysis.network import Electrical, film_resistance, solve
+from taichi_dem.analysis.network import Electrical, film_resistance, solve
 from taichi_dem.snapshot import Snapshot
 
 

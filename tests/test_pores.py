@@ -4,10 +4,10 @@ import pytest
 
 from scipy import ndimage
 
-from analysis.distance import squared_distance
-from analysis.pores import (containing_ball, cover, distribution_from_counts, local_thickness, pore_size_distribution,
+from taichi_dem.analysis.distance import squared_distance
+from taichi_dem.analysis.pores import (containing_ball, cover, distribution_from_counts, local_thickness, pore_size_distribution,
                             squared_thickness_counts)
-from analysis.thickness_stream import radius_bound, streamed_thickness, thickness_chunks
+from taichi_dem.analysis.thickness_stream import radius_bound, streamed_thickness, thickness_chunks
 
 
 def ball(n, radius, centre=None):
@@ -216,7 +216,7 @@ def test_distributions_of_a_two_size_pore_space(backend):
 
 def test_small_pages_restores_numpy_huge_page_advice():
     """The grids are allocated without numpy's huge-page advice, and the advice is back after."""
-    from analysis.pages import _set_madvise_hugepage, small_pages
+    from taichi_dem.analysis.pages import _set_madvise_hugepage, small_pages
 
     before = _set_madvise_hugepage(True)
     with small_pages():

@@ -6,7 +6,7 @@ from taichi_dem.snapshot import Snapshot
 
 
 def solid_fraction(pos, radius, box, z_range, h, **kw):
-    from analysis.porosity import porosity_of_spheres
+    from taichi_dem.analysis.porosity import porosity_of_spheres
 
     return 1.0 - porosity_of_spheres(np.asarray(pos, float), np.asarray(radius, float), box, z_range, h, **kw)[0]
 
@@ -44,7 +44,7 @@ def test_periodic_simple_cubic_lattice_across_the_boundary(backend):
 
 
 def test_chunks_do_not_change_the_result(backend):
-    from analysis.porosity import porosity_of_spheres
+    from taichi_dem.analysis.porosity import porosity_of_spheres
 
     rng = np.random.default_rng(0)
     pos = rng.uniform(0, 30, (40, 3))
@@ -58,7 +58,7 @@ def test_chunks_do_not_change_the_result(backend):
 def test_film_porosity_of_a_state(backend):
     """A film state: one layer of touching spheres on the substrate, the evaluation slab up to
     their tops (height quantile 1): solid fraction pi/6."""
-    from analysis.porosity import film_porosity
+    from taichi_dem.analysis.porosity import film_porosity
 
     r, k = 2.0, 4
     g = np.arange(k) * 2 * r + r
@@ -75,7 +75,7 @@ def test_film_porosity_of_a_state(backend):
 def test_coordination_of_a_hand_built_cluster():
     """A bonded chain 0-1-2 (A, A, B), particle 3 (B) touching 2 without a bridge, particle 4 (A)
     touching 0 across the periodic boundary, particle 5 alone; one broken bridge 2-3."""
-    from analysis.contacts import contact_pairs, coordination
+    from taichi_dem.analysis.contacts import contact_pairs, coordination
 
     r = 2.5e-9
     pos = np.array([[1.0, 10, 10], [6.0, 10, 10], [11.0, 10, 10], [16.0, 10, 10], [46.0, 10, 10], [25, 30, 30]]) * 1e-9

@@ -4,7 +4,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from analysis.vtk_io import ImageStream, export_vtk, read_image, read_polydata, write_bonds, write_particles
+from taichi_dem.analysis.vtk_io import ImageStream, export_vtk, read_image, read_polydata, write_bonds, write_particles
 from helpers import make_snapshot
 
 

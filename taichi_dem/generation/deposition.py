@@ -18,11 +18,14 @@ follow a re-allocated grid (attributes of a data-oriented object are fixed at co
 """
 import logging
 import math
+from typing import Callable
 
 import numpy as np
 import taichi as ti
 
 from taichi_dem.generation.tunable import _random_rotation, _uniform
+from taichi_dem.measure import film_height, unwrapped_positions
+from taichi_dem.snapshot import Snapshot
 
 log = logging.getLogger(__name__)
 
@@ -233,6 +236,37 @@ def deposit_film(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float
 
 class FilmWidthError(ValueError):
     """An aggregate is wider than the periodic film box."""
+
+
+def film_of_aggregates(snap: Snapshot, width_nm: tuple[float, float], placement_factor: float, seed: int,
+                       height_quantile: float, max_height_nm: float | None = None,
+                       progress: Callable[[int], None] | None = None) -> tuple[Snapshot, float, int, int]:
+    """(film, film height in nm, aggregates deposited, aggregates offered): the aggregates of `snap`
+    (each made contiguous and centred) dropped by `deposit_film` into a box of width_nm; those above
+    max_height_nm are left out with their bridges; the film keeps components, clusters and bonds
+    (renumbered), its box is as high as the film plus two largest diameters."""
+    order = np.argsort(snap.aggregate, kind="stable")  # aggregate-major
+    rank = np.empty_like(order)
+    rank[order] = np.arange(snap.n)
+    pos = unwrapped_positions(snap)[order] * 1e9
+    radius = snap.radius[order] * 1e9
+    agg = snap.aggregate[order]
+    bounds = np.flatnonzero(np.diff(agg)) + 1
+    pieces = [(p - p.mean(axis=0), r) for p, r in zip(np.split(pos, bounds), np.split(radius, bounds))]
+    wx, wy = width_nm
+    film_pos, film_r, used = deposit_film(pieces, wx, wy, placement_factor, seed, progress=progress,
+                                          max_height=max_height_nm)
+    n = len(film_r)
+    order, agg = order[:n], agg[:n]
+    keep = (rank[snap.bonds] < n).all(axis=1)
+    height = film_height(film_pos, film_r, height_quantile)
+    box_z = float((film_pos[:, 2] + film_r).max()) + 2.0 * float(film_r.max())
+    film = Snapshot(pos=film_pos * 1e-9, radius=film_r * 1e-9, box=[wx * 1e-9, wy * 1e-9, box_z * 1e-9],
+                    component=snap.component[order], aggregate=agg, cluster=snap.cluster[order],
+                    bonds=np.sort(rank[snap.bonds[keep]], axis=1), bond_intact=snap.bond_intact[keep],
+                    bond_r=snap.bond_r[keep], bond_length0=snap.bond_length0[keep],
+                    meta={**snap.meta, "film_height_m": height * 1e-9})
+    return film, height, used, len(pieces)
 
 
 def _check_fits(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float, width_y: float) -> None:

@@ -23,7 +23,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from analysis.porosity import film_height
+from taichi_dem.measure import film_height
 from taichi_dem import interrupts
 from taichi_dem.checkpoint import Checkpoints, prefixed, safe_point, unprefixed
 from taichi_dem.config import Config
