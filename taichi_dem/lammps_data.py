@@ -216,13 +216,15 @@ def _index_of(sorted_ids: np.ndarray, wanted: np.ndarray, rows, path: Path, repe
 
 
 def write_data(snap: Snapshot, path: str | Path, atom_style: str = "bpm/sphere", units: str = "si",
-               density: float = 4230.0) -> Path:
+               density: float | np.ndarray = 4230.0) -> Path:
     """Write a snapshot as a LAMMPS data file (atomically). Lateral positions are wrapped into the
     box with image flags; the z bounds are [0, box z], grown to hold every centre (a centre below
-z = 0 moves the origin on reading back). Broken bridges are not
-    written. Styles without molecule IDs cannot carry bonds."""
-    if not (np.isfinite(density) and density > 0):
-        raise LammpsDataError(f"density {density:g} kg/m^3: must be a positive number (TiO2: 4230)")
+    z = 0 moves the origin on reading back). Broken bridges are not written. Styles without
+    molecule IDs cannot carry bonds. density (kg/m^3): one value or one per particle."""
+    density = np.broadcast_to(np.asarray(density, dtype=np.float64), (snap.n,))  # kg/m^3, one or per particle
+    bad = density[~(np.isfinite(density) & (density > 0))]
+    if len(bad):
+        raise LammpsDataError(f"density {bad[0]:g} kg/m^3: must be a positive number (TiO2: 4230)")
     if atom_style not in STYLES:
         raise LammpsDataError(f"atom style {atom_style!r}: supported are {', '.join(STYLES)}")
     length, mass, time = _units(units)
@@ -239,7 +241,7 @@ z = 0 moves the origin on reading back). Broken bridges are not
     zlo = min(0.0, float(snap.pos[:, 2].min(initial=0.0)))  # centres must lie inside the box
     zhi = max(float(snap.box[2]), float(np.nextafter(snap.pos[:, 2].max(initial=0.0), np.inf)))
     cols = {"id": np.arange(1, n + 1), "type": snap.component + 1, "diameter": 2 * snap.radius / length,
-            "density": np.full(n, density * length**3 / mass), "x": pos[:, 0] / length,
+            "density": density * length**3 / mass, "x": pos[:, 0] / length,
             "y": pos[:, 1] / length, "z": pos[:, 2] / length, "molecule": snap.aggregate + 1}
     out = io.StringIO()
     out.write(f"taichi-dem state ({units} units, atom style {atom_style})\n\n{n} atoms\n{len(bonds)} bonds\n"

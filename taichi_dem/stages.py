@@ -11,6 +11,7 @@ import numpy as np
 
 from taichi_dem import preflight
 from taichi_dem.config import Config
+from taichi_dem.physics import registry
 from taichi_dem.pipeline import RunContext, StageFn, default_run_folder, run_pipeline
 from taichi_dem.scenes import SceneFailure
 from taichi_dem.snapshot import Snapshot
@@ -235,7 +236,9 @@ def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, 
     files = [p.relative_to(ctx.folder).as_posix() for p in export_vtk(snap, ctx.folder / "vtk")]
     if ctx.config.export.lammps:
         style = "bpm/sphere" if snap.n_bonds else "sphere"
-        files.append(write_data(snap, ctx.folder / "state.data", atom_style=style).relative_to(ctx.folder).as_posix())
+        density = np.array([v["density"] for v in registry.component_values(ctx.config.contact)])[snap.component]
+        files.append(write_data(snap, ctx.folder / "state.data", atom_style=style, density=density)
+                     .relative_to(ctx.folder).as_posix())
     return snap, {"files": files}
 
 

@@ -36,6 +36,17 @@ def test_round_trip_without_molecules(tmp_path, style):
     assert (t.aggregate == -1).all()
 
 
+def test_density_per_particle_is_written_per_particle(tmp_path):
+    """Per-component densities (contact.A/B.density) reach the data file: SnO2 B next to TiO2 A."""
+    s = make_snapshot(n=12, m=0)
+    density = np.where(s.component == 0, 4230.0, 6950.0)
+    assert 0 < (s.component == 1).sum() < s.n
+    t = read_data(write_data(s, tmp_path / "f.data", atom_style="sphere", density=density))
+    assert t.meta["density_kg_m3"] == pytest.approx({"min": 4230.0, "max": 6950.0})
+    with pytest.raises(LammpsDataError, match="density -1 kg/m"):
+        write_data(s, tmp_path / "g.data", atom_style="sphere", density=np.where(s.component == 0, 4230.0, -1.0))
+
+
 def test_bonds_need_a_molecular_style(tmp_path):
     with pytest.raises(LammpsDataError, match="bpm/sphere"):
         write_data(make_snapshot(n=5, m=2), tmp_path / "f.data", atom_style="sphere")
