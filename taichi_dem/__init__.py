@@ -12,8 +12,13 @@ Importing the package is cheap: the names above are loaded on first use. The fil
 (`taichi_dem.snapshot`) needs neither Taichi nor the config; the config imports the contact laws
 (`physics/`), which import Taichi (about 0.5 s) but start no Taichi runtime.
 """
+import os
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version as _version
+
+# Taichi prints a version banner to stdout when it is imported; stdout is the commands' output
+# (`taichi-dem validate` prints TOML there), and the manifest records the version.
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "false")
 
 try:
     __version__ = _version("taichi-dem")

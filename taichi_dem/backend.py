@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import sys
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stdout
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -152,7 +152,8 @@ def init_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0,
                   log_level=ti.WARN if precision == "f64" else ti.ERROR)
     if name == "cpu":
         kwargs["cpu_max_num_threads"] = n_threads
-    ti.init(**kwargs)
+    with redirect_stdout(sys.stderr):  # Taichi prints "Starting on arch=...": stdout is the command's output
+        ti.init(**kwargs)
     _active = wanted
     return wanted
 

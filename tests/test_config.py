@@ -134,3 +134,16 @@ def test_readme_config_examples_validate():
     assert len(blocks) >= 2
     for block in blocks:
         validate_config(tomllib.loads(block), "README.md")
+
+
+def test_validate_prints_only_toml_on_stdout():
+    """`taichi-dem validate CONFIG > resolved.toml` gives a config file: Taichi's banner and its
+    "Starting on arch" line (the time-step check starts the backend) stay off stdout."""
+    import subprocess
+    import sys
+    import tomllib
+
+    config = Path(__file__).parent.parent / "configs" / "compaction_small.toml"
+    out = subprocess.run([sys.executable, "-m", "taichi_dem", "validate", str(config)], capture_output=True,
+                         text=True, check=True)
+    assert validate_config(tomllib.loads(out.stdout)) == load_config(config)
