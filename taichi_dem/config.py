@@ -225,7 +225,8 @@ ComponentContact = registry.override_section(
     "Contact parameters of one component ([contact.A], [contact.B]); unset keys take [contact]'s value.")
 PairContact = registry.override_section(
     "PairContact", ("pair",),
-    "Contact parameters of the A-B pair ([contact.AB]); unset keys are mixed from A and B (docs/models/pair_parameters.md).")
+    "Contact parameters of the A-B pair ([contact.AB]); unset keys are mixed from A and B "
+    "(docs/models/pair_parameters.md).")
 
 
 class ContactSection(*reversed(registry.CONFIGS)):  # fields in registry order

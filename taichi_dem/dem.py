@@ -387,7 +387,8 @@ class Simulation:
         self.last_overlap = max(self.last_overlap, worst)
         if worst > self.overlap_limit:
             raise InstabilityError(
-                f"a contact overlap of {worst * 1e-9:.4g} m {where} exceeds the limit {self.overlap_limit * 1e-9:.4g} m "
+                f"a contact overlap of {worst * 1e-9:.4g} m {where} exceeds the limit "
+                f"{self.overlap_limit * 1e-9:.4g} m "
                 "(the particle cores interpenetrate): use a smaller time step (dem.time_step_safety), a slower "
                 "plate or a lower target pressure, or raise dem.max_overlap")
         self.overlap[None] = -1.0

@@ -366,7 +366,8 @@ def pair_stiffnesses(n_pairs: ti.i32, pairs: ti.template(), S: ti.template(), k_
 def wall_stiffnesses(n: ti.i32, S: ti.template(), k_wall: ti.template(), M: ti.template()):
     """k_wall[i]: k_n of particle i against a wall."""
     for i in range(n):
-        k_wall[i] = hertz.repulsion_stiffness(wall_contact(0.0, 0.0, 0.0, S.radius[i], M.shape[None]), pair_params(M, S, i, i), M)
+        k_wall[i] = hertz.repulsion_stiffness(wall_contact(0.0, 0.0, 0.0, S.radius[i], M.shape[None]),
+                                              pair_params(M, S, i, i), M)
 
 
 @ti.kernel

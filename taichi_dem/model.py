@@ -68,10 +68,10 @@ class ContactModel:
         table = _capillary_table(float(radii_nm.min()), float(radii_nm.max()), rh, water_shell,
                                  length(cfg.table_gap_step), cfg.table_radius_nodes, walls)
         values = registry.pair_values(cfg)
-        reach = table.grid.range
+        reach = table.grid.range  # the longest meniscus; a law with a core-gap CUTOFF reaches that
         for law in registry.NORMAL:
-            if law.NAME is not None and terms & law.BIT and hasattr(law, "reach"):
-                reach = max([reach] + [law.reach(v, water_shell) for row in values for v in row])
+            if registry.enabled(law, terms) and hasattr(law, "CUTOFF"):
+                reach = max([reach] + [length(v[law.CUTOFF]) - 2.0 * water_shell for row in values for v in row])
         density = tuple(to_kernel(v["density"], Dim.DENSITY) for v in registry.component_values(cfg))
         kernel = tuple(tuple(registry.kernel_values(v) for v in row) for row in values)
         return cls(terms=terms, kernel=kernel, density=density, water_shell=water_shell,

@@ -20,6 +20,7 @@ from taichi_dem.quantity import Length, Potential, Section
 from taichi_dem.units import Dim, to_kernel
 
 NAME = "electrostatic"
+CUTOFF = "electrostatic_cutoff"  # the core gap it is cut at: the neighbour list reaches it
 BIT = 64
 VACUUM_PERMITTIVITY = 8.8541878128e-12  # F/m
 KEYS = (Key("surface_potential", Dim.POTENTIAL, "component", mix=product),
@@ -47,11 +48,6 @@ def convert(values: dict[str, float]) -> dict[str, float]:
     return {"coulomb_prefactor": to_kernel(prefactor, Dim.STIFFNESS),
             "debye_length": to_kernel(values["debye_length"], Dim.LENGTH),
             "electrostatic_cutoff": to_kernel(values["electrostatic_cutoff"], Dim.LENGTH)}
-
-
-def reach(values: dict[str, float], water_shell: float) -> float:
-    """Range beyond the nominal contact (nm): the cutoff core gap in nominal-gap terms."""
-    return to_kernel(values["electrostatic_cutoff"], Dim.LENGTH) - 2.0 * water_shell
 
 
 @ti.func

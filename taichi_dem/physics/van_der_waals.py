@@ -11,9 +11,10 @@ from pydantic import Field, StrictBool
 
 from taichi_dem.physics.law import Key, arithmetic, geometric
 from taichi_dem.quantity import Energy, Length, Section
-from taichi_dem.units import Dim, to_kernel
+from taichi_dem.units import Dim
 
 NAME = "van_der_waals"
+CUTOFF = "vdw_cutoff"  # the core gap it is cut at: the neighbour list reaches it
 BIT = 4
 KEYS = (Key("hamaker", Dim.ENERGY, mix=geometric),
         Key("vdw_min_gap", Dim.LENGTH, mix=arithmetic),
@@ -27,11 +28,6 @@ class Config(Section):
     hamaker: Annotated[Energy, Field(gt=0)] = 1.5e-19
     vdw_min_gap: Annotated[Length, Field(gt=0)] = 0.4e-9
     vdw_cutoff: Annotated[Length, Field(gt=0)] = 2.0e-9
-
-
-def reach(values: dict[str, float], water_shell: float) -> float:
-    """Range beyond the nominal contact (nm): the cutoff core gap in nominal-gap terms."""
-    return to_kernel(values["vdw_cutoff"], Dim.LENGTH) - 2.0 * water_shell
 
 
 @ti.func
