@@ -1,5 +1,6 @@
-"""Cost of per-component-pair parameters (docs/models/pair_parameters.md): milliseconds per step of
-the force kernels (pair forces + gather with the substrate, the full TiO2 model, f64) on the
+"""Cost of per-component-pair parameters (docs/models/pair_parameters.md): CPU milliseconds per step
+of the force kernels (pair forces and gather with the substrate, the full TiO2 model, f64, one
+thread: CPU time is less disturbed by the other tenants of a shared host than wall time) on the
 20,000-particle film of `benchmarks/dem.py`, for
 
 - "uniform": one component, the kernels read pairs[0, 0] and no components (today's models);
@@ -21,13 +22,14 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, write_results  # noqa: E402
-from dem import SCALE_NM, _timed, make_film  # noqa: E402
+from dem import SCALE_NM, make_film  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 VARIANTS = {"uniform": ({}, False), "table, all A": ({"B": {"shear_strength": 0.5e9}}, False),
@@ -41,7 +43,7 @@ def worker(film_path: str, variant: str) -> dict:
     from taichi_dem.dem import simulation_for
     from taichi_dem.snapshot import Snapshot
 
-    init_backend("cpu", "f64")
+    init_backend("cpu", "f64", threads=1)
     film = np.load(film_path)
     radius = film["radius"] * SCALE_NM * 1e-9
     contact, mixed = VARIANTS[variant]
@@ -50,8 +52,25 @@ def worker(film_path: str, variant: str) -> dict:
                     component=component)
     sim, step = simulation_for(snap, validate_config({"contact": contact, "dem": {"mode": "single"}}))
     sim.run(10)
-    ms = 1e3 * _timed(lambda: (sim.pair_kernel(), sim.gather_kernel(kick=False)), 10)
-    return {"variant": variant, "force_kernels_ms": ms, "pairs": sim.nlist.n_pairs, "particles": snap.n}
+    return {"variant": variant, "pair_ms": _cpu_ms(sim.pair_kernel),
+            "gather_ms": _cpu_ms(lambda: sim.gather_kernel(kick=False)), "pairs": sim.nlist.n_pairs,
+            "particles": snap.n}
+
+
+def _cpu_ms(fn, repeat: int = 20, rounds: int = 7) -> float:
+    """CPU milliseconds per call of fn: the best of `rounds` rounds of `repeat` calls."""
+    import taichi as ti
+
+    fn()
+    ti.sync()
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.process_time()
+        for _ in range(repeat):
+            fn()
+        ti.sync()
+        best = min(best, (time.process_time() - t0) / repeat)
+    return 1e3 * best
 
 
 def _run(tree: Path, film: Path, variant: str) -> dict:
@@ -82,17 +101,20 @@ def main() -> None:
         for tree_name, tree, variant in runs:
             row = _run(tree, film, variant)
             key = (tree_name, variant)
-            if key not in best or row["force_kernels_ms"] < best[key]["force_kernels_ms"]:
-                best[key] = {**row, "tree": tree_name}
-    base = best.get(("baseline", "uniform"), best[("this tree", "uniform")])["force_kernels_ms"]
-    print(f"# force kernels (pairs + gather, substrate), 20,000-particle film, cpu f64, best of {args.rounds} "
-          f"alternating rounds; {machine()}")
-    print(f"{'tree':>10} {'variant':>15} {'force ms':>9} {'x baseline':>10}")
+            old = best.get(key, {"pair_ms": float("inf"), "gather_ms": float("inf")})
+            best[key] = {**row, "tree": tree_name, "pair_ms": min(row["pair_ms"], old["pair_ms"]),
+                         "gather_ms": min(row["gather_ms"], old["gather_ms"])}
+    base = best.get(("baseline", "uniform"), best[("this tree", "uniform")])
+    print(f"# force kernels, 20,000-particle film, cpu f64, 1 thread, CPU ms per launch, best of {args.rounds} "
+          f"alternating processes; {machine()}")
+    print(f"{'tree':>10} {'variant':>15} {'pairs ms':>9} {'x base':>7} {'gather ms':>9} {'x base':>7}")
     rows = []
     for (tree_name, variant), row in best.items():
-        print(f"{tree_name:>10} {variant:>15} {row['force_kernels_ms']:>9.3f} {row['force_kernels_ms'] / base:>10.3f}")
-        rows.append({**row, "ratio_to_baseline": row["force_kernels_ms"] / base, "arch": "cpu", "precision": "f64",
-                     "rounds": args.rounds, "machine": machine()})
+        ratios = {"pair_ratio": row["pair_ms"] / base["pair_ms"], "gather_ratio": row["gather_ms"] / base["gather_ms"]}
+        print(f"{tree_name:>10} {variant:>15} {row['pair_ms']:>9.3f} {ratios['pair_ratio']:>7.3f} "
+              f"{row['gather_ms']:>9.3f} {ratios['gather_ratio']:>7.3f}")
+        rows.append({**row, **ratios, "arch": "cpu", "precision": "f64", "threads": 1, "rounds": args.rounds,
+                     "machine": machine()})
     write_results("pair_params", rows)
 
 
