@@ -57,20 +57,20 @@ def lammps(python: str, peers: Path, film: Path, steps: int) -> dict | None:
             "threads": 1, "steps": steps, "particle_steps_per_s": float(found.group(1)), "machine": machine()}
 
 
-def _timed(fn, repeat: int, rounds: int = 7) -> float:
+def _timed(fn, repeat: int, rounds: int = 7, clock=time.perf_counter) -> float:
     """Seconds per call of fn: the best of `rounds` rounds of `repeat` calls (these shared machines
-    are noisy; the minimum is the reproducible figure)."""
+    are noisy; the minimum is the reproducible figure); `clock` time.process_time for CPU time."""
     import taichi as ti
 
     fn()
     ti.sync()
     best = float("inf")
     for _ in range(rounds):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(repeat):
             fn()
         ti.sync()
-        best = min(best, (time.perf_counter() - t0) / repeat)
+        best = min(best, (clock() - t0) / repeat)
     return best
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, write_results  # noqa: E402
-from dem import SCALE_NM, make_film  # noqa: E402
+from dem import SCALE_NM, _timed, make_film  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 VARIANTS = {"uniform": ({}, False), "table, all A": ({"B": {"shear_strength": 0.5e9}}, False),
@@ -52,25 +52,10 @@ def worker(film_path: str, variant: str) -> dict:
                     component=component)
     sim, step = simulation_for(snap, validate_config({"contact": contact, "dem": {"mode": "single"}}))
     sim.run(10)
-    return {"variant": variant, "pair_ms": _cpu_ms(sim.pair_kernel),
-            "gather_ms": _cpu_ms(lambda: sim.gather_kernel(kick=False)), "pairs": sim.nlist.n_pairs,
+    cpu_ms = lambda fn: 1e3 * _timed(fn, 20, clock=time.process_time)  # noqa: E731
+    return {"variant": variant, "pair_ms": cpu_ms(sim.pair_kernel),
+            "gather_ms": cpu_ms(lambda: sim.gather_kernel(kick=False)), "pairs": sim.nlist.n_pairs,
             "particles": snap.n}
-
-
-def _cpu_ms(fn, repeat: int = 20, rounds: int = 7) -> float:
-    """CPU milliseconds per call of fn: the best of `rounds` rounds of `repeat` calls."""
-    import taichi as ti
-
-    fn()
-    ti.sync()
-    best = float("inf")
-    for _ in range(rounds):
-        t0 = time.process_time()
-        for _ in range(repeat):
-            fn()
-        ti.sync()
-        best = min(best, (time.process_time() - t0) / repeat)
-    return 1e3 * best
 
 
 def _run(tree: Path, film: Path, variant: str) -> dict:

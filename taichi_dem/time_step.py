@@ -173,7 +173,8 @@ def normal_forces(model: ContactModel, r_i: np.ndarray, r_j: np.ndarray, gaps: n
     s = np.tile(gaps, len(r_i)).astype(np.float64)
     ci, cj = np.full(len(s), c_i, np.int32), np.full(len(s), c_j, np.int32)
     out = np.zeros_like(s)
-    normal_force_samples(ri, rj, ci, cj, s, out, model.fields(out), terms)
+    owner = np.empty(0)  # dies at return, so the pooled fields serve the next call (one compiled kernel)
+    normal_force_samples(ri, rj, ci, cj, s, out, model.fields(owner), terms)
     return out.reshape(len(r_i), len(gaps))
 
 
