@@ -110,9 +110,8 @@ def time_step_problems(cfg: Config) -> list[str]:
     contacts between the config's radii (`choose_time_step`: an error, or a warning with the
     ratio when dem.allow_unstable_time_step), and phase durations of more than run.max_steps
     steps."""
-    from taichi_dem.time_step import time_step_for
-    from taichi_dem.time_step import UnstableTimeStepError
     from taichi_dem.model import ContactModel
+    from taichi_dem.time_step import UnstableTimeStepError, time_step_for
     from taichi_dem.units import Dim, to_kernel, to_si
 
     if not any(s in cfg.run.stages for s in DEM_STAGES):
