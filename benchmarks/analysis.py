@@ -88,17 +88,14 @@ def worker(task: str, arg: str) -> list[dict]:
             row["mean_diameter"] = float(2 * radius[image].mean())
         row.update({"points": int(image.size), "wall_s": time.perf_counter() - t0})
     elif task.startswith(("film_h=", "porosity_h=")):
-        from taichi_dem.analysis.report import analyze
-        from taichi_dem.config import validate_config
+        from taichi_dem.analysis import analyze, settings
         from taichi_dem.snapshot import load_snapshot
 
         h = float(task.split("=")[1])
         snap = load_snapshot(arg)
-        cfg = validate_config({"analysis": {"grid_spacing": f"{h} nm", "vtk": False,
-                                            "pore_sizes": task.startswith("film_h="),
-                                            "resistance": {"enabled": False}}}).analysis
+        cfg = settings(grid_spacing=h * 1e-9, vtk=False, pore_sizes=task.startswith("film_h="), resistance=None)
         t0 = time.perf_counter()
-        out = analyze(snap, cfg, RESULTS_DIR / "analysis_run.tmp")
+        out = analyze(snap, RESULTS_DIR / "analysis_run.tmp", cfg)
         row.update({"particles": snap.n, "grid_spacing_nm": h, "points": int(np.prod(out["porosity"]["grid_points"])),
                     "porosity": out["porosity"]["porosity"], "pore_sizes": "skipped" not in out["pore_sizes"],
                     "wall_s": time.perf_counter() - t0})

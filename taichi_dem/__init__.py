@@ -6,7 +6,7 @@ The Python API (README, "Python"), each a documented package function the CLI wr
     cfg = td.load_config("run.toml", ["run.seed=2"])   # a frozen Config; ConfigError names bad keys
     folder = td.run(cfg, out="outputs/run")              # the stages, checkpoints and manifest
     snap = td.load_state(folder)                         # a Snapshot (SI arrays) of a file or run folder
-    res = td.analysis.analyze(snap, cfg.analysis, folder / "more")  # after td.run or td.init
+    res = td.analysis.analyze(snap, folder / "more", td.analysis.settings(grid_spacing=0.5e-9))  # SI
 
 Importing the package is cheap: the names above are loaded on first use. The file-format module
 (`taichi_dem.snapshot`) needs neither Taichi nor the config; the config imports the contact laws

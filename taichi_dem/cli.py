@@ -161,7 +161,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from taichi_dem.analysis.report import analyze
+    from taichi_dem.analysis import analyze, settings
     from taichi_dem.backend import init_backend
     from taichi_dem.config import ConfigError, config_to_dict, validate_config
     from taichi_dem.files import write_json
@@ -191,8 +191,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
                   disable=not cfg.analysis.pore_sizes, transient=True) as progress:
         task = progress.add_task("pore sizes (fraction of the grid)", total=1.0)
         try:
-            results = analyze(snap, cfg.analysis, out, lambda f: progress.update(task, completed=f),
-                              cfg.contact.contact_shell)
+            results = analyze(snap, out, settings(cfg.analysis, cfg.contact.contact_shell),
+                              lambda f: progress.update(task, completed=f))
         except ValueError as exc:  # what the state cannot give: name it
             raise ValueError(f"{state}: {exc}") from None
     write_json(out / "results.json", {"state": str(state), "analysis": config_to_dict(cfg.analysis), **results})

@@ -219,12 +219,13 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
 
 def analysis_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Porosity and coordination of the current state (config section [analysis])."""
-    from taichi_dem.analysis.report import analyze
+    from taichi_dem.analysis import analyze, settings
 
     snap = _need(snapshot, "analysis")
-    task = ctx.progress.add_task("pore sizes (fraction of the grid)", total=1.0, visible=ctx.config.analysis.pore_sizes)
-    return snap, analyze(snap, ctx.config.analysis, ctx.folder, lambda f: ctx.progress.update(task, completed=f),
-                         ctx.config.contact.contact_shell)
+    cfg = ctx.config
+    task = ctx.progress.add_task("pore sizes (fraction of the grid)", total=1.0, visible=cfg.analysis.pore_sizes)
+    return snap, analyze(snap, ctx.folder, settings(cfg.analysis, cfg.contact.contact_shell),
+                         lambda f: ctx.progress.update(task, completed=f))
 
 
 def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:

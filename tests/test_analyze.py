@@ -89,7 +89,7 @@ def test_pore_sizes_in_chunks_equal_the_whole_grid(backend, tmp_path):
 
 def test_analysis_reports_its_progress_through_the_pore_grid(backend, tmp_path):
     """analyze(..., progress) hears the fraction of the pore-size grid done, up to 1, chunk by chunk."""
-    from taichi_dem.analysis.report import analyze
+    from taichi_dem.analysis import analyze, settings
     from taichi_dem.config import validate_config
     from taichi_dem.snapshot import load_snapshot
 
@@ -97,5 +97,5 @@ def test_analysis_reports_its_progress_through_the_pore_grid(backend, tmp_path):
     cfg = validate_config({"analysis": {"grid_spacing": "0.25 nm", "max_pore_grid_points": 64 * 64 * 4, "vtk": False,
                                         "resistance": {"enabled": False}}}).analysis
     heard = []
-    analyze(snap, cfg, tmp_path / "out", heard.append)
+    analyze(snap, tmp_path / "out", settings(cfg), heard.append)
     assert len(heard) > 2 and heard == sorted(heard) and heard[-1] == 1.0

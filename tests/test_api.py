@@ -20,7 +20,7 @@ def test_quick_start_through_the_api(backend, tmp_path):
     results = json.loads((folder / "results.json").read_text())
     snap = td.load_state(folder)
     assert isinstance(snap, td.Snapshot) and snap.n == results["film"]["particles"]
-    again = td.analysis.analyze(snap, cfg.analysis, tmp_path / "again", contact_shell=cfg.contact.contact_shell)
+    again = td.analysis.analyze(snap, tmp_path / "again", td.analysis.settings(cfg.analysis, cfg.contact.contact_shell))
     assert again["porosity"]["porosity"] == results["analysis"]["porosity"]["porosity"]
     assert again["coordination"]["mean"] == results["analysis"]["coordination"]["mean"]
 
