@@ -132,3 +132,26 @@ def broken_bridges_against_pressure(path: str | Path, pressures: np.ndarray, bro
         right = ax.secondary_yaxis("right", functions=(lambda b: b / bridges, lambda f: f * bridges))
         right.set_ylabel("fraction broken")
     return _save(fig, path)
+
+
+def series_against_axis(path: str | Path, x_label: str, y_label: str,
+                        lines: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                        predicted: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = ()) -> Path:
+    """A sweep result against one axis: per line (label, x, mean, standard error, seeds) the mean
+    over seeds with error bars (none where one seed), dashed `predicted` lines alongside; log
+    axes where the positive values span two decades or more."""
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for label, x, mean, sem, seeds in lines:
+        count = f"{seeds.min()} seeds" if seeds.min() == seeds.max() else f"{seeds.min()}-{seeds.max()} seeds"
+        ax.errorbar(x, mean, yerr=np.nan_to_num(sem), fmt="o-", ms=4, capsize=3,
+                    label=f"{label} ({count})" if label else count)
+    for label, x, mean, _, _ in predicted:
+        ax.plot(x, mean, "k--", label=f"predicted {label}".strip())
+    for axis, values in (("x", np.concatenate([line[1] for line in lines])),
+                         ("y", np.concatenate([line[2] for line in lines]))):
+        if values.size and values.min() > 0 and values.max() >= 100 * values.min():
+            (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(y_label)
+    ax.legend(fontsize=7)
+    return _save(fig, path)

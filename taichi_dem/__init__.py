@@ -7,6 +7,7 @@ The Python API (README, "Python"), each a documented package function the CLI wr
     folder = td.run(cfg, out="outputs/run")              # the stages, checkpoints and manifest
     snap = td.load_state(folder)                         # a Snapshot (SI arrays) of a file or run folder
     res = td.analysis.analyze(snap, folder / "more", td.analysis.settings(grid_spacing=0.5e-9))  # SI
+    td.run_sweep(td.load_sweep("study.toml"), "outputs/study", workers=2)  # points on Dask
 
 Importing the package is cheap: the names above are loaded on first use. The file-format module
 (`taichi_dem.snapshot`) needs neither Taichi nor the config; the config imports the contact laws
@@ -35,6 +36,8 @@ _API = {
     "load_state": ("taichi_dem.pipeline", "load_state"),
     "save_state": ("taichi_dem.snapshot", "save_snapshot"),
     "Snapshot": ("taichi_dem.snapshot", "Snapshot"),
+    "load_sweep": ("taichi_dem.sweep", "load_sweep"),
+    "run_sweep": ("taichi_dem.sweep", "run_sweep"),
 }
 __all__ = [*_API, "analysis", "__version__"]
 

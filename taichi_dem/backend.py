@@ -132,15 +132,8 @@ def init_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0,
     """Initialise Taichi once. A second call with the same settings returns the active backend;
     with other settings it raises (kernels compiled for one backend cannot be reused)."""
     global _active
-    if precision not in ("f64", "f32", "mixed"):
-        raise BackendError(f"precision {precision!r}: allowed are f64, f32, mixed")
-    problem = cache_dir_problem(cache_dir)
-    if problem:
-        raise BackendError(problem)
-    name = resolve_arch(arch)
-    n_threads = threads or (os.cpu_count() or 1)
-    cache = cache_dir or default_cache_dir()
-    wanted = Backend(name, precision, n_threads if name == "cpu" else 0, cache, offline_cache)
+    wanted = wanted_backend(arch, precision, threads, offline_cache, cache_dir)
+    name, n_threads, cache = wanted.arch, wanted.threads, wanted.cache_dir
     if _active is not None:
         if _active != wanted:
             raise BackendError(f"Taichi already runs as {_active}; cannot switch to {wanted} in one process")
@@ -156,6 +149,25 @@ def init_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0,
         ti.init(**kwargs)
     _active = wanted
     return wanted
+
+
+def wanted_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0, offline_cache: bool = True,
+                   cache_dir: str | None = None) -> Backend:
+    """The Backend that init_backend with these settings starts (arch resolved, threads counted,
+    cache folder chosen); raises BackendError for settings this machine cannot run."""
+    if precision not in ("f64", "f32", "mixed"):
+        raise BackendError(f"precision {precision!r}: allowed are f64, f32, mixed")
+    problem = cache_dir_problem(cache_dir)
+    if problem:
+        raise BackendError(problem)
+    name = resolve_arch(arch)
+    n_threads = threads or (os.cpu_count() or 1)
+    return Backend(name, precision, n_threads if name == "cpu" else 0, cache_dir or default_cache_dir(), offline_cache)
+
+
+def running_backend() -> Backend | None:
+    """The backend this process started, None before init_backend."""
+    return _active
 
 
 def active_backend() -> Backend:

@@ -71,6 +71,20 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("--atom-style", help="atom style (default: the comment after 'Atoms #')")
     imp.add_argument("--units", default="si", help="the file's unit style: si, cgs, micro, nano (default si)")
 
+    swp = sub.add_parser("sweep", help="run a sweep file's points (config keys x seeds) on Dask")
+    swp.add_argument("sweep", type=Path, help="sweep TOML: base, [set], [axes], combine, seeds (docs/sweeps.md)")
+    swp.add_argument("--out", type=Path, help="sweep folder (default: outputs/<sweep file name>)")
+    where = swp.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    where.add_argument("--cluster", choices=["local", "slurm", "pbs"], default="local",
+                       help="start the workers: local processes, or batch jobs through dask-jobqueue")
+    swp.add_argument("--workers", type=int, help="worker processes or batch jobs (default: cores / backend.threads)")
+    swp.add_argument("--resume", action="store_true", help="skip finished points, continue interrupted ones")
+    swp.add_argument("--dry-run", action="store_true", help="list the points and their config errors, run nothing")
+
+    rep = sub.add_parser("sweep-report", help="rebuild a sweep folder's sweep.csv and plots from its points")
+    rep.add_argument("folder", type=Path, help="sweep folder")
+
     sub.add_parser("info", help="version, Taichi, available backends, cache folder")
 
     bench = sub.add_parser("bench", help="run a benchmark script from benchmarks/")
@@ -86,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     from taichi_dem.config import ConfigError  # the other errors are ValueError or RuntimeError
 
     handlers = {"run": cmd_run, "validate": cmd_validate, "analyze": cmd_analyze, "export": cmd_export,
-                "import": cmd_import,
+                "import": cmd_import, "sweep": cmd_sweep, "sweep-report": cmd_sweep_report,
                 "info": cmd_info, "bench": cmd_bench}
     try:
         with interrupts.installed():
@@ -216,6 +230,48 @@ def cmd_export(args: argparse.Namespace) -> int:
             print(path)
     if args.lammps is not None:
         print(write_data(snap, args.lammps, atom_style=args.atom_style, units=args.units, density=args.density))
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Expand and check the sweep file, then run its points (`taichi_dem.sweep.run_sweep`)."""
+    from taichi_dem.pipeline import console
+    from taichi_dem.sweep import load_sweep, run_sweep
+
+    if args.workers is not None and args.workers < 1:
+        print(f"error: --workers {args.workers}: at least 1", file=sys.stderr)
+        return EXIT_USAGE
+    plan = load_sweep(args.sweep)
+    bad = [p for p in plan.points if p.error]
+    if args.dry_run:
+        for p in plan.points:
+            print(f"{p.key}: {p.error or 'ok'}")
+        return EXIT_USAGE if bad else 0
+    out = args.out or Path("outputs") / args.sweep.stem
+    logging.getLogger("taichi_dem").setLevel(logging.INFO)
+    try:
+        status = run_sweep(plan, out, scheduler=args.scheduler, cluster=args.cluster, workers=args.workers,
+                           resume=args.resume)
+    except interrupts.Interrupted as exc:
+        again = [a for a in args.argv if a != "--resume"] + ([] if "--out" in args.argv else ["--out", str(out)])
+        raise interrupts.Interrupted(exc.signum, f"{out} keeps the finished points; the interrupted ones continue "
+                                                 f"from their checkpoints with: taichi-dem {shlex.join(again)} --resume"
+                                     ) from None
+    failed = sorted(k for k, s in status.items() if s["status"] == "failed")
+    console.print(f"sweep {out}: {len(status) - len(failed)} of {len(status)} points done; table {out / 'sweep.csv'}")
+    for key in failed:
+        console.print(f"  failed: {key}: {status[key]['error']}")
+    return EXIT_FAILURE if failed else 0
+
+
+def cmd_sweep_report(args: argparse.Namespace) -> int:
+    from taichi_dem.analysis.sweep_report import write_report
+    from taichi_dem.sweep import SweepError
+
+    if not (args.folder / "sweep.json").exists():
+        raise SweepError(f"{args.folder}: no sweep.json; not a sweep folder")
+    for path in write_report(args.folder):
+        print(path)
     return 0
 
 

@@ -433,7 +433,7 @@ def validate_config(raw: dict[str, Any], source: str = "<dict>", overrides: typi
     try:
         return Config.model_validate(raw)
     except ValidationError as exc:
-        raise ConfigError(source, _messages(exc.errors())) from None
+        raise ConfigError(source, error_lines(exc.errors())) from None
 
 
 def embedded_config_path(name: str = "quickstart") -> Path:
@@ -464,25 +464,57 @@ def _non_finite(node: Any, path: str = "") -> list[str]:
 def _apply_override(raw: dict[str, Any], item: str, source: str) -> None:
     """`section.key=value`: the value is read as a TOML value, or as a plain string if it is not."""
     key, sep, text = item.partition("=")
-    parts = key.strip().split(".")
-    if not sep or not all(parts):
+    if not sep or not all(key.strip().split(".")):
         raise ConfigError(source, [f"--set {item!r}: expected section.key=value"])
     try:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = text.strip()
+    set_key(raw, key.strip(), value, source, f"--set {item!r}")
+
+
+def set_key(raw: dict[str, Any], key: str, value: Any, source: str, where: str) -> None:
+    """Set the dotted `key` (section.key) of a raw config mapping to `value`, making the sections
+    on the way; `where` names the setting in the error when a part of the path is not a section."""
+    parts = key.split(".")
     node = raw
     for part in parts[:-1]:
         node = node.setdefault(part, {})
         if not isinstance(node, dict):
-            raise ConfigError(source, [f"--set {item!r}: {part!r} is not a section"])
+            raise ConfigError(source, [f"{where}: {part!r} is not a section"])
     node[parts[-1]] = value
+
+
+def unknown_key(key: str, model: type[BaseModel] | None = None, _done: str = "") -> str | None:
+    """None when the dotted `key` names a config key (a section's field, through sub-sections
+    and unions of sections), else a message naming the first unknown part and what is allowed."""
+    model = Config if model is None else model
+    head, _, rest = key.partition(".")
+    field = model.model_fields.get(head)
+    whole = _done + key
+    if field is None:
+        return f"{whole!r}: no key {head!r} in [{_done.rstrip('.') or 'top level'}]; allowed: " \
+               f"{', '.join(model.model_fields)}"
+    if not rest:
+        return None
+    sections = _sections_of(field.annotation)
+    if not sections:
+        return f"{whole!r}: {_done + head!r} is a value, not a section"
+    problems = [unknown_key(rest, s, f"{_done}{head}.") for s in sections]
+    return None if None in problems else problems[0]
+
+
+def _sections_of(annotation: Any) -> list[type[BaseModel]]:
+    """The config sections a field's type may hold (through Annotated, unions and Optional)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [s for arg in typing.get_args(annotation) for s in _sections_of(arg)]
 
 
 _TAGS = {"tabulated", "lognormal", "monodisperse"}  # the tags of the distribution unions
 
 
-def _messages(errors: list[dict[str, Any]]) -> list[str]:
+def error_lines(errors: list[dict[str, Any]]) -> list[str]:
     """One line per config key from pydantic's errors: the alternatives of a union (`X | None`,
     a quantity or "auto") merged into one line, pydantic's internal location names left out."""
     by_path: dict[str, list[dict[str, Any]]] = {}
