@@ -36,7 +36,8 @@ def analyze(snap: Snapshot, folder: Path, cfg: Settings | None = None,
     if estimate["points"] > cfg.limits.max_grid:
         raise ValueError(
             f"analysis grid of {estimate['points']:.3g} points ({' x '.join(map(str, estimate['shape']))} at "
-            f"analysis.grid_spacing = {cfg.grid_spacing * 1e9:g} nm) needs about {estimate['memory_bytes'] / 1e9:.3g} GB "
+            f"analysis.grid_spacing = {cfg.grid_spacing * 1e9:g} nm) needs about "
+            f"{estimate['memory_bytes'] / 1e9:.3g} GB "
             f"and {estimate['seconds'] / 3600:.2g} h, above analysis.max_grid_points = {cfg.limits.max_grid:.3g}; "
             "use a coarser analysis.grid_spacing, or raise analysis.max_grid_points")
     por = film_porosity(snap, h=cfg.grid_spacing * 1e9, top_skin=cfg.top_skin * 1e9,

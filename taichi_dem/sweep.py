@@ -31,8 +31,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationError
 
-from taichi_dem.config import (ConfigError, config_to_dict, config_to_toml, embedded_config_path, error_lines, load_config, set_key,
-                               unknown_key, validate_config)
+from taichi_dem.config import (ConfigError, config_to_dict, config_to_toml, embedded_config_path, error_lines,
+                               load_config, set_key, unknown_key, validate_config)
 from taichi_dem.files import write_json, write_text
 from taichi_dem.quantity import Section
 
@@ -114,7 +114,8 @@ def load_sweep(path: str | Path) -> Plan:
         problems.append("'run.seed' is an axis and seeds are given: give the seeds once, as seeds = [...]")
     lengths = {len(v) for v in sweep.axes.values()}
     if sweep.combine == "zip" and len(lengths) > 1:
-        problems.append(f"combine = 'zip' needs axes of one length; got {dict((k, len(v)) for k, v in sweep.axes.items())}")
+        lengths_by_axis = {k: len(v) for k, v in sweep.axes.items()}
+        problems.append(f"combine = 'zip' needs axes of one length; got {lengths_by_axis}")
     if problems:
         raise ConfigError(source, problems)
     base_path = _base_path(sweep.base, path.parent)
@@ -279,7 +280,8 @@ def jobqueue_cluster(kind: str, threads: int) -> Any:
 
 
 def run_sweep(plan: Plan, out: str | Path, *, scheduler: str | None = None, cluster: str = "local",
-              workers: int | None = None, resume: bool = False, show_progress: bool = True) -> dict[str, dict[str, Any]]:
+              workers: int | None = None, resume: bool = False,
+              show_progress: bool = True) -> dict[str, dict[str, Any]]:
     """Run the plan's points into `out` on Dask and write the table and plots
     (`sweep_report.write_report`). scheduler: the address of an existing Dask scheduler; else a
     `make_cluster(cluster, workers)` (workers default: `default_workers`). Returns each point's
@@ -288,7 +290,7 @@ def run_sweep(plan: Plan, out: str | Path, *, scheduler: str | None = None, clus
 
     from taichi_dem.analysis.sweep_report import write_report
 
-    out = Path(out)
+    out = Path(out).resolve()  # the workers may run elsewhere: they get absolute paths
     prepare_sweep_folder(out, plan, resume)
     status: dict[str, dict[str, Any]] = {}
     for p in plan.points:

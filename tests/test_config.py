@@ -133,7 +133,15 @@ def test_readme_config_examples_validate():
     blocks = re.findall(r"```toml\n(.*?)```", readme, flags=re.S)
     assert len(blocks) >= 2
     for block in blocks:
-        validate_config(tomllib.loads(block), "README.md")
+        raw = tomllib.loads(block)
+        if "base" in raw:  # a sweep file (README, "Sweeps"): its schema, and its keys are config keys
+            from taichi_dem.config import unknown_key
+            from taichi_dem.sweep import SweepFile
+
+            sweep = SweepFile.model_validate(raw)
+            assert [unknown_key(k) for k in [*sweep.axes, *sweep.set]] == [None] * (len(sweep.axes) + len(sweep.set))
+        else:
+            validate_config(raw, "README.md")
 
 
 def test_validate_prints_only_toml_on_stdout():
