@@ -1,4 +1,5 @@
-"""VTK writers for ParaView: particles as `.vtp` vertices, bonds as `.vtp` lines, `.pvd` series.
+"""VTK writers for ParaView: particles as `.vtp` vertices, bonds as `.vtp` lines, a `.pvd` series
+of each.
 
 Coordinates and lengths are SI (m) like every file of taichi-dem. In ParaView, show particles
 with the Point Gaussian representation (or the Glyph filter, Sphere glyph, scale array `diameter`,
@@ -230,12 +231,16 @@ def read_polydata(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def export_vtk(snap: Snapshot, folder: str | Path, name: str = "particles") -> list[Path]:
-    """`<name>.vtp` (particles), `<name>_bonds.vtp` when there are bonds, and `series.pvd`
-    collecting them at the snapshot's time (meta 'time', s; 0 when absent)."""
+    """`<name>.vtp` (particles) and `particles.pvd`, its series; with bonds `<name>_bonds.vtp`
+    and `bonds.pvd`; each series at the snapshot's time (meta 'time', s; 0 when absent). One
+    series per kind of dataset: ParaView reads a collection of several files of one time step as
+    one multiblock, and a glyph filter scaled by the particles' `diameter` then finds no such
+    array on the bonds block and draws unit spheres."""
     folder = Path(folder)
-    written = [write_particles(folder / f"{name}.vtp", snap)]
-    if snap.n_bonds:
-        written.append(write_bonds(folder / f"{name}_bonds.vtp", snap))
     t = float(snap.meta.get("time", 0.0))
-    written.append(write_pvd(folder / "series.pvd", [(t, p.name) for p in written]))
+    particles = write_particles(folder / f"{name}.vtp", snap)
+    written = [particles, write_pvd(folder / "particles.pvd", [(t, particles.name)])]
+    if snap.n_bonds:
+        bonds = write_bonds(folder / f"{name}_bonds.vtp", snap)
+        written += [bonds, write_pvd(folder / "bonds.pvd", [(t, bonds.name)])]
     return written

@@ -32,7 +32,7 @@ def test_quickstart_run_folder(backend, tmp_path):
     assert manifest["backend"]["precision"] == PRECISION
     assert manifest["config"]["particles"]["count"] == 400 and "finished_utc" in manifest
     for name in ("state_particles.npz", "state_neighbors.npz", "state_export.npz", "results.json", "log.txt",
-                 "vtk/particles.vtp", "vtk/series.pvd", "state.data"):
+                 "vtk/particles.vtp", "vtk/particles.pvd", "state.data"):
         assert (out / name).is_file(), name
     assert not list(out.rglob("*.tmp"))
     # the reported pair count is the brute-force one for the saved particles
@@ -186,7 +186,7 @@ def test_default_main_job(backend, tmp_path):
     assert grid["porosity"] < results["film"]["porosity"] - 0.02  # compacted
     coordination = results["analysis"]["coordination"]
     assert coordination["bridges"]["broken"] == run["broken_bridges"]
-    for name in ("vtk/series.pvd", "porosity_profile.csv", "coordination.csv", "plots/porosity_profile.png",
+    for name in ("vtk/particles.pvd", "porosity_profile.csv", "coordination.csv", "plots/porosity_profile.png",
                  "compaction.csv", "broken_bridges.csv", "plots/compaction_stress.png"):
         assert (out / name).is_file(), name
 

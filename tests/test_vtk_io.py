@@ -42,15 +42,48 @@ def test_bonds_read_back(tmp_path):
     np.testing.assert_allclose(end - start, d, atol=1e-20)
 
 
-def test_export_writes_a_series(tmp_path):
+def test_export_writes_a_series_per_kind_of_dataset(tmp_path):
     s = make_snapshot(n=10, m=2).with_meta(time=2.5e-9)
     files = export_vtk(s, tmp_path / "vtk")
-    assert [f.name for f in files] == ["particles.vtp", "particles_bonds.vtp", "series.pvd"]
-    root = ET.parse(files[-1]).getroot()
-    sets = root.findall("./Collection/DataSet")
-    assert [d.get("file") for d in sets] == ["particles.vtp", "particles_bonds.vtp"]
-    assert float(sets[0].get("timestep")) == 2.5e-9
+    assert [f.name for f in files] == ["particles.vtp", "particles.pvd", "particles_bonds.vtp", "bonds.pvd"]
+    for series, member in (("particles.pvd", "particles.vtp"), ("bonds.pvd", "particles_bonds.vtp")):
+        sets = ET.parse(tmp_path / "vtk" / series).getroot().findall("./Collection/DataSet")
+        assert [d.get("file") for d in sets] == [member] and float(sets[0].get("timestep")) == 2.5e-9
     assert sorted(p.name for p in (tmp_path / "vtk").iterdir()) == sorted(f.name for f in files)
+    assert [f.name for f in export_vtk(make_snapshot(n=10, m=0), tmp_path / "free")] == ["particles.vtp",
+                                                                                        "particles.pvd"]
+
+
+def test_glyphs_scaled_by_diameter_span_the_film_not_unit_spheres(tmp_path):
+    """README "Viewing results in ParaView": open vtk/particles.pvd, Glyph with a Sphere scaled by
+    `diameter` at factor 1. Every dataset the series lists carries `diameter`, and VTK's own glyph
+    filter run that way gives glyphs of the particles' size: the bounds of the film, not of
+    1 m spheres (what a block without the array gives)."""
+    from vtkmodules.vtkFiltersCore import vtkGlyph3D
+    from vtkmodules.vtkFiltersSources import vtkSphereSource
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+    s = make_snapshot(n=40, m=6)
+    folder = tmp_path / "vtk"
+    export_vtk(s, folder)
+    for entry in ET.parse(folder / "particles.pvd").getroot().findall("./Collection/DataSet"):
+        reader = vtkXMLPolyDataReader()
+        reader.SetFileName(str(folder / entry.get("file")))
+        reader.Update()
+        data = reader.GetOutput()
+        assert data.GetPointData().HasArray("diameter")
+        data.GetPointData().SetActiveScalars("diameter")
+        sphere = vtkSphereSource()  # diameter 1: a glyph scaled by `diameter` is the particle
+        glyph = vtkGlyph3D()
+        glyph.SetInputData(data)
+        glyph.SetSourceConnection(sphere.GetOutputPort())
+        glyph.SetScaleModeToScaleByScalar()
+        glyph.SetScaleFactor(1.0)
+        glyph.Update()
+        bounds = np.array(glyph.GetOutput().GetBounds()).reshape(3, 2)
+        low, high = (s.pos - s.radius[:, None]).min(axis=0), (s.pos + s.radius[:, None]).max(axis=0)
+        np.testing.assert_allclose(bounds[:, 0], low, rtol=0, atol=0.05 * s.radius.max())
+        np.testing.assert_allclose(bounds[:, 1], high, rtol=0, atol=0.05 * s.radius.max())
 
 
 @pytest.mark.parametrize("block_bytes", [64, 100, 1 << 20])
