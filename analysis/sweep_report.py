@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from taichi_dem.files import write_csv
+from taichi_dem.quantity import split_quantity
+from taichi_dem.sweep import finished
 
 # column -> where in results.json (dotted; [-1]: the last compaction pressure)
 HEADLINES: dict[str, str] = {
@@ -44,7 +46,6 @@ HEADLINES: dict[str, str] = {
 }
 DERIVED = ("broken_fraction", "wall_s")  # bridges_broken / all bridges; the stages' wall time (manifest)
 PREDICTIONS = {"c_het": "c_het_predicted"}  # drawn into the plot of the result they predict
-_NUMBER = re.compile(r"^\s*([+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?)\s*(.*)$")
 
 
 def lookup(data: Any, path: str) -> Any:
@@ -69,9 +70,7 @@ def axis_number(value: Any) -> tuple[float, str] | None:
         return None
     if isinstance(value, (int, float)):
         return float(value), ""
-    if isinstance(value, str) and (m := _NUMBER.match(value)):
-        return float(m.group(1)), m.group(4).strip()
-    return None
+    return split_quantity(value) if isinstance(value, str) else None
 
 
 def axis_columns(points: list[dict[str, Any]], axes: list[str]) -> dict[str, str]:
@@ -105,7 +104,7 @@ def point_row(folder: Path, point: dict[str, Any], status: dict[str, Any], numer
     row["broken_fraction"] = row["bridges_broken"] / bridges if bridges > 0 else math.nan
     stages = manifest.get("stages", [])
     row["wall_s"] = float(sum(s.get("wall_s", 0.0) for s in stages)) if stages else math.nan
-    if row["status"] == "done" and "finished_utc" not in manifest:
+    if row["status"] == "done" and not finished(folder):
         row["status"] = "incomplete"  # the record says done but the folder does not: trust the folder
     return row
 
@@ -114,9 +113,10 @@ def _read(path: Path) -> dict[str, Any]:
     return json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
 
 
-def table(out: Path) -> list[dict[str, Any]]:
-    """The rows of every point of the sweep in `out`, in plan order."""
-    record = json.loads((out / "sweep.json").read_text(encoding="utf-8"))
+def table(out: Path, record: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """The rows of every point of the sweep in `out` (`record`: its sweep.json, read when None),
+    in plan order."""
+    record = _read(out / "sweep.json") if record is None else record
     status = record.get("status", {})
     numeric = axis_columns(record["points"], record["axes"])
     return [point_row(out / "points" / p["key"], p, status.get(p["key"], {}), numeric) for p in record["points"]]
@@ -128,7 +128,8 @@ def write_report(out: str | Path) -> list[Path]:
     from taichi_dem.analysis.plots import series_against_axis
 
     out = Path(out)
-    rows = table(out)
+    record = _read(out / "sweep.json")
+    rows = table(out, record)
     if not rows:
         return []
     columns = {name: [r.get(name, math.nan) for r in rows] for name in rows[0]}
@@ -143,7 +144,6 @@ def write_report(out: str | Path) -> list[Path]:
     else:
         pq.write_table(pa.table(columns), out / "sweep.parquet")
         written.append(out / "sweep.parquet")
-    record = json.loads((out / "sweep.json").read_text(encoding="utf-8"))
     for axis, axis_column in axis_columns(record["points"], record["axes"]).items():
         others = [a for a in record["axes"] if a != axis]
         for result in [*HEADLINES, *DERIVED]:

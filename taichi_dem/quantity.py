@@ -57,6 +57,13 @@ _NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
 _QUANTITY = re.compile(rf"^\s*(?P<number>{_NUMBER})\s*(?P<unit>(?:[^\W\d_]|1\s*/).*?)?\s*$")
 
 
+def split_quantity(text: str) -> tuple[float, str] | None:
+    """A quantity string ("1 MPa", "5nm", "3") as (number, unit text; "" for a bare number),
+    None when it is not one; the unit is not checked (QuantitySpec.parse does that)."""
+    match = _QUANTITY.match(text)
+    return (float(match["number"]), (match["unit"] or "").strip()) if match else None
+
+
 @dataclass(frozen=True)
 class QuantitySpec:
     """Dimension of a config quantity and the unit it is displayed in."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import hashlib
 import itertools
 import json
@@ -31,7 +32,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationError
 
-from taichi_dem.config import (ConfigError, config_to_dict, config_to_toml, embedded_config_path, error_lines,
+from taichi_dem.config import (Config, ConfigError, config_to_dict, config_to_toml, embedded_config_path, error_lines,
                                load_config, set_key, unknown_key, validate_config)
 from taichi_dem.files import write_json, write_text
 from taichi_dem.quantity import Section
@@ -86,8 +87,9 @@ class Plan:
 
     def to_dict(self) -> dict[str, Any]:
         return {"source": self.source, "base": self.base, "axes": list(self.axes), "combine": self.combine,
-                "points": [asdict(p) for p in self.points], "plan_hash": self.hash()}
+                "points": [asdict(p) for p in self.points], "plan_hash": self.hash}
 
+    @functools.cached_property
     def hash(self) -> str:
         """Hash of the points and their configs: a resumed sweep must be the one it started as."""
         data = [(p.key, p.config, p.error) for p in self.points]
@@ -204,16 +206,16 @@ def run_point(config: dict[str, Any], folder: str, source: str, log_file: str) -
             if active is None or active == wanted_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir):
                 run(cfg, target, resume=resume, source=source, argv=["taichi-dem sweep", source])
             else:  # another backend than this worker's: a process of its own
-                _run_process(config, target, resume, console)
+                _run_process(cfg, target, resume, console)
         return {"status": "done", "error": None, "wall_s": time.perf_counter() - t0}
     except Exception as exc:  # noqa: BLE001 - a point's failure is recorded; the sweep goes on
         return {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "wall_s": time.perf_counter() - t0}
 
 
-def _run_process(config: dict[str, Any], target: Path, resume: bool, console: Any) -> None:
+def _run_process(cfg: Config, target: Path, resume: bool, console: Any) -> None:
     """`taichi-dem run` of the point's config in a process of its own."""
     config_file = target.parent / f".{target.name}.toml"  # beside the folder: `run` wants it empty or a run's
-    write_text(config_file, config_to_toml(validate_config(copy.deepcopy(config))))
+    write_text(config_file, config_to_toml(cfg))
     argv = [sys.executable, "-m", "taichi_dem", "run", str(config_file), "--out", str(target)]
     try:
         done = subprocess.run(argv + (["--resume"] if resume else []), stdout=console, stderr=console, check=False)
@@ -237,7 +239,7 @@ def prepare_sweep_folder(out: Path, plan: Plan, resume: bool) -> None:
     if resume:
         if not record.exists():
             raise SweepError(f"--resume: {out} holds no sweep.json; nothing to resume")
-        if json.loads(record.read_text(encoding="utf-8")).get("plan_hash") != plan.hash():
+        if json.loads(record.read_text(encoding="utf-8")).get("plan_hash") != plan.hash:
             raise SweepError(f"--resume: {out} was started from another sweep (points or configs differ); "
                              "start a new --out instead")
     elif out.exists() and any(out.iterdir()):
@@ -308,7 +310,7 @@ def run_sweep(plan: Plan, out: str | Path, *, scheduler: str | None = None, clus
     with where as address, Client(address) as client:
         futures = {client.submit(run_point, _with_threads(p.config, threads), str(point_folder(out, p)),
                                  f"{plan.source} point {p.key}", str(out / "logs" / f"{p.key}.txt"),
-                                 key=f"point-{p.key}-{plan.hash()}", pure=False): p for p in todo}
+                                 key=f"point-{p.key}-{plan.hash}", pure=False): p for p in todo}
         _follow(client, futures, status, out, plan, show_progress)
     write_report(out)
     return status
