@@ -31,6 +31,38 @@ def _add_backend_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, help="CPU threads (0: all cores); overrides backend.threads")
 
 
+def _add_import_options(p: argparse.ArgumentParser, bonds: bool) -> None:
+    """How a LAMMPS/LIGGGHTS data file is read ([run.import], docs/input_states.md)."""
+    p.add_argument("--type-map", metavar="TYPES:C,...", help="atom types to components, e.g. 1-13:A,14:B "
+                   "(default: every type A)")
+    p.add_argument("--radius", choices=["nominal", "contact"],
+                   help="the file's diameters: nominal, or contact = 2 (R + contact_shell) as LIGGGHTS-NANO writes")
+    if bonds:
+        p.add_argument("--bonds", choices=["file", "molecules", "none"],
+                       help="bonds from the Bonds section, from same-molecule pairs closer than --bond-distance x "
+                       "the radius sum, or none (default file)")
+        p.add_argument("--bond-distance", type=float, help="factor of the radius sum for --bonds molecules (1.01)")
+
+
+def _import_overrides(args: argparse.Namespace) -> list[str]:
+    """--set lines of the import options given on the command line."""
+    from taichi_dem.config import ConfigError
+    from taichi_dem.lammps_data import LammpsDataError, type_table
+
+    out = []
+    if args.type_map is not None:
+        try:
+            table = type_table(args.type_map)
+        except LammpsDataError as exc:
+            raise ConfigError("--type-map", [str(exc)]) from None
+        out.append("run.import.types={" + ", ".join(f'"{k}" = "{v}"' for k, v in table.items()) + "}")
+    for key in ("radius", "bonds", "bond_distance", "units", "atom_style"):
+        value = getattr(args, key, None)
+        if value is not None:
+            out.append(f"run.import.{key}={json.dumps(value)}")
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="taichi-dem", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"taichi-dem {__version__}")
@@ -40,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("config", nargs="?", help="TOML config (default: the embedded configs/quickstart.toml)")
     run.add_argument("--out", type=Path, help="run folder (default: outputs/<name>_<UTC time>)")
     run.add_argument("--seed", type=int, help="overrides run.seed")
+    run.add_argument("--input", type=Path, metavar="FILE", help="start from a state .npz or a LAMMPS/LIGGGHTS "
+                     "data file (overrides run.input; list no generating stage)")
+    _add_import_options(run, bonds=False)
     _add_backend_options(run)
     _add_config_options(run)
     mode = run.add_mutually_exclusive_group()
@@ -64,12 +99,16 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--atom-style", default="bpm/sphere", help="LAMMPS atom style (default bpm/sphere)")
     exp.add_argument("--units", default="si", help="LAMMPS unit style: si, cgs, micro, nano (default si)")
     exp.add_argument("--density", type=float, default=4230.0, help="particle density for LAMMPS, kg/m^3")
+    exp.add_argument("--radius", choices=["nominal", "contact"], default="nominal",
+                     help="write nominal diameters, or contact ones 2 (R + contact_shell) as LIGGGHTS-NANO reads")
 
     imp = sub.add_parser("import", help="read a LAMMPS/LIGGGHTS data file into a state .npz")
     imp.add_argument("data", type=Path, help="LAMMPS data file")
     imp.add_argument("--out", type=Path, required=True, help="state .npz to write")
     imp.add_argument("--atom-style", help="atom style (default: the comment after 'Atoms #')")
-    imp.add_argument("--units", default="si", help="the file's unit style: si, cgs, micro, nano (default si)")
+    imp.add_argument("--units", help="the file's unit style: si, cgs, micro, nano (default si)")
+    _add_import_options(imp, bonds=True)
+    _add_config_options(imp)
 
     swp = sub.add_parser("sweep", help="run a sweep file's points (config keys x seeds) on Dask")
     swp.add_argument("sweep", type=Path, help="sweep TOML: base, [set], [axes], combine, seeds (docs/sweeps.md)")
@@ -121,7 +160,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from taichi_dem.pipeline import console, default_run_folder
     from taichi_dem.stages import run
 
-    overrides = list(args.overrides)
+    overrides = list(args.overrides) + _import_overrides(args)
+    if args.input is not None:
+        overrides.append(f"run.input={json.dumps(str(args.input.resolve()))}")
     for key, value in (("run.seed", args.seed), ("backend.arch", args.arch),
                        ("backend.precision", args.precision), ("backend.threads", args.threads)):
         if value is not None:
@@ -224,12 +265,15 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.vtk is None and args.lammps is None:
         print("error: export needs --vtk DIR and/or --lammps FILE.data", file=sys.stderr)
         return EXIT_USAGE
+    from taichi_dem.config import ContactSection
+
     snap = load_snapshot(latest_state(args.state))
     if args.vtk is not None:
         for path in export_vtk(snap, args.vtk):
             print(path)
     if args.lammps is not None:
-        print(write_data(snap, args.lammps, atom_style=args.atom_style, units=args.units, density=args.density))
+        print(write_data(snap, args.lammps, atom_style=args.atom_style, units=args.units, density=args.density,
+                         radius=args.radius, contact_shell=ContactSection().contact_shell))
     return 0
 
 
@@ -276,12 +320,18 @@ def cmd_sweep_report(args: argparse.Namespace) -> int:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    from taichi_dem.lammps_data import read_data
+    """A data file read as `run.input` would read it ([run.import] and contact.contact_shell from
+    the options and --set), saved as a state .npz."""
+    from taichi_dem.config import validate_config
+    from taichi_dem.inputs import read_input
     from taichi_dem.snapshot import save_snapshot
 
-    snap = read_data(args.data, units=args.units, atom_style=args.atom_style)
+    cfg = validate_config({}, "command line", [*args.overrides, *_import_overrides(args)])
+    snap = read_input(args.data, cfg.run.import_, cfg.contact.contact_shell)
     save_snapshot(snap, args.out)
-    print(f"{args.out}: {snap.n} particles, {snap.n_bonds} bonds, box {snap.box.tolist()} m")
+    types = ", ".join(f"{t}:{c}" for t, c in snap.meta.get("types", {}).items())
+    print(f"{args.out}: {snap.n} particles (types {types}; {cfg.run.import_.radius} diameters), {snap.n_bonds} "
+          f"bonds ({cfg.run.import_.bonds}), box {snap.box.tolist()} m")
     return 0
 
 

@@ -32,14 +32,46 @@ Arch = Literal["cpu", "gpu", "cuda", "vulkan", "metal"]
 Precision = Literal["f64", "f32", "mixed"]
 
 
+class ImportSection(Section):
+    """How `run.input` is read when it is a LAMMPS/LIGGGHTS data file (docs/input_states.md):
+    the file's unit style and atom style (None: the comment after `Atoms #`), the atom types'
+    components (`{"1-13" = "A", "14" = "B"}`; empty: every type A, or the map a taichi-dem file
+    names in its title), what its diameters are ("nominal", or "contact" = 2 (R +
+    contact.contact_shell), LIGGGHTS-NANO's), and where bonds come from ("file": its Bonds section;
+    "molecules": pairs of one molecule closer than bond_distance x (R_i + R_j), LIGGGHTS-NANO's
+    bondMaxSeparationDistance; "none")."""
+
+    units: Literal["si", "cgs", "micro", "nano"] = "si"
+    atom_style: Literal["sphere", "granular", "bpm/sphere", "hybrid granular molecular"] | None = None
+    types: dict[str, Literal["A", "B"]] = Field(default_factory=dict)
+    radius: Literal["nominal", "contact"] = "nominal"
+    bonds: Literal["file", "molecules", "none"] = "file"
+    bond_distance: Annotated[float, Field(gt=0.0, le=2.0)] = 1.01
+
+    @model_validator(mode="after")
+    def _types_parse(self) -> "ImportSection":
+        from taichi_dem.lammps_data import LammpsDataError, type_map
+
+        try:
+            type_map(self.types)
+        except LammpsDataError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+
 class RunSection(Section):
-    """What to run: the stages in order, the seed, the name of the run folder."""
+    """What to run: the stages in order, the seed, the name of the run folder. `input`: a state
+    to start from (a state .npz or a LAMMPS/LIGGGHTS data file read by [run.import]; a relative
+    path is relative to the config file); the stages then start from it and list no generating
+    stage."""
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")] = "run"
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     stages: Annotated[tuple[StageName, ...], Field(min_length=1)] = ("particles", "neighbors", "export")
     max_steps: Annotated[int, Field(ge=1)] = 1_000_000_000  # a phase limit implying more steps is refused
     checkpoint_every: Annotated[WallTime, Field(gt=0)] = 600.0  # wall time between checkpoints of a DEM stage
+    input: Annotated[str, Field(min_length=1)] | None = None
+    import_: ImportSection = Field(default_factory=ImportSection, alias="import")  # `import` is a Python keyword
 
     @model_validator(mode="after")
     def _unique_stages(self) -> "RunSection":
@@ -420,7 +452,17 @@ def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] 
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, [f"not valid TOML: {exc}"]) from None
+    _input_beside(raw, Path(source).parent)
     return validate_config(raw, source, overrides)
+
+
+def _input_beside(raw: dict[str, Any], folder: Path) -> None:
+    """A relative `run.input` of a config file is relative to the file's folder (an override's to
+    the working directory: it is applied after this)."""
+    run = raw.get("run")
+    given = run.get("input") if isinstance(run, dict) else None
+    if isinstance(given, str) and given and not Path(given).is_absolute():
+        run["input"] = str((folder / given).resolve())
 
 
 def validate_config(raw: dict[str, Any], source: str = "<dict>", overrides: typing.Sequence[str] = ()) -> Config:
@@ -490,11 +532,11 @@ def unknown_key(key: str, model: type[BaseModel] | None = None, _done: str = "")
     and unions of sections), else a message naming the first unknown part and what is allowed."""
     model = Config if model is None else model
     head, _, rest = key.partition(".")
-    field = model.model_fields.get(head)
+    field = _fields(model).get(head)
     whole = _done + key
     if field is None:
         return f"{whole!r}: no key {head!r} in [{_done.rstrip('.') or 'top level'}]; allowed: " \
-               f"{', '.join(model.model_fields)}"
+               f"{', '.join(_fields(model))}"
     if not rest:
         return None
     sections = _sections_of(field.annotation)
@@ -502,6 +544,11 @@ def unknown_key(key: str, model: type[BaseModel] | None = None, _done: str = "")
         return f"{whole!r}: {_done + head!r} is a value, not a section"
     problems = [unknown_key(rest, s, f"{_done}{head}.") for s in sections]
     return None if None in problems else problems[0]
+
+
+def _fields(model: type[BaseModel]) -> dict[str, Any]:
+    """A model's fields by the names a config file spells them (the alias where there is one)."""
+    return {f.alias or name: f for name, f in model.model_fields.items()}
 
 
 def _sections_of(annotation: Any) -> list[type[BaseModel]]:
@@ -577,13 +624,13 @@ def _scope_hint(loc: list[str]) -> str:
 def _field_names_at(model: type[BaseModel], loc: list[str]) -> list[str]:
     """Field names of the (sub)model at a location inside Config (an optional table unwrapped)."""
     for part in loc:
-        field = model.model_fields.get(part)
+        field = _fields(model).get(part)
         inner = [t for t in (field.annotation, *typing.get_args(field.annotation)) if field is not None
                  and isinstance(t, type) and issubclass(t, BaseModel)] if field is not None else []
         if not inner:
             return []
         model = inner[0]
-    return list(model.model_fields)
+    return list(_fields(model))
 
 
 # ----------------------------------------------------------------------------- printing
@@ -594,9 +641,9 @@ def config_to_dict(cfg: BaseModel) -> dict[str, Any]:
     for name, field in type(cfg).model_fields.items():
         value = getattr(cfg, name)
         if isinstance(value, BaseModel):
-            out[name] = config_to_dict(value)
+            out[field.alias or name] = config_to_dict(value)
         else:
-            out[name] = _display(value, field.annotation, field.metadata)
+            out[field.alias or name] = _display(value, field.annotation, field.metadata)
     return out
 
 

@@ -12,11 +12,17 @@ hybrid granular molecular  atom-ID atom-type x y z diameter density molecule-ID
 =========================  ===============================================
 
 `Velocities`: atom-ID vx vy vz wx wy wz. `Bonds`: bond-ID bond-type atom-1 atom-2.
-Mapping: atom type 1, 2 -> component 0 (A), 1 (B); molecule ID m > 0 -> aggregate m - 1, 0 -> -1;
-diameter -> 2 x nominal radius; the lower box corner moves to the origin. Bonds become intact
-sinter bridges of radius `bridge_ratio` x min(R_i, R_j) (docs/dem.md: 0.48). Densities are not
-part of a state; they are reported in `meta` on import and written from `density` on export.
-Unit styles: si, cgs, micro, nano (the file's, given by the caller).
+Mapping (docs/input_states.md): atom types -> components by `types` ({type: component}; default
+every type A, component 0); molecule ID m > 0 -> aggregate m - 1, 0 -> -1; diameter -> 2 x
+nominal radius (`radius="nominal"`) or 2 x (nominal radius + contact_shell) (`radius="contact"`,
+the DEM diameter LIGGGHTS-NANO's files hold); the lower box corner moves to the origin. Bonds:
+the Bonds section (`bonds="file"`), the pairs of one molecule closer than `bond_distance` x the
+sum of their nominal radii (`"molecules"`, LIGGGHTS-NANO's bondMaxSeparationDistance), or none;
+they become intact sinter bridges of radius `bridge_ratio` x min(R_i, R_j) (docs/dem.md: 0.48).
+Densities are not part of a state; they are reported in `meta` on import and written from
+`density` on export. Unit styles: si, cgs, micro, nano (the file's, given by the caller).
+Files written here name their type map in the title (``types 1:A,2:B``), so they read back as
+written whatever the default.
 """
 from __future__ import annotations
 
@@ -64,18 +70,33 @@ def _units(units: str) -> tuple[float, float, float]:
     return UNIT_STYLES[units]
 
 
+RADIUS_CONVENTIONS = ("nominal", "contact")
+BOND_SOURCES = ("file", "molecules", "none")
+_OWN_TYPES = re.compile(r"\btypes (\d+:[AB](?:,\d+:[AB])*)")  # the type map in a title written here
+
+
 def read_data(path: str | Path, units: str = "si", atom_style: str | None = None,
-              bridge_ratio: float = BRIDGE_RATIO) -> Snapshot:
+              bridge_ratio: float = BRIDGE_RATIO, types: dict[int, int] | None = None, radius: str = "nominal",
+              contact_shell: float = 0.0, bonds: str = "file", bond_distance: float = 1.01) -> Snapshot:
     """Read a LAMMPS/LIGGGHTS data file into an SI snapshot. `atom_style` defaults to the comment
-    after `Atoms` (``Atoms # bpm/sphere``)."""
+    after `Atoms` (``Atoms # bpm/sphere``). types: {atom type: component} (None: the map in the
+    title of a file taichi-dem wrote, else every type component 0); radius: what the diameter
+    column is, "nominal" or "contact" (= 2 (R + contact_shell), contact_shell in m); bonds:
+    "file", "molecules" (same-molecule pairs with r < bond_distance (R_i + R_j)) or "none"."""
     length, mass, time = _units(units)
     path = Path(path)
+    if radius not in RADIUS_CONVENTIONS:
+        raise LammpsDataError(f"radius convention {radius!r}: allowed {', '.join(RADIUS_CONVENTIONS)}")
+    if bonds not in BOND_SOURCES:
+        raise LammpsDataError(f"bonds {bonds!r}: allowed {', '.join(BOND_SOURCES)}")
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
     except OSError as exc:
         raise LammpsDataError(f"{path}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError:
         raise LammpsDataError(f"{path}: not a text file (a LAMMPS data file is text; a state .npz needs no import)") from None
+    if types is None and lines and (own := _OWN_TYPES.search(lines[0])):
+        types = parse_type_map(own.group(1))
     counts, bounds, sections = _parse(lines, path)
     if "atoms" not in counts or "Atoms" not in sections:
         raise LammpsDataError(f"{path}: no atoms (the header needs 'N atoms' and an Atoms section)")
@@ -102,16 +123,16 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
     if table.shape[1] == len(STYLES[style]) + 3:
         pos = pos + table[order, -3:] * box
     pos = (pos - lo) * length
-    types = cols["type"][order].astype(np.int64)
-    if types.min() < 1 or types.max() > 2:
-        bad = int(np.flatnonzero((types < 1) | (types > 2))[0])
-        raise LammpsDataError(f"{path}:{atom_rows[order[bad]][0]}: atom type {types[bad]}; taichi-dem "
-                              "reads types 1 and 2 (components A and B)")
-    radius = 0.5 * cols["diameter"][order] * length
-    if np.any(radius <= 0):
-        bad = int(np.flatnonzero(radius <= 0)[0])
-        raise LammpsDataError(f"{path}:{atom_rows[order[bad]][0]}: diameter must be positive")
-    _check_scale(path, units, radius, box * length)
+    atom_types = cols["type"][order].astype(np.int64)
+    component = _components(atom_types, types, [atom_rows[k][0] for k in order], path)
+    shell = contact_shell if radius == "contact" else 0.0
+    radius_m = 0.5 * cols["diameter"][order] * length - shell  # nominal radii
+    if np.any(radius_m <= 0):
+        bad = int(np.flatnonzero(radius_m <= 0)[0])
+        raise LammpsDataError(f"{path}:{atom_rows[order[bad]][0]}: diameter {cols['diameter'][order][bad]:g} gives "
+                              f"a nominal radius {radius_m[bad]:.4g} m (radius convention {radius!r}); "
+                              "a nominal radius must be positive")
+    _check_scale(path, units, radius_m, box * length)
     molecule = cols.get("molecule", np.zeros(n))[order].astype(np.int64)
     vel = np.zeros((n, 3))
     omega = np.zeros((n, 3))
@@ -120,21 +141,122 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
         index = _index_of(ids, vt[:, 0].astype(np.int64), sections["Velocities"][2], path)
         vel[index] = vt[:, 1:4] * length / time
         omega[index] = vt[:, 4:7] / time
-    bonds = np.zeros((0, 2), np.int64)
-    if counts.get("bonds", 0) > 0:
+    pairs = np.zeros((0, 2), np.int64)
+    if bonds == "file" and counts.get("bonds", 0) > 0:
         if "Bonds" not in sections:
             raise LammpsDataError(f"{path}: the header says {int(counts['bonds'])} bonds but there is no Bonds section")
         bt = _table(sections["Bonds"][2], int(counts["bonds"]), 4, path, "Bonds")
-        bonds = _index_of(ids, bt[:, 2:4].astype(np.int64).reshape(-1), sections["Bonds"][2], path,
+        pairs = _index_of(ids, bt[:, 2:4].astype(np.int64).reshape(-1), sections["Bonds"][2], path,
                           repeat=2).reshape(-1, 2)
-        bonds = np.sort(bonds, axis=1)
+        pairs = np.sort(pairs, axis=1)
+    elif bonds == "molecules":
+        if "molecule" not in cols:
+            raise LammpsDataError(f"{path}: bonds from molecules need molecule IDs; atom style {style} has none "
+                                  "(use bpm/sphere or 'hybrid granular molecular', or bonds = \"file\")")
+        pairs = molecule_bonds(pos, radius_m, box * length, molecule, bond_distance)
     density = cols["density"][order] * mass / length**3
-    return Snapshot(pos=pos, radius=radius, box=box * length, vel=vel, omega=omega,
-                    component=(types - 1).astype(np.int8),
-                    aggregate=np.where(molecule > 0, molecule - 1, -1).astype(np.int32),
-                    bonds=bonds, bond_r=bridge_ratio * np.minimum(radius[bonds[:, 0]], radius[bonds[:, 1]]),
-                    meta={"source": str(path), "atom_style": style, "units": units,
+    return Snapshot(pos=pos, radius=radius_m, box=box * length, vel=vel, omega=omega,
+                    component=component, aggregate=np.where(molecule > 0, molecule - 1, -1).astype(np.int32),
+                    bonds=pairs, bond_r=bridge_ratio * np.minimum(radius_m[pairs[:, 0]], radius_m[pairs[:, 1]]),
+                    meta={"source": str(path), "atom_style": style, "units": units, "radius": radius,
+                          "bonds_from": bonds, "types": {str(t): "AB"[c] for t, c in sorted(_used(atom_types,
+                                                                                               component))},
                           "density_kg_m3": {"min": float(density.min()), "max": float(density.max())}})
+
+
+def parse_type_map(text: str) -> dict[int, int]:
+    """{atom type: component} of ``1-13:A,14:B`` (types or ranges of types, each to A or B)."""
+    return type_map(type_table(text))
+
+
+def type_table(text: str) -> dict[str, str]:
+    """``1-13:A,14:B`` as the table [run.import] types holds: {"1-13": "A", "14": "B"}."""
+    table = {}
+    for item in (part.strip() for part in text.split(",") if part.strip()):
+        types, sep, comp = item.rpartition(":")
+        if not sep:
+            raise LammpsDataError(f"type map item {item!r}: expected TYPES:COMPONENT, e.g. 1-13:A or 14:B")
+        table[types.strip()] = comp.strip()
+    type_map(table)
+    return table
+
+
+def type_map(table: dict[str, str]) -> dict[int, int]:
+    """{atom type: component} of {"1-13": "A", "14": "B"} (keys: a type or a range lo-hi of
+    types; values A or B); overlapping entries are refused."""
+    out: dict[int, int] = {}
+    for key, comp in table.items():
+        if comp not in ("A", "B"):
+            raise LammpsDataError(f"type map {key!r} = {comp!r}: a component is A or B")
+        lo, _, hi = str(key).partition("-")
+        try:
+            first, last = int(lo), int(hi or lo)
+        except ValueError:
+            raise LammpsDataError(f"type map key {key!r}: expected an atom type (14) or a range (1-13)") from None
+        if first < 1 or last < first:
+            raise LammpsDataError(f"type map key {key!r}: atom types are positive and a range is lo-hi with lo <= hi")
+        for t in range(first, last + 1):
+            if t in out:
+                raise LammpsDataError(f"type map: atom type {t} is mapped twice (in {key!r} and before)")
+            out[t] = "AB".index(comp)
+    return out
+
+
+def _components(atom_types: np.ndarray, types: dict[int, int] | None, lines: list[int], path: Path) -> np.ndarray:
+    """Component of each atom by the type map (None: every type A); an unmapped type names its line."""
+    if atom_types.min(initial=1) < 1:
+        bad = int(np.flatnonzero(atom_types < 1)[0])
+        raise LammpsDataError(f"{path}:{lines[bad]}: atom type {atom_types[bad]}; atom types are positive")
+    if types is None:
+        return np.zeros(len(atom_types), np.int8)
+    known = np.array(sorted(types))
+    mapped = np.isin(atom_types, known)
+    if not mapped.all():
+        bad = int(np.flatnonzero(~mapped)[0])
+        raise LammpsDataError(f"{path}:{lines[bad]}: atom type {atom_types[bad]} is not in the type map (it maps "
+                              f"types {_ranges(known)}); add it, e.g. --type-map {atom_types[bad]}:A")
+    lookup = np.zeros(int(known.max()) + 1, np.int8)
+    lookup[known] = [types[int(t)] for t in known]
+    return lookup[atom_types]
+
+
+def _used(atom_types: np.ndarray, component: np.ndarray) -> set[tuple[int, int]]:
+    return {(int(t), int(c)) for t, c in zip(*np.unique(np.stack([atom_types, component]), axis=1))}
+
+
+def _ranges(values: np.ndarray) -> str:
+    """``1-13, 15`` of sorted integers."""
+    runs, start = [], values[0]
+    for a, b in zip(values, [*values[1:], None]):
+        if b is None or b != a + 1:
+            runs.append(f"{start}-{a}" if a != start else f"{a}")
+            start = b
+    return ", ".join(runs)
+
+
+def molecule_bonds(pos: np.ndarray, radius: np.ndarray, box: np.ndarray, molecule: np.ndarray,
+                   factor: float) -> np.ndarray:
+    """Pairs (i < j) of one molecule (ID > 0) whose centres are closer than factor (R_i + R_j),
+    laterally periodic (minimum image in x and y), found with a k-d tree (scipy)."""
+    from scipy.spatial import cKDTree
+
+    from taichi_dem.measure import minimum_image
+
+    if len(pos) < 2:
+        return np.zeros((0, 2), np.int64)
+    z0 = pos[:, 2].min()
+    height = max(3.0 * (pos[:, 2].max() - z0) + 4.0 * factor * radius.max(), box[2], 1e-300)
+    wrapped = np.column_stack([np.mod(pos[:, 0], box[0]), np.mod(pos[:, 1], box[1]), pos[:, 2] - z0])
+    wrapped[:, :2] = np.where(wrapped[:, :2] >= box[:2], 0.0, wrapped[:, :2])  # fmod rounding at the edge
+    tree = cKDTree(wrapped, boxsize=[box[0], box[1], height])
+    candidates = tree.query_pairs(2.0 * factor * radius.max(), output_type="ndarray")
+    if not len(candidates):
+        return np.zeros((0, 2), np.int64)
+    i, j = candidates[:, 0], candidates[:, 1]
+    r = np.linalg.norm(minimum_image(pos[j] - pos[i], box), axis=1)
+    keep = (molecule[i] == molecule[j]) & (molecule[i] > 0) & (r < factor * (radius[i] + radius[j]))
+    out = np.sort(candidates[keep], axis=1)
+    return out[np.lexsort((out[:, 1], out[:, 0]))].astype(np.int64)
 
 
 def _check_scale(path: Path, units: str, radius: np.ndarray, box: np.ndarray) -> None:
@@ -216,11 +338,12 @@ def _index_of(sorted_ids: np.ndarray, wanted: np.ndarray, rows, path: Path, repe
 
 
 def write_data(snap: Snapshot, path: str | Path, atom_style: str = "bpm/sphere", units: str = "si",
-               density: float | np.ndarray = 4230.0) -> Path:
+               density: float | np.ndarray = 4230.0, radius: str = "nominal", contact_shell: float = 0.0) -> Path:
     """Write a snapshot as a LAMMPS data file (atomically). Lateral positions are wrapped into the
     box with image flags; the z bounds are [0, box z], grown to hold every centre (a centre below
     z = 0 moves the origin on reading back). Broken bridges are not written. Styles without
-    molecule IDs cannot carry bonds. density (kg/m^3): one value or one per particle."""
+    molecule IDs cannot carry bonds. density (kg/m^3): one value or one per particle. radius:
+the diameter column as the nominal or the contact diameter 2 (R + contact_shell), m."""
     density = np.broadcast_to(np.asarray(density, dtype=np.float64), (snap.n,))  # kg/m^3, one or per particle
     bad = density[~(np.isfinite(density) & (density > 0))]
     if len(bad):
@@ -234,17 +357,19 @@ def write_data(snap: Snapshot, path: str | Path, atom_style: str = "bpm/sphere",
                               "'hybrid granular molecular' for a state with sinter bridges")
     if snap.component.max(initial=0) > 1:
         raise LammpsDataError("only components 0 and 1 (atom types 1 and 2) can be written")
+    shell = 0.0 if radius == "nominal" else contact_shell
     n = snap.n
     image = np.zeros((n, 3))
     image[:, :2] = np.floor(snap.pos[:, :2] / snap.box[:2])
     pos = snap.pos - image * snap.box
     zlo = min(0.0, float(snap.pos[:, 2].min(initial=0.0)))  # centres must lie inside the box
     zhi = max(float(snap.box[2]), float(np.nextafter(snap.pos[:, 2].max(initial=0.0), np.inf)))
-    cols = {"id": np.arange(1, n + 1), "type": snap.component + 1, "diameter": 2 * snap.radius / length,
+    cols = {"id": np.arange(1, n + 1), "type": snap.component + 1, "diameter": 2 * (snap.radius + shell) / length,
             "density": density * length**3 / mass, "x": pos[:, 0] / length,
             "y": pos[:, 1] / length, "z": pos[:, 2] / length, "molecule": snap.aggregate + 1}
     out = io.StringIO()
-    out.write(f"taichi-dem state ({units} units, atom style {atom_style})\n\n{n} atoms\n{len(bonds)} bonds\n"
+    out.write(f"taichi-dem state ({units} units, atom style {atom_style}, types 1:A,2:B, {radius} diameters)"
+              f"\n\n{n} atoms\n{len(bonds)} bonds\n"
               f"2 atom types\n{1 if len(bonds) else 0} bond types\n\n")
     out.write(f"0 {snap.box[0] / length:.17g} xlo xhi\n0 {snap.box[1] / length:.17g} ylo yhi\n"
               f"{zlo / length:.17g} {zhi / length:.17g} zlo zhi\n\n")

@@ -83,8 +83,10 @@ def default_run_folder(cfg: Config, root: Path = Path("outputs")) -> Path:
     return root / f"{cfg.run.name}_{stamp}"
 
 
-def prepare_folder(folder: Path, cfg: Config, overwrite: bool, resume: bool) -> dict[str, Any] | None:
-    """Make the run folder usable; returns the previous manifest when resuming."""
+def prepare_folder(folder: Path, cfg: Config, overwrite: bool, resume: bool,
+                   input_info: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """Make the run folder usable; returns the previous manifest when resuming (refused when the
+    input state, `input_info`'s SHA-256, changed since the run started)."""
     if overwrite and resume:
         raise RunFolderError("--overwrite and --resume exclude each other")
     manifest_path = folder / "manifest.json"
@@ -109,14 +111,22 @@ def prepare_folder(folder: Path, cfg: Config, overwrite: bool, resume: bool) -> 
     if previous.get("config_hash") != config_hash(cfg):
         raise RunFolderError(f"--resume: the config differs from the one {folder} was started with "
                              "(see its manifest.json); start a new run folder instead")
+    before = (previous.get("input") or {}).get("sha256")
+    if input_info is not None and before != input_info["sha256"]:
+        raise RunFolderError(f"--resume: the input state {input_info['path']} changed since {folder} was started "
+                             f"(SHA-256 {str(before)[:12]}... then, {input_info['sha256'][:12]}... now); start a new "
+                             "run folder instead")
     return previous
 
 
 def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_backend: Callable[[], dict[str, Any]],
-                 overwrite: bool = False, resume: bool = False, argv: list[str] | None = None) -> Path:
+                 overwrite: bool = False, resume: bool = False, argv: list[str] | None = None,
+                 initial: Callable[[], Snapshot] | None = None, input_info: dict[str, Any] | None = None) -> Path:
     """Run the config's stages into `folder`; returns the folder. `start_backend` initialises
-    Taichi (after the folder checks, so a refused folder costs no start-up) and describes it."""
-    previous = prepare_folder(folder, cfg, overwrite, resume)
+    Taichi (after the folder checks, so a refused folder costs no start-up) and describes it.
+    `initial` reads the state the first stage starts from (None: the stages generate one);
+    `input_info` describes it for the manifest and results.json (`inputs.describe_input`)."""
+    previous = prepare_folder(folder, cfg, overwrite, resume, input_info)
     if previous is not None:
         for stale in remove_stale_temporaries(folder):
             log.info("removed %s, a temporary file of the interrupted run", stale)
@@ -124,7 +134,7 @@ def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_ba
     done = {s["name"]: s for s in (previous or {}).get("stages", []) if s.get("completed")}
     manifest = {
         "taichi_dem_version": __version__, "git_revision": git_revision(), "config": config_to_dict(cfg),
-        "config_hash": config_hash(cfg), "seed": cfg.run.seed, "backend": None,
+        "config_hash": config_hash(cfg), "seed": cfg.run.seed, "backend": None, "input": input_info,
         "python": sys.version.split()[0], "platform": platform.platform(), "argv": argv or sys.argv,
         "started_utc": (previous or {}).get("started_utc", now),
         "attempts": [*(previous or {}).get("attempts", []), {"started_utc": now, "argv": argv or sys.argv}],
@@ -139,7 +149,9 @@ def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_ba
     log.setLevel(logging.INFO)
     results: dict[str, Any] = json.loads((folder / "results.json").read_text()) if previous and \
         (folder / "results.json").exists() else {}
-    snapshot: Snapshot | None = None
+    if input_info is not None:
+        results["input"] = input_info
+    snapshot: Snapshot | None = initial() if initial is not None else None
     try:
         log.info("run %s into %s (config %s, seed %d)", cfg.run.name, folder, manifest["config_hash"], cfg.run.seed)
         with Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeElapsedColumn(),

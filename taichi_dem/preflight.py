@@ -38,7 +38,8 @@ def _raise(source: str, found: list[str]) -> None:
 
 def problems(cfg: Config) -> list[str]:
     """What makes the config unrunnable, found without the backend."""
-    found = [p for p in (stage_order_problem(cfg.run.stages), cache_dir_problem(cfg.backend.cache_dir)) if p]
+    found = [p for p in (stage_order_problem(cfg.run.stages, cfg.run.input is not None),
+                         cache_dir_problem(cfg.backend.cache_dir)) if p]
     radii, tables = _radius_range(cfg)
     found += tables
     if radii is not None:
@@ -52,9 +53,16 @@ def problems(cfg: Config) -> list[str]:
     return found
 
 
-def stage_order_problem(stages: tuple[str, ...]) -> str | None:
+def stage_order_problem(stages: tuple[str, ...], from_input: bool = False) -> str | None:
     """Why the stages cannot run in this order (None if they can): every stage after a generating
-    one (particles or aggregates, one of them), film after aggregates."""
+    one (particles or aggregates, one of them), film after aggregates; with an input state
+    (`from_input`: run.input) no generating stage, every stage starts from the input."""
+    if from_input:
+        listed = [s for s in stages if s in GENERATORS]
+        if listed:
+            return (f"run.stages {list(stages)}: {listed[0]!r} would replace the input state of run.input; with an "
+                    f"input list no generating stage, e.g. {[s for s in stages if s not in GENERATORS]}")
+        return None
     why = None
     generated = None
     for stage in stages:
@@ -89,6 +97,8 @@ def _radius_range(cfg: Config) -> tuple[tuple[float, float] | None, list[str]]:
     from taichi_dem.generation.aggregates import count_distribution, radius_distribution
     from taichi_dem.generation.sizes import SizeTableError
 
+    if cfg.run.input is not None:
+        return _input_radii(cfg)
     if "aggregates" in cfg.run.stages:
         found = []
         try:
@@ -103,6 +113,19 @@ def _radius_range(cfg: Config) -> tuple[tuple[float, float] | None, list[str]]:
     if "particles" in cfg.run.stages:
         return (cfg.particles.radius_min, cfg.particles.radius_max), []
     return None, []
+
+
+def _input_radii(cfg: Config) -> tuple[tuple[float, float] | None, list[str]]:
+    """(smallest, largest) nominal radius of the input state, or the reason it cannot be read."""
+    from taichi_dem.inputs import load_input
+
+    try:
+        snap = load_input(cfg)
+    except (ValueError, OSError) as exc:  # a bad data or state file: LammpsDataError, StateFileError
+        return None, [f"run.input = {cfg.run.input!r}: {exc}"]
+    if snap.n == 0:
+        return None, [f"run.input = {cfg.run.input!r}: holds no particles"]
+    return (float(snap.radius.min()), float(snap.radius.max())), []
 
 
 def time_step_problems(cfg: Config) -> list[str]:

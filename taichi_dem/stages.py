@@ -23,7 +23,7 @@ log = logging.getLogger("taichi_dem")
 def _need(snapshot: Snapshot | None, stage: str) -> Snapshot:
     if snapshot is None:
         raise ValueError(f"stage {stage!r} needs a particle set: list a generating stage "
-                         "('aggregates' or 'particles') before it in run.stages")
+                         "('aggregates' or 'particles') before it in run.stages, or give run.input")
     return snapshot
 
 
@@ -103,7 +103,8 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
 
     snap = _need(snapshot, "film")
     if (snap.aggregate < 0).any():
-        raise ValueError("stage 'film' deposits aggregates: list 'aggregates' before it in run.stages")
+        raise ValueError("stage 'film' deposits aggregates: list 'aggregates' before it in run.stages, or give a "
+                         "run.input whose every particle has an aggregate (molecule ID > 0)")
     cfg, agg_cfg = ctx.config.film, ctx.config.aggregates
     wx, wy = (w * 1e9 for w in cfg.width)
     task = ctx.progress.add_task("aggregates deposited", total=int(np.unique(snap.aggregate).size))
@@ -265,6 +266,7 @@ def run(cfg: Config, out: str | Path | None = None, *, overwrite: bool = False, 
     outputs/<run.name>-<config hash>); overwrite / resume: what to do with a folder that exists.
     Raises ConfigError, preflight.PreflightError, RunFolderError or a stage's error."""
     from taichi_dem.backend import init_backend
+    from taichi_dem.inputs import describe_input, load_input
 
     preflight.check(cfg, source)
     b = cfg.backend
@@ -275,5 +277,7 @@ def run(cfg: Config, out: str | Path | None = None, *, overwrite: bool = False, 
         return described
 
     folder = Path(out) if out is not None else default_run_folder(cfg)
-    run_pipeline(cfg, folder, STAGES, start, overwrite=overwrite, resume=resume, argv=argv)
+    run_pipeline(cfg, folder, STAGES, start, overwrite=overwrite, resume=resume, argv=argv,
+                 initial=(lambda: load_input(cfg)) if cfg.run.input is not None else None,
+                 input_info=describe_input(cfg))
     return folder

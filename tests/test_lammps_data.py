@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from helpers import make_snapshot
-from taichi_dem.lammps_data import STYLES, LammpsDataError, read_data, write_data
+from taichi_dem.lammps_data import STYLES, LammpsDataError, molecule_bonds, parse_type_map, read_data, write_data
 
 
 @pytest.mark.parametrize("style", ["bpm/sphere", "hybrid granular molecular"])
@@ -83,7 +83,7 @@ Bonds
 def test_reads_a_handwritten_file(tmp_path):
     path = tmp_path / "f.data"
     path.write_text(GOOD)
-    s = read_data(path, units="nano")
+    s = read_data(path, units="nano", types={1: 0, 2: 1})
     np.testing.assert_allclose(s.pos[0], [1e-9, 1e-9, 2e-9])  # z shifted by zlo = -1
     np.testing.assert_allclose(s.radius, [1e-9, 1e-9, 2e-9])
     np.testing.assert_array_equal(s.component, [0, 1, 0])
@@ -101,13 +101,14 @@ def test_reads_a_handwritten_file(tmp_path):
     (("3 atoms", "3 atomz"), 3, "not a header line"),
     (("Atoms # bpm/sphere", "Atoms # ellipsoid"), 11, "not supported"),
     (("3 0 1 4.0 1.0 7 7 7\n", ""), 14, "has 2 lines"),
-    (("2 1 2 2.0 1.0 3 1 1", "2 1 3 2.0 1.0 3 1 1"), 14, "atom type 3"),
+    (("2 1 2 2.0 1.0 3 1 1", "2 1 3 2.0 1.0 3 1 1"), 14, "atom type 3 is not in the type map (it maps types 1-2)"),
+    (("2 1 2 2.0 1.0 3 1 1", "2 1 0 2.0 1.0 3 1 1"), 14, "atom type 0"),
 ])
 def test_malformed_files_name_the_line(tmp_path, change, line, what):
     path = tmp_path / "bad.data"
     path.write_text(GOOD.replace(*change))
     with pytest.raises(LammpsDataError) as info:
-        read_data(path)
+        read_data(path, types={1: 0, 2: 1})
     assert f"bad.data:{line}:" in str(info.value) and what in str(info.value)
 
 
@@ -120,3 +121,69 @@ def test_unknown_unit_style(tmp_path):
 
 def test_styles_documented():
     assert set(STYLES) == {"sphere", "granular", "bpm/sphere", "hybrid granular molecular"}
+
+
+def test_type_map_default_is_all_a_and_ranges_map_any_number_of_types(tmp_path):
+    path = tmp_path / "f.data"
+    path.write_text(GOOD.replace("2 1 2 2.0", "2 1 14 2.0"))
+    assert read_data(path, units="nano").component.tolist() == [0, 0, 0]
+    assert read_data(path, units="nano", types=parse_type_map("1-13:A, 14:B")).component.tolist() == [0, 1, 0]
+    assert parse_type_map("1-3:B,4:A") == {1: 1, 2: 1, 3: 1, 4: 0}
+
+
+@pytest.mark.parametrize("text, what", [("1-13", "TYPES:COMPONENT"), ("1:C", "A or B"), ("x:A", "atom type"),
+                                        ("3-1:A", "lo <= hi"), ("1-3:A,3:B", "mapped twice"), ("0:A", "positive")])
+def test_bad_type_maps_say_what_is_allowed(text, what):
+    with pytest.raises(LammpsDataError, match=what):
+        parse_type_map(text)
+
+
+def test_contact_diameters_read_and_write_back(tmp_path):
+    """LIGGGHTS-NANO's files hold the DEM (contact) diameter 2 (R + contact_shell)."""
+    s = make_snapshot(n=10, m=0)
+    path = write_data(s, tmp_path / "f.data", atom_style="sphere", radius="contact", contact_shell=0.1e-9)
+    text = path.read_text()
+    assert f"{2 * (s.radius[0] + 0.1e-9):.17g}" in text
+    back = read_data(path, radius="contact", contact_shell=0.1e-9)
+    np.testing.assert_allclose(back.radius, s.radius, rtol=1e-12)
+    np.testing.assert_allclose(read_data(path).radius, s.radius + 0.1e-9, rtol=1e-12)
+    np.testing.assert_array_equal(back.component, s.component)  # the title's type map, not the default
+    with pytest.raises(LammpsDataError, match="nominal radius must be positive"):
+        read_data(path, radius="contact", contact_shell=1e-6)
+
+
+def _brute_molecule_bonds(pos, radius, box, molecule, factor):
+    out = []
+    for i in range(len(pos)):
+        for j in range(i + 1, len(pos)):
+            d = pos[j] - pos[i]
+            d[:2] -= box[:2] * np.round(d[:2] / box[:2])
+            if molecule[i] == molecule[j] > 0 and np.linalg.norm(d) < factor * (radius[i] + radius[j]):
+                out.append((i, j))
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_molecule_bonds_equal_brute_force_across_the_periodic_edges(seed):
+    rng = np.random.default_rng(seed)
+    n, box = 300, np.array([40e-9, 30e-9, 50e-9])
+    pos = rng.uniform(0, 1, (n, 3)) * box
+    pos[:20, 0] = rng.uniform(-1e-9, 1e-9, 20)  # across x = 0
+    radius = rng.uniform(1.5e-9, 4e-9, n)
+    molecule = rng.integers(0, 4, n)
+    got = molecule_bonds(pos, radius, box, molecule, 1.01)
+    want = _brute_molecule_bonds(pos, radius, box, molecule, 1.01)
+    assert len(want) > 20
+    np.testing.assert_array_equal(got, want)
+
+
+def test_bonds_from_molecules_or_none(tmp_path):
+    path = tmp_path / "f.data"
+    path.write_text(GOOD.replace("2 1 2 2.0 1.0 3 1 1", "2 1 2 2.0 1.0 2.9 1 1"))  # r = 1.9 < 1.01 x 2
+    assert read_data(path, units="nano", bonds="none").n_bonds == 0
+    s = read_data(path, units="nano", bonds="molecules", bond_distance=1.01)
+    np.testing.assert_array_equal(s.bonds, [[0, 1]])
+    assert read_data(path, units="nano", bonds="molecules", bond_distance=0.9).n_bonds == 0
+    sphere = write_data(make_snapshot(n=5, m=0), tmp_path / "g.data", atom_style="sphere")
+    with pytest.raises(LammpsDataError, match="need molecule IDs"):
+        read_data(sphere, bonds="molecules")
