@@ -19,8 +19,8 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, Discriminator, Field, StrictBool, Tag, ValidationError, model_validator
 
 from taichi_dem.physics import registry
-from taichi_dem.quantity import (Energy, Length, MacroLength, Pressure, QuantitySpec, Rate, Section, Time, Velocity,
-                                 WallTime)
+from taichi_dem.quantity import (Drag, Energy, Length, MacroLength, Pressure, QuantitySpec, Rate, Section, Time,
+                                 Velocity, WallTime)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -318,6 +318,22 @@ class SinterBridgeSection(Section):
     shear_strength: Annotated[Pressure, Field(gt=0)] = 4.2e9
 
 
+DemPhase = Literal["load", "hold", "unload", "relax"]
+
+
+class DampingSection(Section):
+    """Background damping models (docs/models/background_damping.md), on top of the background
+    rate of each phase (relax.background_damping, compaction.loading_damping,
+    compaction.relax.background_damping), which damps velocities: `rotational` damps the spins
+    at the same rate ("same") or at this rate in every phase; `viscous` is LIGGGHTS's `fix
+    viscous gamma`, a drag F = -gamma v on every particle (kg/s; spins undamped), in the phases
+    `viscous_phases` (the relax stage is "relax")."""
+
+    rotational: Literal["same"] | Annotated[Rate, Field(ge=0)] = "same"
+    viscous: Annotated[Drag, Field(ge=0)] = 0.0
+    viscous_phases: tuple[DemPhase, ...] = ("load", "hold", "unload", "relax")
+
+
 class RelaxSection(Section):
     """The `relax` scene: integrate with background (viscous) damping until the state is at rest:
     the mean kinetic energy per particle below `kinetic_energy`, and the largest net force on a
@@ -425,6 +441,7 @@ class Config(Section):
     contact: ContactSection = ContactSection()
     dem: DemSection = DemSection()
     sinter_bridge: SinterBridgeSection = SinterBridgeSection()
+    damping: DampingSection = DampingSection()
     relax: RelaxSection = RelaxSection()
     compaction: CompactionSection = CompactionSection()
     analysis: AnalysisSection = AnalysisSection()

@@ -23,8 +23,8 @@ from taichi_dem.config import Config
 from taichi_dem.contact_history import ContactHistory
 from taichi_dem.forces import (BondFields, PairBuffers, WallFields, bond_energies, gather, match_bonds, pair_forces,
                                pair_stiffnesses, wall_stiffnesses)
-from taichi_dem.integrate import (SUM_BLOCKS, SphereScheme, blocked_sum, count_nonzero, first_unhealthy,
-                                  kinetic_energies, largest_net_force)
+from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, Decay, SphereScheme, blocked_sum, count_nonzero,
+                                  first_unhealthy, kinetic_energies, largest_net_force)
 from taichi_dem.measure import minimum_image
 from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel
 from taichi_dem.neighbors import NeighborList
@@ -74,14 +74,25 @@ def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None
                      overlap_limit=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
                      bonds=BondTable.from_snapshot(snap) if dem.mode != "single" else None, bridges=bridges,
                      mode=dem.mode, plate_adhesion=plate_adhesion)
+    rotational = config.damping.rotational
+    sim.rotational_damping = math.nan if rotational == "same" else to_kernel(rotational, Dim.ANGULAR_VELOCITY)
     return sim, step
+
+
+def viscous_drag(config: Config, phase: str) -> float:
+    """The drag gamma (ag/ps) of [damping] viscous in a phase ("load", "hold", "unload", "relax"):
+    0 outside damping.viscous_phases."""
+    d = config.damping
+    return to_kernel(d.viscous, Dim.DRAG) if phase in d.viscous_phases else 0.0
 
 
 class Simulation:
     """Velocity-Verlet DEM on a ParticleState.
 
     dt in ps; skin (nm) of the neighbour list; substrate at z = 0 when `substrate`; a `Plate`
-    when given; background_damping (1/ps) damps velocities and spins. `overlap_limit` (nm): a DEM
+    when given; background_damping (1/ps) damps velocities, and spins at rotational_damping
+    (1/ps; NaN: the same rate); viscous (ag/ps) is a drag -viscous v on every particle
+    (`integrate.Decay`). The three are attributes a scene may change between runs. `overlap_limit` (nm): a DEM
     overlap beyond it stops the run (default: the cores touch). `mode` "bridges" models the
     intact bonds of `bonds` as breakable sinter bridges of material `bridges` (the bonds need
     not be given: then there are none); "single" treats every contact as non-bonded; "rigid"
@@ -113,6 +124,8 @@ class Simulation:
         self.plate = plate
         self.skin = float(skin)
         self.background_damping = float(background_damping)
+        self.rotational_damping = math.nan
+        self.viscous = 0.0
         self.overlap_limit = model.core_contact_overlap if overlap_limit is None else float(overlap_limit)
         self.walls = (SUBSTRATE if substrate else 0) | (PLATE if plate is not None else 0)
         self.plate_terms = model.terms if plate_adhesion else model.terms & ~registry.SURFACE
@@ -199,7 +212,7 @@ class Simulation:
     def run(self, steps: int, check: bool = True) -> None:
         """Advance `steps` time steps; the state is checked at every neighbour rebuild and, when
         `check`, at the end (callers stepping one step at a time may leave that to the rebuilds)."""
-        decay = math.exp(-0.5 * self.background_damping * self.dt)
+        decay = Decay(self.dt, self.background_damping, self.rotational_damping, self.viscous).kernel()
         limit = (0.5 * self.skin) ** 2
         self.last_overlap = -1.0
         for _ in range(int(steps)):
@@ -221,7 +234,7 @@ class Simulation:
         histories (they advance by v dt only in a step): at set-up and after editing the state."""
         self._forces(kick=False, advance=False)
 
-    def _first_half(self, decay: float) -> float:
+    def _first_half(self, decay: ti.Vector) -> float:
         """First half kick and drift (the scheme's); the largest squared displacement since the last rebuild."""
         return self.scheme.first_half(self, decay)
 
@@ -256,7 +269,7 @@ class Simulation:
                 f"than the neighbour cutoff at step {self.steps}: the bridge should have broken; the integration is "
                 "unstable: use a smaller dem.time_step_safety")
 
-    def _forces(self, decay: float = 1.0, kick: bool = True, advance: bool = True) -> None:
+    def _forces(self, decay: ti.Vector | tuple = NO_DECAY, kick: bool = True, advance: bool = True) -> None:
         """Forces and torques of the current positions, the contact histories advanced by a step
         (when `advance`), then (when `kick`) the second half kick."""
         self.pair_kernel(advance=advance)
@@ -271,7 +284,7 @@ class Simulation:
                     self.overlap, self.steps, self.model_fields, self.dt if advance else 0.0,
                     m.terms if terms is None else terms, self.mode, active_backend().compensated)
 
-    def gather_kernel(self, decay: float = 1.0, kick: bool = True, terms: int | None = None,
+    def gather_kernel(self, decay: ti.Vector | tuple = NO_DECAY, kick: bool = True, terms: int | None = None,
                       advance: bool = True) -> None:
         """Per-particle sums with the walls, and (when `kick`) the second half kick."""
         s, nl, m = self.state, self.nlist, self.model
@@ -395,7 +408,8 @@ class Simulation:
 
     # --- checkpoints ------------------------------------------------------------------------
     _STATE_FIELDS = ("force", "torque", "sub_fz", "plate_fz", "plate_fz_sum", "xi_wall", "theta_wall", "overlap")
-    _STATE_SCALARS = ("steps", "time", "rebuilds", "last_overlap", "plate_sum_steps", "background_damping")
+    _STATE_SCALARS = ("steps", "time", "rebuilds", "last_overlap", "plate_sum_steps", "background_damping",
+                      "rotational_damping", "viscous")
 
     def save_state(self) -> dict[str, np.ndarray]:
         """Everything the integrator carries from one step to the next, as arrays (docs/dem.md,

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import taichi as ti
 from taichi.lang.field import Field
 
-from taichi_dem.integrate import half_kick
+from taichi_dem.integrate import DecayT, half_kick
 from taichi_dem.model import BRIDGES, RIGID
 from taichi_dem.neighbors import find_pair, separation
 from taichi_dem.physics import hertz, registry, rolling, tangential
@@ -283,7 +283,7 @@ def wall_force(h, n, v_wall, v_i, w_i, r_i, xi, theta, k_n, P: ti.template(), M:
 def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
            L: ti.template(), S: ti.template(), W: ti.template(), force: ti.template(), torque: ti.template(),
            plate_z: ti.f64, plate_v: ti.f64, deepest: ti.template(), M: ti.template(), terms: ti.template(),
-           plate_terms: ti.template(), walls: ti.template(), dt: ti.f64, kick_dt: ti.f64, decay: ti.f64,
+           plate_terms: ti.template(), walls: ti.template(), dt: ti.f64, kick_dt: ti.f64, decay: DecayT,
            compensated: ti.template()):
     """Force and torque per particle: its pair contributions in list order, then the substrate
     (z = 0) and the plate (z = plate_z, moving at plate_v) when `walls` has them, the wall

@@ -8,11 +8,16 @@ One step (the force kernels live in `taichi_dem.forces`):
     F, T = forces(x, v, w)
     v += dt/2 F/m,  w += dt/2 T/I      (second half kick, at the end of `forces.gather`)
 
-Background damping multiplies v and w by exp(-zeta dt/2) in each half kick (unconditionally
-stable). Frozen particles do not move; driven particles move with their own v and w whatever
+Background damping (`Decay`) multiplies v by exp(-(zeta + gamma/m) dt/2) and w by
+exp(-zeta_r dt/2) in each half kick (the exact decay of the drag over the half step:
+unconditionally stable): zeta the background rate, zeta_r its rotational rate (the same unless
+[damping] rotational says otherwise), gamma a per-particle drag F = -gamma v (LIGGGHTS's `fix
+viscous`, spins undamped; docs/models/background_damping.md). Frozen particles do not move; driven particles move with their own v and w whatever
 the forces. Sums (kinetic energy, wall forces) run over fixed blocks in a fixed order, so they
 do not depend on thread scheduling. Kernel units (nm, ps, ag).
 """
+import math
+
 import numpy as np
 import taichi as ti
 
@@ -20,16 +25,44 @@ from taichi_dem.backend import active_backend
 from taichi_dem.state import FLAG_DRIVEN, FLAG_FROZEN
 
 SUM_BLOCKS = 256
+DecayT = ti.types.vector(3, ti.f64)  # (exp(-zeta dt/2), exp(-zeta_r dt/2), gamma dt/2): `Decay.kernel`
+
+
+class Decay:
+    """The background damping of one step dt (ps): rate zeta (1/ps) on velocities, zeta_r on
+    spins (NaN: zeta), drag gamma (ag/ps) per particle, F = -gamma v."""
+
+    def __init__(self, dt: float, rate: float = 0.0, rotational: float = math.nan, drag: float = 0.0):
+        self.dt, self.rate, self.drag = float(dt), float(rate), float(drag)
+        self.rotational = float(rate if math.isnan(rotational) else rotational)
+
+    def kernel(self) -> ti.Vector:
+        """The kernels' argument: (velocity factor, spin factor, drag exponent x mass) of a half kick."""
+        return ti.Vector([math.exp(-0.5 * self.rate * self.dt), math.exp(-0.5 * self.rotational * self.dt),
+                          0.5 * self.drag * self.dt], dt=ti.f64)
+
+
+NO_DECAY = (1.0, 1.0, 0.0)
+
+
+@ti.func
+def velocity_factor(decay, mass):
+    """The half kick's velocity factor of a body of mass `mass` (ag) under drag: exp(-zeta dt/2)
+    exp(-gamma dt / (2 m))."""
+    f = decay[0]
+    if decay[2] > 0.0:
+        f *= ti.exp(-decay[2] / mass)
+    return f
 
 
 @ti.func
 def half_kick(i, vel: ti.template(), omega: ti.template(), force: ti.template(), torque: ti.template(),
               mass: ti.template(), inertia: ti.template(), flags: ti.template(), dt, decay):
-    """v += dt/2 F/m, w += dt/2 T/I for particle i (velocities first decayed by `decay`), unless
-    it is frozen or driven."""
+    """v += dt/2 F/m, w += dt/2 T/I for particle i (velocity and spin first decayed by `decay`,
+    a `DecayT`), unless it is frozen or driven."""
     if flags[i] & (FLAG_FROZEN | FLAG_DRIVEN) == 0:
-        vel[i] = vel[i] * decay + 0.5 * dt * force[i] / mass[i]
-        omega[i] = omega[i] * decay + 0.5 * dt * torque[i] / inertia[i]
+        vel[i] = vel[i] * velocity_factor(decay, mass[i]) + 0.5 * dt * force[i] / mass[i]
+        omega[i] = omega[i] * decay[1] + 0.5 * dt * torque[i] / inertia[i]
 
 
 @ti.func
@@ -56,7 +89,7 @@ def drift(i, pos: ti.template(), pos_lo: ti.template(), step, compensated: ti.te
 @ti.kernel
 def kick_drift(n: ti.i32, pos: ti.template(), pos_lo: ti.template(), vel: ti.template(), omega: ti.template(),
                force: ti.template(), torque: ti.template(), mass: ti.template(), inertia: ti.template(),
-               flags: ti.template(), dt: ti.f64, decay: ti.f64, pos_at_build: ti.template(),
+               flags: ti.template(), dt: ti.f64, decay: DecayT, pos_at_build: ti.template(),
                compensated: ti.template()) -> ti.f64:
     """First half kick and drift (`drift`); returns the largest squared displacement (nm^2) since
     the neighbour list was built (periodic images are not folded: positions are never wrapped)."""
@@ -141,13 +174,13 @@ class SphereScheme:
     kernels (`after_forces`; here nothing: `forces.gather` ends with the second half kick) and the
     arrays it carries between steps (`arrays`, `restore`: none here)."""
 
-    def first_half(self, sim, decay: float) -> float:
+    def first_half(self, sim, decay: ti.Vector) -> float:
         """First half kick and drift; the largest squared displacement (nm^2) since the last rebuild."""
         s = sim.state
         return kick_drift(s.n, s.pos, s.pos_lo, s.vel, s.omega, sim.force, sim.torque, s.mass, s.inertia, s.flags,
                           sim.dt, decay, sim.nlist.pos_at_build, active_backend().compensated)
 
-    def after_forces(self, sim, decay: float, kick: bool) -> None:
+    def after_forces(self, sim, decay: ti.Vector, kick: bool) -> None:
         """Nothing: the gather kernel has kicked."""
 
     def arrays(self) -> dict[str, np.ndarray]:

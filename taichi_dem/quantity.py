@@ -43,13 +43,14 @@ _PINT_DIM = {
     Dim.INERTIA: "[mass] * [length] ** 2",
     Dim.STIFFNESS: "[mass] / [time] ** 2",
     Dim.DAMPING: "[mass] / [length] ** 2 / [time]",
+    Dim.DRAG: "[mass] / [time]",
     Dim.POTENTIAL: "[mass] * [length] ** 2 / [time] ** 3 / [current]",
 }
 _SI_UNIT = {
     Dim.DIMENSIONLESS: "", Dim.LENGTH: "m", Dim.AREA: "m^2", Dim.VOLUME: "m^3", Dim.TIME: "s",
     Dim.MASS: "kg", Dim.VELOCITY: "m/s", Dim.ACCELERATION: "m/s^2", Dim.ANGULAR_VELOCITY: "1/s",
     Dim.FORCE: "N", Dim.ENERGY: "J", Dim.PRESSURE: "Pa", Dim.DENSITY: "kg/m^3",
-    Dim.INERTIA: "kg m^2", Dim.STIFFNESS: "N/m", Dim.DAMPING: "N s/m^3", Dim.POTENTIAL: "V",
+    Dim.INERTIA: "kg m^2", Dim.STIFFNESS: "N/m", Dim.DAMPING: "N s/m^3", Dim.DRAG: "kg/s", Dim.POTENTIAL: "V",
 }
 
 
@@ -150,4 +151,5 @@ Energy = quantity(Dim.ENERGY, "J")
 Rate = quantity(Dim.ANGULAR_VELOCITY, "1/ns")
 Stiffness = quantity(Dim.STIFFNESS, "N/m")
 Damping = quantity(Dim.DAMPING, "N*s/m^3")
+Drag = quantity(Dim.DRAG, "kg/s")
 Potential = quantity(Dim.POTENTIAL, "mV", limit=10.0)  # a surface potential: tens of mV

@@ -21,6 +21,7 @@ from taichi.lang.field import Field
 from taichi_dem import fieldpool
 from taichi_dem.checkpoint import unprefixed
 from taichi_dem.backend import active_backend
+from taichi_dem.integrate import DecayT, velocity_factor
 from taichi_dem.measure import minimum_image
 from taichi_dem.state import FLAG_DRIVEN, ParticleState
 
@@ -105,13 +106,14 @@ def body_kick_drift(n_bodies: ti.i32, start: ti.template(), members: ti.template
                     mass: ti.template(), inv_inertia: ti.template(), com: ti.template(), vel: ti.template(),
                     quat: ti.template(), angmom: ti.template(), body_force: ti.template(),
                     body_torque: ti.template(), pos: ti.template(), pvel: ti.template(), pomega: ti.template(),
-                    pos_at_build: ti.template(), dt: ti.f64, decay: ti.f64) -> ti.f64:
+                    pos_at_build: ti.template(), dt: ti.f64, decay: DecayT) -> ti.f64:
     """First half kick and drift of every body, members placed; returns the largest squared
     member displacement since the neighbour list was built (nm^2)."""
     moved = ti.cast(0.0, ti.f64)
     for b in range(n_bodies):
-        vel[b] = vel[b] * decay + 0.5 * dt * body_force[b] / mass[b]
-        angmom[b] = angmom[b] * decay + 0.5 * dt * body_torque[b]
+        vel[b] = vel[b] * velocity_factor(decay, mass[b] / (start[b + 1] - start[b])) + \
+            0.5 * dt * body_force[b] / mass[b]
+        angmom[b] = angmom[b] * decay[1] + 0.5 * dt * body_torque[b]
         com[b] += dt * vel[b]
         half = turned(quat[b], spin(quat[b], angmom[b], inv_inertia[b]), 0.5 * dt)
         quat[b] = turned(quat[b], spin(half, angmom[b], inv_inertia[b]), dt)
@@ -125,12 +127,13 @@ def body_kick(n_bodies: ti.i32, start: ti.template(), members: ti.template(), of
               mass: ti.template(), inv_inertia: ti.template(), com: ti.template(), vel: ti.template(),
               quat: ti.template(), angmom: ti.template(), body_force: ti.template(), body_torque: ti.template(),
               pos: ti.template(), pvel: ti.template(), pomega: ti.template(), pos_at_build: ti.template(),
-              dt: ti.f64, decay: ti.f64):
+              dt: ti.f64, decay: DecayT):
     """Second half kick of every body (its force and torque from `body_sums`), member velocities
     and spins updated."""
     for b in range(n_bodies):
-        vel[b] = vel[b] * decay + 0.5 * dt * body_force[b] / mass[b]
-        angmom[b] = angmom[b] * decay + 0.5 * dt * body_torque[b]
+        vel[b] = vel[b] * velocity_factor(decay, mass[b] / (start[b + 1] - start[b])) + \
+            0.5 * dt * body_force[b] / mass[b]
+        angmom[b] = angmom[b] * decay[1] + 0.5 * dt * body_torque[b]
         _place(b, start, members, offset, com, vel, quat, angmom, inv_inertia, pos, pvel, pomega, pos_at_build)
 
 
@@ -243,11 +246,11 @@ class RigidScheme:
     def __init__(self, state: ParticleState):
         self.bodies = RigidBodies(state)
 
-    def first_half(self, sim, decay: float) -> float:
+    def first_half(self, sim, decay: ti.Vector) -> float:
         s, b = sim.state, self.bodies
         return body_kick_drift(b.n, *b.args(), s.pos, s.vel, s.omega, sim.nlist.pos_at_build, sim.dt, decay)
 
-    def after_forces(self, sim, decay: float, kick: bool) -> None:
+    def after_forces(self, sim, decay: ti.Vector, kick: bool) -> None:
         """Body sums of the particle forces, then (when `kick`) the bodies' second half kick."""
         s, b = sim.state, self.bodies
         body_sums(b.n, b.start, b.members, b.offset, b.quat, sim.force, sim.torque, b.body_force, b.body_torque)

@@ -51,6 +51,7 @@ class Dim(Enum):
     INERTIA = (2, 0, 1, 0)
     STIFFNESS = (0, -2, 1, 0)  # N/m
     DAMPING = (-2, -1, 1, 0)  # N s/m^3
+    DRAG = (0, -1, 1, 0)  # kg/s: a force per velocity
     POTENTIAL = (2, -3, 1, -1)  # V
 
     @property

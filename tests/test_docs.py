@@ -8,7 +8,7 @@ from taichi_dem.physics import registry
 
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "models"
 HEADINGS = ("## Syntax", "## Equations", "## Parameters", "## Restrictions", "## Tests", "## References")
-UNITS = [law.__name__.rsplit(".", 1)[-1] for law in registry.LAWS] + ["sinter_bridge", "walls"]
+UNITS = [law.__name__.rsplit(".", 1)[-1] for law in registry.LAWS] + ["sinter_bridge", "walls", "background_damping"]
 
 
 @pytest.mark.parametrize("unit", UNITS)

@@ -11,7 +11,7 @@ import taichi as ti
 
 from dem_helpers import make_sim
 from taichi_dem.dem import Simulation
-from taichi_dem.integrate import half_kick
+from taichi_dem.integrate import NO_DECAY, DecayT, half_kick
 from taichi_dem.state import FLAG_FROZEN
 
 R, C = 1.5, 50.0
@@ -20,7 +20,7 @@ R, C = 1.5, 50.0
 @ti.kernel
 def _torque_and_kick(n: ti.i32, vel: ti.template(), omega: ti.template(), force: ti.template(),
                      torque: ti.template(), mass: ti.template(), inertia: ti.template(), flags: ti.template(),
-                     dt: ti.f64, decay: ti.f64, external: ti.types.vector(3, ti.f64)):
+                     dt: ti.f64, decay: DecayT, external: ti.types.vector(3, ti.f64)):
     for i in range(n):
         if i == 1:
             torque[i] += external
@@ -33,10 +33,10 @@ class Torqued(Simulation):
 
     external = (0.0, 0.0, 0.0)
 
-    def _forces(self, decay: float = 1.0, kick: bool = True, advance: bool = True) -> None:
+    def _forces(self, decay=NO_DECAY, kick: bool = True, advance: bool = True) -> None:
         s = self.state
         self.pair_kernel(advance=advance)
-        self.gather_kernel(1.0, kick=False, advance=advance)
+        self.gather_kernel(kick=False, advance=advance)
         _torque_and_kick(s.n, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags,
                          self.dt if kick else 0.0, decay, self.external)
 

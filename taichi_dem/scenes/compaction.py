@@ -27,7 +27,7 @@ from taichi_dem.measure import film_height
 from taichi_dem import interrupts
 from taichi_dem.checkpoint import Checkpoints, prefixed, safe_point, unprefixed
 from taichi_dem.config import Config
-from taichi_dem.dem import InstabilityError, Simulation, simulation_for
+from taichi_dem.dem import InstabilityError, Simulation, simulation_for, viscous_drag
 from taichi_dem.physics.walls import Plate
 from taichi_dem.scenes import SceneFailure, failed_snapshot
 from taichi_dem.scenes.relax import at_rest
@@ -123,6 +123,7 @@ class _Protocol:
         else:
             self._restore(*saved)
         for phase in PHASES[PHASES.index(self.phase):]:
+            self.sim.viscous = viscous_drag(self.config, phase)
             getattr(self, f"_{phase}")()
             self.fresh = True
         wall_s = time.perf_counter() - t0

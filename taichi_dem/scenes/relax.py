@@ -14,7 +14,7 @@ import numpy as np
 from taichi_dem import interrupts
 from taichi_dem.checkpoint import Checkpoints, prefixed, safe_point, unprefixed
 from taichi_dem.config import Config, RelaxSection
-from taichi_dem.dem import InstabilityError, simulation_for
+from taichi_dem.dem import InstabilityError, simulation_for, viscous_drag
 from taichi_dem.physics.walls import Plate
 from taichi_dem.scenes import SceneFailure, failed_snapshot
 from taichi_dem.snapshot import Snapshot
@@ -40,6 +40,7 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float, str], None]
     plate = Plate(to_kernel(snap.plate_z, Dim.LENGTH)) if math.isfinite(snap.plate_z) else None
     sim, step = simulation_for(snap, config, plate=plate,
                                background_damping=to_kernel(cfg.background_damping, Dim.ANGULAR_VELOCITY))
+    sim.viscous = viscous_drag(config, "relax")
     setup_s = time.perf_counter() - t0
     threshold = to_kernel(cfg.kinetic_energy, Dim.ENERGY) * snap.n
     max_time = to_kernel(cfg.max_time, Dim.TIME)
