@@ -320,14 +320,14 @@ def cmd_sweep_report(args: argparse.Namespace) -> int:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    """A data file read as `run.input` would read it ([run.import] and contact.contact_shell from
+    """A data file read as `run.input` reads one ([run.import] and contact.contact_shell from
     the options and --set), saved as a state .npz."""
     from taichi_dem.config import validate_config
-    from taichi_dem.inputs import read_input
+    from taichi_dem.inputs import read_data_file
     from taichi_dem.snapshot import save_snapshot
 
     cfg = validate_config({}, "command line", [*args.overrides, *_import_overrides(args)])
-    snap = read_input(args.data, cfg.run.import_, cfg.contact.contact_shell)
+    snap = read_data_file(args.data, cfg.run.import_, cfg.contact.contact_shell)
     save_snapshot(snap, args.out)
     types = ", ".join(f"{t}:{c}" for t, c in snap.meta.get("types", {}).items())
     print(f"{args.out}: {snap.n} particles (types {types}; {cfg.run.import_.radius} diameters), {snap.n_bonds} "

@@ -19,6 +19,7 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, Discriminator, Field, StrictBool, Tag, ValidationError, model_validator
 
 from taichi_dem.physics import registry
+from taichi_dem.physics.hertz_wall import WallsSection
 from taichi_dem.quantity import (Drag, Energy, Length, MacroLength, Pressure, QuantitySpec, Rate, Section, Time,
                                  Velocity, WallTime)
 
@@ -361,8 +362,7 @@ class CompactionSection(Section):
     each from the as-deposited film (`series = "independent"`) or from the last relaxed film
     ("sequential"). Records go to compaction.csv every `record_every` steps; `loading_damping` is
     background damping during approach, hold and unloading; `max_time` bounds each phase (relax
-    has its own). `plate_adhesion`: the plate contacts get the adhesion terms of the pair laws
-    (capillary, solvation, van der Waals); off by default, a non-stick plate that lifts off cleanly."""
+    has its own). The plate's contact model and adhesion are [walls.plate]'s."""
 
     pressures: Annotated[tuple[Annotated[Pressure, Field(gt=0)], ...], Field(min_length=1)] = (10e6,)
     series: Literal["independent", "sequential"] = "independent"
@@ -375,8 +375,15 @@ class CompactionSection(Section):
     control_every: Annotated[int, Field(ge=1, le=100_000)] = 10
     record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 1000
     max_time: Annotated[Time, Field(gt=0)] = 100e-9
-    plate_adhesion: StrictBool = False
     relax: RelaxSection = RelaxSection()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _moved_keys(cls, raw: Any) -> Any:
+        if isinstance(raw, dict) and "plate_adhesion" in raw:
+            raise ValueError("compaction.plate_adhesion moved to walls.plate.adhesion (the plate's wall model, "
+                             "docs/models/walls.md)")
+        return raw
 
 
 class ResistanceSection(Section):
@@ -440,6 +447,7 @@ class Config(Section):
     neighbors: NeighborsSection = NeighborsSection()
     contact: ContactSection = ContactSection()
     dem: DemSection = DemSection()
+    walls: WallsSection = WallsSection()
     sinter_bridge: SinterBridgeSection = SinterBridgeSection()
     damping: DampingSection = DampingSection()
     relax: RelaxSection = RelaxSection()

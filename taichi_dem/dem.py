@@ -28,7 +28,8 @@ from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, Decay, SphereScheme, blo
 from taichi_dem.measure import minimum_image
 from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel
 from taichi_dem.neighbors import NeighborList
-from taichi_dem.physics import registry
+from taichi_dem.physics import hertz_wall, registry
+from taichi_dem.physics.hertz_wall import PlateWallSection, WallsSection
 from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
 from taichi_dem.physics.walls import PLATE, SUBSTRATE, Plate
 from taichi_dem.rigid import RigidScheme
@@ -56,27 +57,34 @@ def dem_state(snap: Snapshot, model: ContactModel, capacity: int | None = None) 
                                        inertia=to_si(model.inertia(r_nm, snap.component), Dim.INERTIA))
 
 
-def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None, background_damping: float = 0.0,
-                   plate_adhesion: bool = True) -> tuple["Simulation", TimeStep]:
+def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None,
+                   background_damping: float = 0.0) -> tuple["Simulation", TimeStep]:
     """The simulation of a snapshot under a run's config: the contact model of [contact], the model
     mode of dem.mode (bridges from the snapshot's intact bonds and [sinter_bridge]), the time step
-    of [dem], the neighbour skin of [neighbors]; a plate and background damping (1/ps) as given.
-    In the rigid mode the time step comes from the contacts alone."""
+    of [dem] (with the Hertz walls' oscillators), the neighbour skin of [neighbors], the wall
+    models of [walls], the rotational damping of [damping]; a plate and background damping (1/ps)
+    as given. In the rigid mode the time step comes from the contacts alone."""
     dem = config.dem
     radii_nm = snap.radius * 1e9
     model = ContactModel.from_config(config.contact, radii_nm, walls=True)
     bridges = BridgeModel.from_config(config.sinter_bridge) if dem.mode == "bridges" else None
     step = time_step_for(model, radii_nm, dem, bridges, bond_geometry(snap) if bridges is not None else None,
-                         snap.component)
+                         snap.component, hertz_walls(config.walls, dem.substrate, plate is not None))
     sim = Simulation(dem_state(snap, model), model, step.dt, skin=to_kernel(config.neighbors.skin, Dim.LENGTH),
                      substrate=dem.substrate, plate=plate, background_damping=background_damping,
                      pairs_per_particle=config.neighbors.pairs_per_particle,
                      overlap_limit=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
                      bonds=BondTable.from_snapshot(snap) if dem.mode != "single" else None, bridges=bridges,
-                     mode=dem.mode, plate_adhesion=plate_adhesion)
+                     mode=dem.mode, walls=config.walls)
     rotational = config.damping.rotational
     sim.rotational_damping = math.nan if rotational == "same" else to_kernel(rotational, Dim.ANGULAR_VELOCITY)
     return sim, step
+
+
+def hertz_walls(walls: WallsSection, substrate: bool, plate: bool) -> list[tuple[float, float]]:
+    """(E*, G*) in kernel units of the Hertz walls present, for the time step."""
+    present = [w for w, there in ((walls.substrate, substrate), (walls.plate, plate)) if there and w.model == "hertz"]
+    return [(p["e_star"], p["g_star"]) for p in (hertz_wall.params(walls, w) for w in present)]
 
 
 def viscous_drag(config: Config, phase: str) -> float:
@@ -96,16 +104,17 @@ class Simulation:
     overlap beyond it stops the run (default: the cores touch). `mode` "bridges" models the
     intact bonds of `bonds` as breakable sinter bridges of material `bridges` (the bonds need
     not be given: then there are none); "single" treats every contact as non-bonded; "rigid"
-    moves each aggregate as one rigid body (`rigid.RigidScheme`). Without `plate_adhesion` the
-    plate contacts have no surface forces (`registry.SURFACE`: capillary, solvation, vdW,
-    electrostatic).
+    moves each aggregate as one rigid body (`rigid.RigidScheme`). `walls` ([walls]; None: both
+    walls of the pair laws with adhesion): each wall's model ("pair" laws or a "hertz" plane of its
+    own material, `physics/hertz_wall.py`) and whether its contacts have the surface forces
+    (`registry.SURFACE`: capillary, solvation, vdW, electrostatic).
     """
 
     def __init__(self, state: ParticleState, model: ContactModel, dt: float, *, skin: float = 0.5,
                  substrate: bool = True, plate: Plate | None = None, background_damping: float = 0.0,
                  pairs_per_particle: float = 16.0, overlap_limit: float | None = None,
                  bonds: BondTable | None = None, bridges: BridgeModel | None = None, mode: str = "single",
-                 plate_adhesion: bool = True):
+                 walls: WallsSection | None = None):
         backend = active_backend()
         self.state, self.model, self.dt = state, model, float(dt)
         if mode not in MODES:
@@ -128,7 +137,13 @@ class Simulation:
         self.viscous = 0.0
         self.overlap_limit = model.core_contact_overlap if overlap_limit is None else float(overlap_limit)
         self.walls = (SUBSTRATE if substrate else 0) | (PLATE if plate is not None else 0)
-        self.plate_terms = model.terms if plate_adhesion else model.terms & ~registry.SURFACE
+        walls = walls or WallsSection(plate=PlateWallSection(adhesion=True))
+        self.sub_terms, self.plate_terms = (model.terms if w.adhesion else model.terms & ~registry.SURFACE
+                                            for w in (walls.substrate, walls.plate))
+        self.wall_models = hertz_wall.MODELS[walls.substrate.model] | hertz_wall.MODELS[walls.plate.model] << 1
+        self.hertz = fieldpool.field(self, "dem.hertz", hertz_wall.HertzWallT, 2)
+        for k, w in enumerate((walls.substrate, walls.plate)):
+            self.hertz[k] = hertz_wall.params(walls, w)
         c, fr = state.capacity, backend.force_real
         self.force = fieldpool.field(self, "dem.force", fr, c, 3)
         self.torque = fieldpool.field(self, "dem.torque", fr, c, 3)
@@ -146,7 +161,7 @@ class Simulation:
             f.fill(0)
         self.model_fields = model.fields(self)
         self.walls_fields = WallFields(self.xi_wall, self.theta_wall, self.k_wall, self.sub_fz, self.plate_fz,
-                                       self.plate_fz_sum)
+                                       self.plate_fz_sum, self.hertz)
         self.bond_fields = BondFields(self.bonds.data, self.bonds.breaks, self.bonds.n_breaks, self.bparams)
         wall_stiffnesses(state.n, state.fields(), self.k_wall, self.model_fields)
         self.reach = max(model.reach, self._bond_reach(bridges, state))
@@ -291,8 +306,8 @@ class Simulation:
         plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
         gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.pair_buffers, s.fields(), self.walls_fields,
                self.force, self.torque, plate_z, plate_v, self.overlap, self.model_fields,
-               m.terms if terms is None else terms, self.plate_terms if terms is None else terms & self.plate_terms,
-               self.walls, self.dt if advance else 0.0, self.dt if kick else 0.0, decay, active_backend().compensated)
+               m.terms if terms is None else terms, self.sub_terms if terms is None else terms & self.sub_terms,
+               self.plate_terms if terms is None else terms & self.plate_terms, self.walls, self.wall_models, self.dt if advance else 0.0, self.dt if kick else 0.0, decay, active_backend().compensated)
 
     # --- diagnostics ----------------------------------------------------------------------
     def kinetic_energy(self) -> float:

@@ -18,7 +18,7 @@ from taichi.lang.field import Field
 from taichi_dem.integrate import DecayT, half_kick
 from taichi_dem.model import BRIDGES, RIGID
 from taichi_dem.neighbors import find_pair, separation
-from taichi_dem.physics import hertz, registry, rolling, tangential
+from taichi_dem.physics import hertz, hertz_wall, registry, rolling, tangential
 from taichi_dem.physics.geometry import contact_area, pair_contact, wall_contact, wall_contact_area
 from taichi_dem.physics.sinter_bridge import SHEAR, TENSION, beam_update, bridge_energy, bridge_stresses
 from taichi_dem.physics.walls import PLATE, SUBSTRATE
@@ -51,7 +51,8 @@ class BondFields(NamedTuple):
 
 class WallFields(NamedTuple):
     """Per particle and wall (0 substrate, 1 plate): tangential and rolling history; per particle
-    k_n against a wall, its z force on the substrate and on the plate, and the latter's running sum."""
+    k_n against a wall, its z force on the substrate and on the plate, and the latter's running sum;
+    per wall the Hertz wall's material (`hertz_wall.HertzWallT`, used where its model is HERTZ)."""
 
     xi: Field
     theta: Field
@@ -59,6 +60,7 @@ class WallFields(NamedTuple):
     sub_fz: Field
     plate_fz: Field
     plate_fz_sum: Field
+    hertz: Field
 
 
 @ti.func
@@ -279,18 +281,50 @@ def wall_force(h, n, v_wall, v_i, w_i, r_i, xi, theta, k_n, P: ti.template(), M:
     return force, torque, new_xi, new_theta, delta
 
 
+@ti.func
+def wall_contact_force(i, k: ti.template(), model: ti.template(), h, n, v_wall, S: ti.template(), W: ti.template(),
+                       P: ti.template(), M: ti.template(), terms: ti.template(), dt):
+    """Particle i against wall k (0 substrate, 1 plate) of `model` (compile time: hertz_wall.PAIR,
+    the pair laws `wall_force` with `terms`; HERTZ, `hertz_wall.force` plus the surface terms of
+    `terms`) at distance h, n the unit normal towards the wall, the wall moving at v_wall; the
+    wall histories W.xi[i, k], W.theta[i, k] advanced. Returns (force, torque, DEM overlap as
+    the pair laws count it, delta_h - (h - R))."""
+    fw = ti.Vector([0.0, 0.0, 0.0])
+    tw = ti.Vector([0.0, 0.0, 0.0])
+    dw = -1.0
+    if ti.static(model == hertz_wall.PAIR):
+        fw, tw, xw, rw, dw = wall_force(h, n, v_wall, S.vel[i], S.omega[i], S.radius[i], W.xi[i, k], W.theta[i, k],
+                                        W.k_n[i], P, M, terms, dt)
+        W.xi[i, k] = xw
+        W.theta[i, k] = rw
+    else:
+        shape = M.shape[None]
+        v_rel = v_wall - S.vel[i]
+        fw, tw, xw, f_n, overlap = hertz_wall.force(h, n, v_rel, S.omega[i], S.radius[i] + shape.contact_shell,
+                                                    S.mass[i], W.xi[i, k], W.hertz[k], dt)
+        W.xi[i, k] = xw
+        if ti.static(terms & registry.SURFACE):
+            s = h - S.radius[i]
+            if s < shape.reach:
+                fw -= normal_force(wall_contact(s, v_rel.dot(n), 0.0, S.radius[i], shape), P, M,
+                                   terms & registry.SURFACE) * n
+        dw = shape.delta_h - (h - S.radius[i])
+    return fw, tw, dw
+
+
 @ti.kernel
 def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
            L: ti.template(), S: ti.template(), W: ti.template(), force: ti.template(), torque: ti.template(),
            plate_z: ti.f64, plate_v: ti.f64, deepest: ti.template(), M: ti.template(), terms: ti.template(),
-           plate_terms: ti.template(), walls: ti.template(), dt: ti.f64, kick_dt: ti.f64, decay: DecayT,
-           compensated: ti.template()):
+           sub_terms: ti.template(), plate_terms: ti.template(), walls: ti.template(), models: ti.template(),
+           dt: ti.f64, kick_dt: ti.f64, decay: DecayT, compensated: ti.template()):
     """Force and torque per particle: its pair contributions in list order, then the substrate
-    (z = 0) and the plate (z = plate_z, moving at plate_v) when `walls` has them, the wall
-    histories advanced by dt; W.sub_fz[i] and W.plate_fz[i] get the z force of particle i on the
-    substrate and on the plate (whose contacts have the terms `plate_terms`), and W.plate_fz_sum[i]
-    accumulates the latter. Ends with the second half kick of the velocity-Verlet step over
-    kick_dt (`integrate.half_kick`; 0: none), which saves a launch."""
+    (z = 0) and the plate (z = plate_z, moving at plate_v) when `walls` has them, each of its
+    model (`models`: the substrate's | the plate's << 1, hertz_wall.PAIR or HERTZ) with its terms
+    (`sub_terms`, `plate_terms`), the wall histories advanced by dt; W.sub_fz[i] and
+    W.plate_fz[i] get the z force of particle i on the substrate and on the plate, and
+    W.plate_fz_sum[i] accumulates the latter. Ends with the second half kick of the velocity-Verlet
+    step over kick_dt (`integrate.half_kick`; 0: none), which saves a launch."""
     for i in range(n):
         f = ti.Vector([0.0, 0.0, 0.0])
         t = ti.Vector([0.0, 0.0, 0.0])
@@ -307,23 +341,17 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
         if ti.static(walls):
             P = pair_params(M, S, i, i)
             if ti.static(walls & SUBSTRATE):
-                fw, tw, xw, rw, dw = wall_force(z, ti.Vector([0.0, 0.0, -1.0]), ti.Vector([0.0, 0.0, 0.0]),
-                                                S.vel[i], S.omega[i], S.radius[i], W.xi[i, 0], W.theta[i, 0],
-                                                W.k_n[i], P, M, terms, dt)
+                fw, tw, dw = wall_contact_force(i, 0, models & 1, z, ti.Vector([0.0, 0.0, -1.0]),
+                                                ti.Vector([0.0, 0.0, 0.0]), S, W, P, M, sub_terms, dt)
                 f += fw
                 t += tw
-                W.xi[i, 0] = xw
-                W.theta[i, 0] = rw
                 W.sub_fz[i] = -fw[2]
                 _record_overlap(deepest, dw)
             if ti.static(walls & PLATE):
-                fw, tw, xw, rw, dw = wall_force(plate_z - z, ti.Vector([0.0, 0.0, 1.0]),
-                                                ti.Vector([0.0, 0.0, plate_v]), S.vel[i], S.omega[i], S.radius[i],
-                                                W.xi[i, 1], W.theta[i, 1], W.k_n[i], P, M, plate_terms, dt)
+                fw, tw, dw = wall_contact_force(i, 1, models >> 1, plate_z - z, ti.Vector([0.0, 0.0, 1.0]),
+                                                ti.Vector([0.0, 0.0, plate_v]), S, W, P, M, plate_terms, dt)
                 f += fw
                 t += tw
-                W.xi[i, 1] = xw
-                W.theta[i, 1] = rw
                 W.plate_fz[i] = -fw[2]
                 W.plate_fz_sum[i] += -fw[2]
                 _record_overlap(deepest, dw)

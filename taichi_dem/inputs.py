@@ -31,7 +31,6 @@ def is_state_file(path: Path) -> bool:
 def read_input(path: str | Path, options: ImportSection, contact_shell: float) -> Snapshot:
     """The snapshot of an input file: a state `.npz` as it is, a data file converted by `options`
     ([run.import]; contact_shell in m for `radius = "contact"`)."""
-    from taichi_dem.lammps_data import read_data, type_map
     from taichi_dem.snapshot import load_snapshot
 
     path = Path(path)
@@ -39,6 +38,13 @@ def read_input(path: str | Path, options: ImportSection, contact_shell: float) -
         raise InputError(f"run.input = {str(path)!r}: no such file (a state .npz or a LAMMPS/LIGGGHTS data file)")
     if is_state_file(path):
         return load_snapshot(path)
+    return read_data_file(path, options, contact_shell)
+
+
+def read_data_file(path: str | Path, options: ImportSection, contact_shell: float) -> Snapshot:
+    """A LAMMPS/LIGGGHTS data file converted by `options` ([run.import]; `taichi-dem import`)."""
+    from taichi_dem.lammps_data import read_data, type_map
+
     return read_data(path, units=options.units, atom_style=options.atom_style,
                      types=type_map(options.types) if options.types else None, radius=options.radius,
                      contact_shell=contact_shell, bonds=options.bonds, bond_distance=options.bond_distance)

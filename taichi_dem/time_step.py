@@ -4,6 +4,7 @@ checked against a given dt. Kernel units (nm, ps, ag).
 """
 import logging
 import math
+import typing
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,7 +13,7 @@ from taichi_dem.config import DemSection
 from taichi_dem.forces import normal_force_samples
 from taichi_dem.measure import bond_vectors
 from taichi_dem.model import CAPILLARY, N_COMPONENTS, ROLLING, TANGENTIAL, ContactModel
-from taichi_dem.physics import rolling, tangential
+from taichi_dem.physics import hertz_wall, rolling, tangential
 from taichi_dem.physics.sinter_bridge import BridgeModel
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
@@ -60,7 +61,8 @@ class TimeStep:
 
 def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, bridges: BridgeModel | None = None,
                   bond_geometry: tuple[np.ndarray, ...] | None = None,
-                  components: np.ndarray | None = None) -> TimeStep:
+                  components: np.ndarray | None = None, hertz_walls: typing.Sequence[tuple[float, float]] = ()
+                  ) -> TimeStep:
     """Time step from the stiffest oscillator: contacts (pairs of the smallest to the largest
     radii present and wall contacts, of every component pair present, each on its reduced mass,
     with the normal stiffness sampled from the reach down to the largest overlap a contact may
@@ -68,7 +70,9 @@ def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, br
     drives; `_contact_oscillators`) and, with `bridges`, every bridge of `bond_geometry` =
     (r_sb, L0, R_i, R_j) (nm arrays; `BridgeModel.angular_frequencies_sq`); checked against
     dem.time_step when given. `components` (per particle; default every component) matter only
-    when the components' parameters differ. docs/time_step.md has the energy error per safety."""
+    when the components' parameters differ. `hertz_walls`: (E*, G*) of the Hertz walls present
+    (kernel units; `hertz_wall.stiffest` at the same deepest overlap, on the particle's mass).
+    docs/time_step.md has the energy error per safety."""
     radii_nm = np.asarray(radii_nm, float)
     if model.uniform:
         present, components = [0], np.zeros(len(radii_nm), int)
@@ -88,6 +92,13 @@ def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, br
             worst = int(np.argmax(w2))
             if w2[worst] > best[0]:
                 best = (float(w2[worst]), float(k[worst]), float(m_red[worst]))
+        for e_star, g_star in hertz_walls:
+            r = _sample_radii(radii_nm, components, c)
+            k = hertz_wall.stiffest(e_star, g_star, r + model.contact_shell, deepest)
+            w2 = k / model.mass(r, c)
+            worst = int(np.argmax(w2))
+            if w2[worst] > best[0]:
+                best = (float(w2[worst]), float(k[worst]), float(model.mass(r, c)[worst]))
     contact_period = 2.0 * math.pi / math.sqrt(best[0])
     bridge_period = math.inf
     if bridges is not None and bond_geometry is not None and len(bond_geometry[0]):

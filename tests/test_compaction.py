@@ -138,7 +138,7 @@ def pressed(snap, mode, steps, speed=0.05):
 
     config = validate_config({"dem": {"mode": mode, "time_step_safety": 0.08}})
     plate = Plate(float((snap.pos[:, 2] + snap.radius).max()) * 1e9, v=-speed)  # nm/ps, 50 m/s down
-    sim, _ = simulation_for(snap, config, plate=plate, plate_adhesion=False)
+    sim, _ = simulation_for(snap, config, plate=plate)
     sim.run(steps)
     return sim
 

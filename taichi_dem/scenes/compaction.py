@@ -153,7 +153,7 @@ class _Protocol:
         self.max_time = to_kernel(cfg.max_time, Dim.TIME)
         top = float(np.max(snap.pos[:, 2] + snap.radius)) * 1e9
         self.plate = Plate(top + self.gap)
-        self.sim, self.step = simulation_for(snap, self.config, plate=self.plate, plate_adhesion=cfg.plate_adhesion,
+        self.sim, self.step = simulation_for(snap, self.config, plate=self.plate,
                                              background_damping=to_kernel(cfg.loading_damping, Dim.ANGULAR_VELOCITY))
         # the loop state of the phases: all of it goes into a checkpoint
         self.phase, self.phase_start, self.fresh = "load", 0.0, True
@@ -304,7 +304,7 @@ class _Protocol:
                 self.loop["remaining"] = max(int(math.ceil(self.gap / (self.speed * self.sim.dt))), 1)
                 break
             self._advance(cfg.control_every)
-            self._limit("unloading", "particles still touch the lifted plate", "set compaction.plate_adhesion = false")
+            self._limit("unloading", "particles still touch the lifted plate", "set walls.plate.adhesion = false")
             self._report(0.75)
             self._safe_point()
         while self.loop["remaining"] > 0:

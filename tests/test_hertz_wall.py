@@ -1,0 +1,110 @@
+"""Wall models ([walls.substrate], [walls.plate]; docs/models/walls.md): the Hertz wall against its
+equations evaluated here, adhesion as a switch against the pair laws' surface forces, Coulomb
+sliding of a driven particle, and the wall's oscillator in the time step."""
+import math
+
+import numpy as np
+import pytest
+
+from taichi_dem.config import validate_config
+from taichi_dem.dem import simulation_for
+from taichi_dem.physics.hertz_wall import effective_moduli
+from taichi_dem.snapshot import Snapshot
+from taichi_dem.state import FLAG_DRIVEN
+from taichi_dem.units import Dim, to_kernel
+
+R = 5.0  # nm, nominal
+
+
+def _sim(z_nm, vel=(0.0, 0.0, 0.0), model="hertz", adhesion=False, particle_e="56 GPa", **wall):
+    cfg = validate_config({"dem": {"mode": "single"},
+                           "walls": {"particle_youngs_modulus": particle_e,
+                                     "substrate": {"model": model, "adhesion": adhesion, **wall}}})
+    snap = Snapshot(pos=np.array([[20.0, 20.0, z_nm]]) * 1e-9, radius=np.array([R * 1e-9]),
+                    box=np.array([40.0, 40.0, 60.0]) * 1e-9, vel=np.array([vel]))
+    sim, step = simulation_for(snap, cfg)
+    return sim, step, cfg
+
+
+def _hertz(cfg, delta, v_n, mass):
+    """F_n of the Hertz wall (kernel units), evaluated here from the section's values."""
+    e_star, _ = effective_moduli(cfg.walls, cfg.walls.substrate)
+    e_star = to_kernel(e_star, Dim.PRESSURE)
+    r_c = R + cfg.contact.contact_shell * 1e9
+    log_e = math.log(cfg.walls.substrate.restitution)
+    beta = log_e / math.sqrt(log_e**2 + math.pi**2)
+    root = math.sqrt(r_c * delta)
+    return 4 / 3 * e_star * root * delta - 2 * math.sqrt(5 / 6) * beta * math.sqrt(2 * e_star * root * mass) * v_n
+
+
+@pytest.mark.parametrize("delta, v_n", [(0.05, 0.0), (0.2, 0.0), (0.1, 1e-3), (0.1, -2e-3)])
+def test_hertz_wall_force_is_hertz_with_its_damping(backend, delta, v_n):
+    shell = validate_config({}).contact.contact_shell * 1e9
+    sim, _, cfg = _sim(R + shell - delta, vel=(0.0, 0.0, -v_n * 1e3))
+    mass = float(sim.state.mass.to_numpy()[0])
+    want = _hertz(cfg, delta, v_n, mass)
+    assert float(sim.force.to_numpy()[0, 2]) == pytest.approx(want, rel=1e-12)
+    assert float(sim.sub_fz.to_numpy()[0]) == pytest.approx(-want, rel=1e-12)
+    np.testing.assert_array_equal(sim.force.to_numpy()[0, :2], [0.0, 0.0])
+
+
+def test_no_force_off_the_wall(backend):
+    shell = validate_config({}).contact.contact_shell * 1e9
+    sim, _, _ = _sim(R + shell + 1e-6)
+    assert float(sim.force.to_numpy()[0, 2]) == 0.0
+
+
+@pytest.mark.parametrize("gap", [0.05, 0.3, 0.8])
+def test_adhesion_switch_adds_the_pair_laws_surface_forces(backend, gap):
+    """(Hertz with adhesion) - (Hertz without) = (pair with adhesion) - (pair without): the same
+    surface forces at the same nominal gap, the repulsion cancelling within each model."""
+    z = R + gap
+    f = {(m, a): float(_sim(z, model=m, adhesion=a)[0].force.to_numpy()[0, 2])
+         for m in ("hertz", "pair") for a in (True, False)}
+    surface = f["pair", True] - f["pair", False]
+    assert surface < 0  # adhesion pulls the particle to the substrate
+    assert f["hertz", True] - f["hertz", False] == pytest.approx(surface, rel=1e-12)
+
+
+def test_driven_particle_sticks_on_the_spring_then_slides_at_mu_fn(backend):
+    """A particle pressed into the wall and driven sideways at u: F_t = -k_t u t - gamma_t u while
+    k_t u t < mu F_n, then -mu F_n: LIGGGHTS's history model."""
+    shell = validate_config({}).contact.contact_shell * 1e9
+    delta, u = 0.1, 2e-3  # nm, nm/ps
+    sim, _, cfg = _sim(R + shell - delta, vel=(u * 1e3, 0.0, 0.0), friction=0.3)
+    flags = sim.state.flags.to_numpy()
+    flags[0] = FLAG_DRIVEN
+    sim.state.flags.from_numpy(flags)
+    mass = float(sim.state.mass.to_numpy()[0])
+    f_n = _hertz(cfg, delta, 0.0, mass)  # x-drift leaves the overlap unchanged
+    _, g_star = effective_moduli(cfg.walls, cfg.walls.substrate)
+    k_t = 8 * to_kernel(g_star, Dim.PRESSURE) * math.sqrt((R + shell) * delta)
+    log_e = math.log(cfg.walls.substrate.restitution)
+    gamma_t = -2 * math.sqrt(5 / 6) * log_e / math.sqrt(log_e**2 + math.pi**2) * math.sqrt(k_t * mass)
+    stick = slide = 0
+    for step in range(1, 400):
+        sim.run(1, check=False)
+        got = float(sim.force.to_numpy()[0, 0])
+        elastic = k_t * u * step * sim.dt
+        if elastic < 0.999 * 0.3 * f_n:
+            assert got == pytest.approx(-elastic - gamma_t * u, rel=1e-9)
+            stick += 1
+        elif elastic > 1.001 * 0.3 * f_n:
+            assert got == pytest.approx(-0.3 * f_n, rel=1e-9)
+            slide += 1
+    assert stick > 10 and slide > 10
+
+
+def test_a_stiff_hertz_wall_sets_the_time_step(backend):
+    soft = _sim(R + 1.0, model="pair")[1]
+    stiff = _sim(R + 1.0, youngs_modulus="1e14 Pa", particle_e="1e14 Pa")[1]
+    assert stiff.dt < 0.5 * soft.dt
+    assert stiff.dt == pytest.approx(0.05 * stiff.contact_period)
+
+
+def test_plate_adhesion_moved(backend):
+    from taichi_dem.config import ConfigError
+
+    with pytest.raises(ConfigError, match="moved to walls.plate.adhesion"):
+        validate_config({"compaction": {"plate_adhesion": False}})
+    assert validate_config({}).walls.plate.adhesion is False and validate_config({}).walls.substrate.adhesion
