@@ -362,20 +362,48 @@ class CompactionSection(Section):
     each from the as-deposited film (`series = "independent"`) or from the last relaxed film
     ("sequential"). Records go to compaction.csv every `record_every` steps; `loading_damping` is
     background damping during approach, hold and unloading; `max_time` bounds each phase (relax
-    has its own). The plate's contact model and adhesion are [walls.plate]'s."""
+    has its own). The plate's contact model and adhesion are [walls.plate]'s.
+
+    `control = "displacement"` drives the plate instead (LIGGGHTS's `fix move/mesh linear`; one
+    run, `pressures` and the servo keys unused): it starts at `plate_start` (an absolute height;
+    default start_gap above the highest particle top), moves down at plate_speed for `travel` or to
+    `final_height` (a whole number of steps, ending exactly there), holds still for `hold_time`
+    (0 allowed), then is lifted at `withdraw_speed` (default plate_speed) until start_gap clear of
+    the film (`withdraw = "lift"`) or removed at once ("remove"), and the film relaxes; the stresses
+    on plate and substrate are recorded all along."""
 
     pressures: Annotated[tuple[Annotated[Pressure, Field(gt=0)], ...], Field(min_length=1)] = (10e6,)
     series: Literal["independent", "sequential"] = "independent"
     plate_speed: Annotated[Velocity, Field(gt=0, le=1000)] = 0.5
     start_gap: Annotated[Length, Field(gt=0)] = 2e-9
-    hold_time: Annotated[Time, Field(gt=0)] = 1e-9
+    hold_time: Annotated[Time, Field(ge=0)] = 1e-9
     hold_tolerance: Annotated[float, Field(gt=0, lt=1)] = 0.05
     servo_time: Annotated[Time, Field(gt=0)] = 50e-12
     loading_damping: Annotated[Rate, Field(ge=0)] = 0.0
     control_every: Annotated[int, Field(ge=1, le=100_000)] = 10
     record_every: Annotated[int, Field(ge=1, le=10_000_000)] = 1000
     max_time: Annotated[Time, Field(gt=0)] = 100e-9
+    control: Literal["force", "displacement"] = "force"
+    plate_start: Annotated[Length, Field(gt=0)] | None = None
+    travel: Annotated[Length, Field(gt=0)] | None = None
+    final_height: Annotated[Length, Field(gt=0)] | None = None
+    withdraw: Literal["lift", "remove"] = "lift"
+    withdraw_speed: Annotated[Velocity, Field(gt=0, le=1000)] | None = None
     relax: RelaxSection = RelaxSection()
+
+    @model_validator(mode="after")
+    def _displacement(self) -> "CompactionSection":
+        given = [k for k in ("travel", "final_height") if getattr(self, k) is not None]
+        if self.control == "displacement" and len(given) != 1:
+            raise ValueError("control = \"displacement\" moves the plate by a travel or to a final_height: give "
+                             f"exactly one of them (given: {given or 'neither'})")
+        if self.control == "force" and given + [k for k in ("plate_start",) if getattr(self, k) is not None]:
+            raise ValueError(f"{', '.join(given) or 'plate_start'}: a key of control = \"displacement\"; the force "
+                             "servo starts start_gap above the film and stops on the film's force")
+        if self.final_height is not None and self.plate_start is not None and self.final_height >= self.plate_start:
+            raise ValueError(f"final_height {self.final_height * 1e9:g} nm is not below plate_start "
+                             f"{self.plate_start * 1e9:g} nm")
+        return self
 
     @model_validator(mode="before")
     @classmethod

@@ -487,6 +487,6 @@ class Simulation:
     def snapshot(self, meta: dict | None = None) -> Snapshot:
         """SI snapshot of the current state with its bridges (their intact flags and rest lengths;
         none in the single mode)."""
-        self.state.plate_z = self.plate.z if self.plate is not None else float("nan")
+        self.state.plate_z = self.plate.z if self.plate is not None and math.isfinite(self.plate.z) else float("nan")
         return self.state.to_snapshot(self.bonds, meta={**(meta or {}), "step": self.steps,
                                                         "time_s": self.time * 1e-12})

@@ -190,7 +190,8 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
 
     snap = _need(snapshot, "compaction")
     cfg = ctx.config.compaction
-    task = ctx.progress.add_task(f"compaction ({len(cfg.pressures)} pressure(s))", total=1.0)
+    task = ctx.progress.add_task("compaction (driven plate)" if cfg.control == "displacement" else
+                                 f"compaction ({len(cfg.pressures)} pressure(s))", total=1.0)
     try:
         runs = compact(snap, ctx.config, progress=lambda f, text: ctx.progress.update(task, completed=f,
                                                                                        description=text),
@@ -203,18 +204,20 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     if len(runs) > 1:
         for k, r in enumerate(runs):
             save_snapshot(r.snapshot, ctx.folder / "compaction" / f"state_{k}.npz")
-    curves = [(f"{r.results['pressure_target_Pa'] / 1e6:g} MPa", r.records["phase"],
+    driven = cfg.control == "displacement"
+    curves = [("driven plate" if driven else f"{r.results['pressure_target_Pa'] / 1e6:g} MPa", r.records["phase"],
                r.records["plate_z_m"][0] - r.records["plate_z_m"], r.records["plate_stress_Pa"]) for r in runs]
     stress_against_displacement(ctx.folder / "plots" / "compaction_stress.png", curves)
-    broken_bridges_against_pressure(ctx.folder / "plots" / "compaction_broken_bridges.png",
-                                    np.array([r.results["pressure_target_Pa"] for r in runs]),
-                                    np.array([r.results["broken_bridges"] for r in runs]),
-                                    runs[0].results["bridges"], cfg.series)
+    if not driven:
+        broken_bridges_against_pressure(ctx.folder / "plots" / "compaction_broken_bridges.png",
+                                        np.array([r.results["pressure_target_Pa"] for r in runs]),
+                                        np.array([r.results["broken_bridges"] for r in runs]),
+                                        runs[0].results["bridges"], cfg.series)
     for r in runs:
         if not r.results["relaxed"]:
-            log.warning("compaction at %g MPa: not at rest after compaction.relax.max_time: %s; raise it or "
-                        "compaction.relax.background_damping", r.results["pressure_target_Pa"] / 1e6,
-                        _unrest(r.results))
+            log.warning("compaction (%s): not at rest after compaction.relax.max_time: %s; raise it or "
+                        "compaction.relax.background_damping", "driven plate" if driven else
+                        f"{r.results['pressure_target_Pa'] / 1e6:g} MPa", _unrest(r.results))
     return runs[-1].snapshot, {"series": cfg.series, "runs": [r.results for r in runs]}
 
 

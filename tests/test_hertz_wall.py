@@ -11,7 +11,7 @@ from taichi_dem.dem import simulation_for
 from taichi_dem.physics.hertz_wall import effective_moduli
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.state import FLAG_DRIVEN
-from taichi_dem.units import Dim, to_kernel
+from taichi_dem.units import Dim, to_kernel, to_si
 
 R = 5.0  # nm, nominal
 
@@ -108,3 +108,61 @@ def test_plate_adhesion_moved(backend):
     with pytest.raises(ConfigError, match="moved to walls.plate.adhesion"):
         validate_config({"compaction": {"plate_adhesion": False}})
     assert validate_config({}).walls.plate.adhesion is False and validate_config({}).walls.substrate.adhesion
+
+
+def _squeeze(**compaction):
+    """One particle touching the Hertz substrate, squeezed by a Hertz plate driven down at 2 m/s."""
+    from taichi_dem.scenes.compaction import compact
+
+    shell = validate_config({}).contact.contact_shell * 1e9
+    r_c = R + shell
+    hertz = {"model": "hertz", "adhesion": False}
+    cfg = validate_config({"dem": {"mode": "single"}, "walls": {"substrate": hertz, "plate": hertz},
+                           "compaction": {"control": "displacement", "plate_speed": "2 m/s",
+                                          "plate_start": f"{2 * r_c + 0.3} nm", "travel": "0.8 nm",
+                                          "record_every": 20, "control_every": 10, **compaction},
+                           })
+    snap = Snapshot(pos=np.array([[20.0, 20.0, r_c]]) * 1e-9, radius=np.array([R * 1e-9]),
+                    box=np.array([40.0, 40.0, 60.0]) * 1e-9)
+    return compact(snap, cfg)[0], cfg, r_c
+
+
+def test_driven_plate_squeezes_one_particle_with_the_hertz_force_at_every_record(backend):
+    """At constant plate speed v the particle sits midway, each wall overlapping it by
+    delta = R_c - z_plate / 2 at approach speed v / 2: plate and substrate carry the Hertz force
+    with its damping at every record once the first touch has rung down."""
+    run, cfg, r_c = _squeeze(hold_time="20 ps", withdraw="lift", withdraw_speed="1 m/s")
+    rec = run.records
+    area = 40e-9 * 40e-9
+    load = (rec["phase"] == "load") & (rec["plate_z_m"] * 1e9 < 2 * r_c - 0.3)
+    assert load.sum() > 10
+    mass = 4230 * 4 / 3 * math.pi * (r_c * 1e-9) ** 3 / 1e-21  # ag
+    for z, plate, below in zip(rec["plate_z_m"][load] * 1e9, rec["plate_stress_Pa"][load],
+                               rec["substrate_stress_Pa"][load]):
+        want = to_si(_hertz(cfg, r_c - z / 2, 1e-3, mass), Dim.FORCE)
+        assert plate * area == pytest.approx(want, rel=1e-4)
+        assert -below * area == pytest.approx(want, rel=1e-4)  # the particle pushes the substrate down
+    assert run.results["travel_m"] == pytest.approx(0.8e-9, rel=1e-12)
+    assert run.results["plate_z_min_m"] * 1e9 == pytest.approx(2 * r_c + 0.3 - 0.8, rel=1e-12)
+    assert run.results["plate_stress_max_Pa"] == pytest.approx(float(np.max(rec["plate_stress_Pa"])))
+    extent = rec["extent_z_m"] * 1e9
+    np.testing.assert_allclose(extent, 2 * R, rtol=1e-12)  # one particle: its nominal diameter
+    assert set(rec["phase"]) == {"load", "hold", "unload", "relax"}
+    assert rec["plate_z_m"][-1] * 1e9 > 2 * r_c  # lifted clear
+
+
+def test_removed_plate_leaves_no_plate(backend):
+    run, _, _ = _squeeze(hold_time="0 ps", withdraw="remove")
+    assert math.isnan(run.snapshot.plate_z) and math.isnan(run.records["plate_z_m"][-1])
+    assert run.records["plate_stress_Pa"][-1] == 0.0
+
+
+def test_displacement_keys_are_checked():
+    from taichi_dem.config import ConfigError
+
+    with pytest.raises(ConfigError, match="exactly one of them"):
+        validate_config({"compaction": {"control": "displacement"}})
+    with pytest.raises(ConfigError, match="a key of control"):
+        validate_config({"compaction": {"travel": "5 nm"}})
+    with pytest.raises(ConfigError, match="not below plate_start"):
+        validate_config({"compaction": {"control": "displacement", "final_height": "50 nm", "plate_start": "40 nm"}})

@@ -11,6 +11,10 @@ plate_speed until no particle is within reach of it, then by start_gap more ("un
 relaxes with background damping until it is at rest ("relax", `scenes.relax.at_rest`). A series
 of pressures starts each from the as-deposited film or from the previous relaxed one.
 
+With compaction.control = "displacement" the same four phases drive the plate instead: down
+by the travel (or to the final height) at plate_speed, still for hold_time, withdrawn (lifted at
+withdraw_speed, or removed), then the relaxation; one run, its target pressure NaN.
+
 Every loop of the phases ends at a safe point, where a checkpoint (`taichi_dem.checkpoint`) holds
 all the protocol needs to go on: a resumed compaction gives the result of an uninterrupted one,
 bit for bit. Kernel units inside, SI in the results.
@@ -35,8 +39,8 @@ from taichi_dem.snapshot import Snapshot, snapshot_arrays, snapshot_from_arrays
 from taichi_dem.units import Dim, to_kernel, to_si
 
 RECORD_COLUMNS = ("run", "pressure_target_Pa", "phase", "step", "time_s", "plate_z_m", "plate_stress_Pa",
-                  "substrate_stress_Pa", "film_height_m", "kinetic_energy_J", "bridge_energy_J", "intact_bridges",
-                  "broken_bridges", "contacts")
+                  "substrate_stress_Pa", "film_height_m", "extent_z_m", "kinetic_energy_J", "bridge_energy_J",
+                  "intact_bridges", "broken_bridges", "contacts")
 CONTACT_FACTOR = 1.01  # the contact rule of the analysis (docs/analysis.md)
 SERVO_GAIN = 0.5  # proportional part of the plate servo: the fraction of the stiffness-cancelling move
 PHASES = ("load", "hold", "unload", "relax")
@@ -63,16 +67,17 @@ def compact(snap: Snapshot, config: Config, progress: Progress | None = None,
     """Run the protocol for every pressure of compaction.pressures (a series), from the stage's
     checkpoint when `checkpoints` holds one, writing checkpoints as it goes."""
     cfg = config.compaction
+    targets = cfg.pressures if cfg.control == "force" else (math.nan,)
     saved = checkpoints.load() if checkpoints is not None else None
     out = [] if saved is None else [_done_result(saved[0], saved[1], k) for k in range(saved[1]["done"])]
     with interrupts.deferred():
-        for k in range(len(out), len(cfg.pressures)):
+        for k in range(len(out), len(targets)):
             start = out[-1].snapshot if cfg.series == "sequential" and out else snap
 
             def part(fraction: float, text: str, k: int = k) -> None:
                 if progress is not None:
-                    progress((k + fraction) / len(cfg.pressures), text)
-            protocol = _Protocol(start, config, k, cfg.pressures[k], part, checkpoints, out)
+                    progress((k + fraction) / len(targets), text)
+            protocol = _Protocol(start, config, k, targets[k], part, checkpoints, out)
             try:
                 out.append(protocol.run(saved if saved is not None and saved[1]["index"] == k else None))
             except (InstabilityError, CompactionError) as exc:
@@ -80,6 +85,11 @@ def compact(snap: Snapshot, config: Config, progress: Progress | None = None,
                     raise
                 raise protocol.failure(exc) from None
     return out
+
+
+def _extent(z, radius) -> float:
+    """The state's extent along z, max(z + R) - min(z - R), in the unit of z and R."""
+    return float(np.max(z + radius) - np.min(z - radius))
 
 
 def series_columns(tables: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -122,16 +132,19 @@ class _Protocol:
             self._record()
         else:
             self._restore(*saved)
+        driven = self.config.compaction.control == "displacement"
         for phase in PHASES[PHASES.index(self.phase):]:
             self.sim.viscous = viscous_drag(self.config, phase)
-            getattr(self, f"_{phase}")()
+            getattr(self, f"_{phase}_driven" if driven and phase in ("load", "hold") else f"_{phase}")()
             self.fresh = True
         wall_s = time.perf_counter() - t0
         sim, snap = self.sim, self.snap
         out = sim.snapshot(meta={**snap.meta, "scene": "compaction", "pressure_Pa": self.pressure})
         height = film_height(out.pos * 1e9, out.radius * 1e9, self.config.analysis.height_quantile) * 1e-9
         results = {
-            "pressure_target_Pa": self.pressure, **self.phase_results,
+            "pressure_target_Pa": self.pressure, "control": self.config.compaction.control, **self.phase_results,
+            "plate_stress_max_Pa": float(np.nanmax(self.records["plate_stress_Pa"])),
+            "extent_z_m": _extent(out.pos[:, 2], out.radius),
             "film_height_before_m": film_height(snap.pos * 1e9, snap.radius * 1e9,
                                                 self.config.analysis.height_quantile) * 1e-9,
             "film_height_m": height, "bridges": sim.bonds.n, "broken_bridges": sim.broken_bridges(),
@@ -152,7 +165,9 @@ class _Protocol:
         self.gap = to_kernel(cfg.start_gap, Dim.LENGTH)
         self.max_time = to_kernel(cfg.max_time, Dim.TIME)
         top = float(np.max(snap.pos[:, 2] + snap.radius)) * 1e9
-        self.plate = Plate(top + self.gap)
+        start = top + self.gap if cfg.plate_start is None else to_kernel(cfg.plate_start, Dim.LENGTH)
+        self.plate = Plate(start)
+        self.withdraw_speed = self.speed if cfg.withdraw_speed is None else to_kernel(cfg.withdraw_speed, Dim.VELOCITY)
         self.sim, self.step = simulation_for(snap, self.config, plate=self.plate,
                                              background_damping=to_kernel(cfg.loading_damping, Dim.ANGULAR_VELOCITY))
         # the loop state of the phases: all of it goes into a checkpoint
@@ -254,6 +269,57 @@ class _Protocol:
         self._record()
         self.phase_results.update(load_steps=self.sim.steps, plate_z_at_target_m=to_si(self.plate.z, Dim.LENGTH))
 
+    def _load_driven(self) -> None:
+        """Displacement control: the plate down at plate_speed for compaction.travel, or to
+        compaction.final_height, in a whole number of steps (the speed rounded down to fit) and
+        ending exactly there."""
+        cfg = self.config.compaction
+        if self.fresh:
+            self.phase, self.phase_start, self.fresh = "load", self.sim.time, False
+            end = self.plate.z - to_kernel(cfg.travel, Dim.LENGTH) if cfg.travel is not None else \
+                to_kernel(cfg.final_height, Dim.LENGTH)
+            if not 0.0 < end < self.plate.z:
+                raise CompactionError(f"compaction: the plate would end at {to_si(end, Dim.LENGTH):.4g} m, not between "
+                                      f"the substrate and its start {to_si(self.plate.z, Dim.LENGTH):.4g} m; lower "
+                                      "compaction.travel or raise compaction.final_height")
+            steps = max(int(math.ceil((self.plate.z - end) / (self.speed * self.sim.dt))), 1)
+            self.plate.v = -(self.plate.z - end) / (steps * self.sim.dt)
+            self.loop = {"remaining": steps, "end": end, "start": self.plate.z}
+        while self.loop["remaining"] > 0:
+            steps = min(self.loop["remaining"], cfg.control_every)
+            self._advance(steps)
+            self.loop["remaining"] -= steps
+            self._report(0.5 * (self.loop["start"] - self.plate.z) / (self.loop["start"] - self.loop["end"]))
+            self._safe_point()
+        self.plate.z, self.plate.v = self.loop["end"], 0.0
+        self._record()
+        self.phase_results.update(travel_m=to_si(self.loop["start"] - self.loop["end"], Dim.LENGTH),
+                                  plate_z_start_m=to_si(self.loop["start"], Dim.LENGTH),
+                                  plate_z_min_m=to_si(self.plate.z, Dim.LENGTH), load_steps=self.sim.steps)
+
+    def _hold_driven(self) -> None:
+        """Displacement control: the plate still for compaction.hold_time (a whole number of
+        steps, none for 0); the mean plate and substrate stresses over it."""
+        cfg = self.config.compaction
+        if self.fresh:
+            self.phase, self.phase_start, self.fresh = "hold", self.sim.time, False
+            self.loop = {"remaining": int(round(to_kernel(cfg.hold_time, Dim.TIME) / self.sim.dt))}
+        while self.loop["remaining"] > 0:
+            steps = min(self.loop["remaining"], cfg.control_every)
+            self._advance(steps)
+            self.loop["remaining"] -= steps
+            self.hold_plate.append(self.sim.mean_plate_force()[0])
+            self.hold_substrate.append(-self.sim.wall_forces()[0])
+            self._report(0.6)
+            self._safe_point()
+        self._record()
+        if self.hold_plate:
+            self.phase_results.update(hold_stress_mean_Pa=to_si(float(np.mean(self.hold_plate)) / self.area,
+                                                                Dim.PRESSURE),
+                                      hold_substrate_stress_mean_Pa=to_si(float(np.mean(self.hold_substrate)) /
+                                                                          self.area, Dim.PRESSURE))
+        self.phase_results["hold_time_s"] = to_si(self.sim.time - self.phase_start, Dim.TIME)
+
     def _hold(self) -> None:
         """Hold the target for hold_time, and for further hold_times until the mean plate stress
         over the whole hold is within hold_tolerance of it (bounded by max_time): then it is reached."""
@@ -293,15 +359,18 @@ class _Protocol:
             "plate_z_min_m": to_si(self.plate.z, Dim.LENGTH), "plate_mass_kg": to_si(self.plate_mass, Dim.MASS)})
 
     def _unload(self) -> None:
-        """Lift the plate at plate_speed until no particle touches it, then by start_gap more."""
+        """Lift the plate at withdraw_speed (default plate_speed) until no particle touches it, then
+        by start_gap more; or, with compaction.withdraw = "remove", take it away at once."""
         cfg = self.config.compaction
         if self.fresh:
             self.phase, self.phase_start, self.fresh = "unload", self.sim.time, False
-            self.plate.v, self.loop = self.speed, {"clear": False, "remaining": 0}
+            self.plate.v, self.loop = self.withdraw_speed, {"clear": False, "remaining": 0}
+            if cfg.withdraw == "remove":
+                self.plate.z, self.plate.v, self.loop = math.inf, 0.0, {"clear": True, "remaining": 0}
         while not self.loop["clear"]:
             if self.sim.mean_plate_force()[0] == 0.0:  # exactly zero once no particle is within reach of the plate
                 self.loop["clear"] = True
-                self.loop["remaining"] = max(int(math.ceil(self.gap / (self.speed * self.sim.dt))), 1)
+                self.loop["remaining"] = max(int(math.ceil(self.gap / (self.withdraw_speed * self.sim.dt))), 1)
                 break
             self._advance(cfg.control_every)
             self._limit("unloading", "particles still touch the lifted plate", "set walls.plate.adhesion = false")
@@ -374,10 +443,12 @@ class _Protocol:
         radius = sim.state.radius.to_numpy()[: sim.state.n].astype(np.float64)
         intact = int(sim.bonds.intact().sum())
         row = {"run": self.index, "pressure_target_Pa": self.pressure, "phase": self.phase, "step": sim.steps,
-               "time_s": to_si(sim.time, Dim.TIME), "plate_z_m": to_si(self.plate.z, Dim.LENGTH),
+               "time_s": to_si(sim.time, Dim.TIME),
+               "plate_z_m": to_si(self.plate.z, Dim.LENGTH) if math.isfinite(self.plate.z) else math.nan,
                "plate_stress_Pa": to_si(plate / self.area, Dim.PRESSURE),
                "substrate_stress_Pa": to_si(substrate / self.area, Dim.PRESSURE),
                "film_height_m": film_height(pos, radius, self.config.analysis.height_quantile) * 1e-9,
+               "extent_z_m": _extent(pos[:, 2], radius) * 1e-9,
                "kinetic_energy_J": to_si(sim.kinetic_energy(), Dim.ENERGY),
                "bridge_energy_J": to_si(sim.bond_energy(), Dim.ENERGY), "intact_bridges": intact,
                "broken_bridges": sim.broken_bridges(), "contacts": len(sim.nlist.touching(sim.state, CONTACT_FACTOR))}
