@@ -397,9 +397,10 @@ class CompactionSection(Section):
         if self.control == "displacement" and len(given) != 1:
             raise ValueError("control = \"displacement\" moves the plate by a travel or to a final_height: give "
                              f"exactly one of them (given: {given or 'neither'})")
-        if self.control == "force" and given + [k for k in ("plate_start",) if getattr(self, k) is not None]:
-            raise ValueError(f"{', '.join(given) or 'plate_start'}: a key of control = \"displacement\"; the force "
-                             "servo starts start_gap above the film and stops on the film's force")
+        driven_keys = given + (["plate_start"] if self.plate_start is not None else [])
+        if self.control == "force" and driven_keys:
+            raise ValueError(f"{', '.join(driven_keys)}: keys of control = \"displacement\"; the force servo "
+                             "starts start_gap above the film and stops on the film's force")
         if self.final_height is not None and self.plate_start is not None and self.final_height >= self.plate_start:
             raise ValueError(f"final_height {self.final_height * 1e9:g} nm is not below plate_start "
                              f"{self.plate_start * 1e9:g} nm")

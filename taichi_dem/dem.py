@@ -23,7 +23,7 @@ from taichi_dem.config import Config
 from taichi_dem.contact_history import ContactHistory
 from taichi_dem.forces import (BondFields, PairBuffers, WallFields, bond_energies, gather, match_bonds, pair_forces,
                                pair_stiffnesses, wall_stiffnesses)
-from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, Decay, SphereScheme, blocked_sum, count_nonzero,
+from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, SphereScheme, blocked_sum, count_nonzero, decay,
                                   first_unhealthy, kinetic_energies, largest_net_force)
 from taichi_dem.measure import minimum_image
 from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel
@@ -100,8 +100,8 @@ class Simulation:
     dt in ps; skin (nm) of the neighbour list; substrate at z = 0 when `substrate`; a `Plate`
     when given; background_damping (1/ps) damps velocities, and spins at rotational_damping
     (1/ps; NaN: the same rate); viscous (ag/ps) is a drag -viscous v on every particle
-    (`integrate.Decay`). The three are attributes a scene may change between runs. `overlap_limit` (nm): a DEM
-    overlap beyond it stops the run (default: the cores touch). `mode` "bridges" models the
+    (`integrate.decay`). The three are attributes a scene may change between runs.
+    `overlap_limit` (nm): a DEM overlap beyond it stops the run (default: the cores touch). `mode` "bridges" models the
     intact bonds of `bonds` as breakable sinter bridges of material `bridges` (the bonds need
     not be given: then there are none); "single" treats every contact as non-bonded; "rigid"
     moves each aggregate as one rigid body (`rigid.RigidScheme`). `walls` ([walls]; None: both
@@ -227,17 +227,17 @@ class Simulation:
     def run(self, steps: int, check: bool = True) -> None:
         """Advance `steps` time steps; the state is checked at every neighbour rebuild and, when
         `check`, at the end (callers stepping one step at a time may leave that to the rebuilds)."""
-        decay = Decay(self.dt, self.background_damping, self.rotational_damping, self.viscous).kernel()
+        factors = decay(self.dt, self.background_damping, self.rotational_damping, self.viscous)
         limit = (0.5 * self.skin) ** 2
         self.last_overlap = -1.0
         for _ in range(int(steps)):
             if self.plate is not None:
                 self.plate.advance(self.dt)
-            moved = self._first_half(decay)
+            moved = self._first_half(factors)
             if not moved <= limit:  # also when NaN
                 self.check()
                 self.rebuild()
-            self._forces(decay)
+            self._forces(factors)
             self.plate_sum_steps += 1
             self.steps += 1
             self.time += self.dt
@@ -307,7 +307,8 @@ class Simulation:
         gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.pair_buffers, s.fields(), self.walls_fields,
                self.force, self.torque, plate_z, plate_v, self.overlap, self.model_fields,
                m.terms if terms is None else terms, self.sub_terms if terms is None else terms & self.sub_terms,
-               self.plate_terms if terms is None else terms & self.plate_terms, self.walls, self.wall_models, self.dt if advance else 0.0, self.dt if kick else 0.0, decay, active_backend().compensated)
+               self.plate_terms if terms is None else terms & self.plate_terms, self.walls, self.wall_models,
+               self.dt if advance else 0.0, self.dt if kick else 0.0, decay, active_backend().compensated)
 
     # --- diagnostics ----------------------------------------------------------------------
     def kinetic_energy(self) -> float:

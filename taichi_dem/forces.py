@@ -300,8 +300,8 @@ def wall_contact_force(i, k: ti.template(), model: ti.template(), h, n, v_wall, 
     else:
         shape = M.shape[None]
         v_rel = v_wall - S.vel[i]
-        fw, tw, xw, f_n, overlap = hertz_wall.force(h, n, v_rel, S.omega[i], S.radius[i] + shape.contact_shell,
-                                                    S.mass[i], W.xi[i, k], W.hertz[k], dt)
+        fw, tw, xw = hertz_wall.force(h, n, v_rel, S.omega[i], S.radius[i] + shape.contact_shell, S.mass[i],
+                                      W.xi[i, k], W.hertz[k], dt)
         W.xi[i, k] = xw
         if ti.static(terms & registry.SURFACE):
             s = h - S.radius[i]

@@ -8,13 +8,14 @@ One step (the force kernels live in `taichi_dem.forces`):
     F, T = forces(x, v, w)
     v += dt/2 F/m,  w += dt/2 T/I      (second half kick, at the end of `forces.gather`)
 
-Background damping (`Decay`) multiplies v by exp(-(zeta + gamma/m) dt/2) and w by
+Background damping (`decay`) multiplies v by exp(-(zeta + gamma/m) dt/2) and w by
 exp(-zeta_r dt/2) in each half kick (the exact decay of the drag over the half step:
 unconditionally stable): zeta the background rate, zeta_r its rotational rate (the same unless
 [damping] rotational says otherwise), gamma a per-particle drag F = -gamma v (LIGGGHTS's `fix
-viscous`, spins undamped; docs/models/background_damping.md). Frozen particles do not move; driven particles move with their own v and w whatever
-the forces. Sums (kinetic energy, wall forces) run over fixed blocks in a fixed order, so they
-do not depend on thread scheduling. Kernel units (nm, ps, ag).
+viscous`, spins undamped; docs/models/background_damping.md). Frozen particles do not move;
+driven particles move with their own v and w whatever the forces. Sums (kinetic energy, wall
+forces) run over fixed blocks in a fixed order, so they do not depend on thread scheduling.
+Kernel units (nm, ps, ag).
 """
 import math
 
@@ -25,21 +26,14 @@ from taichi_dem.backend import active_backend
 from taichi_dem.state import FLAG_DRIVEN, FLAG_FROZEN
 
 SUM_BLOCKS = 256
-DecayT = ti.types.vector(3, ti.f64)  # (exp(-zeta dt/2), exp(-zeta_r dt/2), gamma dt/2): `Decay.kernel`
+DecayT = ti.types.vector(3, ti.f64)  # (exp(-zeta dt/2), exp(-zeta_r dt/2), gamma dt/2): `decay`
 
 
-class Decay:
-    """The background damping of one step dt (ps): rate zeta (1/ps) on velocities, zeta_r on
-    spins (NaN: zeta), drag gamma (ag/ps) per particle, F = -gamma v."""
-
-    def __init__(self, dt: float, rate: float = 0.0, rotational: float = math.nan, drag: float = 0.0):
-        self.dt, self.rate, self.drag = float(dt), float(rate), float(drag)
-        self.rotational = float(rate if math.isnan(rotational) else rotational)
-
-    def kernel(self) -> ti.Vector:
-        """The kernels' argument: (velocity factor, spin factor, drag exponent x mass) of a half kick."""
-        return ti.Vector([math.exp(-0.5 * self.rate * self.dt), math.exp(-0.5 * self.rotational * self.dt),
-                          0.5 * self.drag * self.dt], dt=ti.f64)
+def decay(dt: float, rate: float, rotational: float, drag: float) -> ti.Vector:
+    """The kernels' `DecayT` of a half kick of the step dt (ps): rate zeta (1/ps) on velocities,
+    zeta_r = `rotational` on spins (NaN: zeta), drag gamma (ag/ps) per particle, F = -gamma v."""
+    rotational = rate if math.isnan(rotational) else rotational
+    return ti.Vector([math.exp(-0.5 * rate * dt), math.exp(-0.5 * rotational * dt), 0.5 * drag * dt], dt=ti.f64)
 
 
 NO_DECAY = (1.0, 1.0, 0.0)

@@ -159,8 +159,8 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
                     component=component, aggregate=np.where(molecule > 0, molecule - 1, -1).astype(np.int32),
                     bonds=pairs, bond_r=bridge_ratio * np.minimum(radius_m[pairs[:, 0]], radius_m[pairs[:, 1]]),
                     meta={"source": str(path), "atom_style": style, "units": units, "radius": radius,
-                          "bonds_from": bonds, "types": {str(t): "AB"[c] for t, c in sorted(_used(atom_types,
-                                                                                               component))},
+                          "bonds_from": bonds, "types": {str(t): "AB"[component[k]] for t, k in
+                                                         zip(*np.unique(atom_types, return_index=True))},
                           "density_kg_m3": {"min": float(density.min()), "max": float(density.max())}})
 
 
@@ -218,10 +218,6 @@ def _components(atom_types: np.ndarray, types: dict[int, int] | None, lines: lis
     lookup = np.zeros(int(known.max()) + 1, np.int8)
     lookup[known] = [types[int(t)] for t in known]
     return lookup[atom_types]
-
-
-def _used(atom_types: np.ndarray, component: np.ndarray) -> set[tuple[int, int]]:
-    return {(int(t), int(c)) for t, c in zip(*np.unique(np.stack([atom_types, component]), axis=1))}
 
 
 def _ranges(values: np.ndarray) -> str:

@@ -205,7 +205,10 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
         for k, r in enumerate(runs):
             save_snapshot(r.snapshot, ctx.folder / "compaction" / f"state_{k}.npz")
     driven = cfg.control == "displacement"
-    curves = [("driven plate" if driven else f"{r.results['pressure_target_Pa'] / 1e6:g} MPa", r.records["phase"],
+
+    def label(r) -> str:
+        return "driven plate" if driven else f"{r.results['pressure_target_Pa'] / 1e6:g} MPa"
+    curves = [(label(r), r.records["phase"],
                r.records["plate_z_m"][0] - r.records["plate_z_m"], r.records["plate_stress_Pa"]) for r in runs]
     stress_against_displacement(ctx.folder / "plots" / "compaction_stress.png", curves)
     if not driven:
@@ -216,8 +219,7 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     for r in runs:
         if not r.results["relaxed"]:
             log.warning("compaction (%s): not at rest after compaction.relax.max_time: %s; raise it or "
-                        "compaction.relax.background_damping", "driven plate" if driven else
-                        f"{r.results['pressure_target_Pa'] / 1e6:g} MPa", _unrest(r.results))
+                        "compaction.relax.background_damping", label(r), _unrest(r.results))
     return runs[-1].snapshot, {"series": cfg.series, "runs": [r.results for r in runs]}
 
 

@@ -87,18 +87,12 @@ def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, br
         for d in present:
             if d < c:
                 continue
-            w2, k, m_red = _contact_oscillators(model, _sample_radii(radii_nm, components, c),
-                                                _sample_radii(radii_nm, components, d), c, d, deepest)
-            worst = int(np.argmax(w2))
-            if w2[worst] > best[0]:
-                best = (float(w2[worst]), float(k[worst]), float(m_red[worst]))
+            best = _stiffer(best, *_contact_oscillators(model, _sample_radii(radii_nm, components, c),
+                                                        _sample_radii(radii_nm, components, d), c, d, deepest))
         for e_star, g_star in hertz_walls:
             r = _sample_radii(radii_nm, components, c)
             k = hertz_wall.stiffest(e_star, g_star, r + model.contact_shell, deepest)
-            w2 = k / model.mass(r, c)
-            worst = int(np.argmax(w2))
-            if w2[worst] > best[0]:
-                best = (float(w2[worst]), float(k[worst]), float(model.mass(r, c)[worst]))
+            best = _stiffer(best, k / model.mass(r, c), k, model.mass(r, c))
     contact_period = 2.0 * math.pi / math.sqrt(best[0])
     bridge_period = math.inf
     if bridges is not None and bond_geometry is not None and len(bond_geometry[0]):
@@ -113,6 +107,13 @@ def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, br
     given = None if cfg.time_step == "auto" else cfg.time_step / 1e-12
     dt = choose_time_step(period, given, cfg.time_step_safety, cfg.max_safety, cfg.allow_unstable_time_step)
     return TimeStep(dt, contact_period, best[1], best[2], bridge_period)
+
+
+def _stiffer(best: tuple[float, float, float], w2: np.ndarray, k: np.ndarray,
+             mass: np.ndarray) -> tuple[float, float, float]:
+    """(omega^2, k, mass) of the stiffest of `best` and the oscillators (w2, k, mass)."""
+    worst = int(np.argmax(w2))
+    return (float(w2[worst]), float(k[worst]), float(mass[worst])) if w2[worst] > best[0] else best
 
 
 def _sample_radii(radii_nm: np.ndarray, components: np.ndarray | None, c: int) -> np.ndarray:

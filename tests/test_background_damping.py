@@ -67,7 +67,7 @@ def test_a_rigid_body_feels_the_drag_of_all_its_members(backend):
                                rtol=1e-12)
 
 
-def test_damping_keys_are_checked(tmp_path):
+def test_damping_keys_are_checked():
     from taichi_dem.config import ConfigError
 
     with pytest.raises(ConfigError, match="damping.viscous_phases"):

@@ -96,10 +96,18 @@ def test_driven_particle_sticks_on_the_spring_then_slides_at_mu_fn(backend):
 
 
 def test_a_stiff_hertz_wall_sets_the_time_step(backend):
+    """dt = safety x 2 pi sqrt(m / k) of the Hertz wall's stiffest spring, the tangential one with
+    the rotation it drives, 3.5 x 8 G* sqrt(R_c delta_max), at the deepest overlap (touching cores)."""
     soft = _sim(R + 1.0, model="pair")[1]
-    stiff = _sim(R + 1.0, youngs_modulus="1e14 Pa", particle_e="1e14 Pa")[1]
+    _, stiff, cfg = _sim(R + 1.0, youngs_modulus="1e14 Pa", particle_e="1e14 Pa")
     assert stiff.dt < 0.5 * soft.dt
-    assert stiff.dt == pytest.approx(0.05 * stiff.contact_period)
+    _, g_star = effective_moduli(cfg.walls, cfg.walls.substrate)
+    shape = cfg.contact
+    r_c = R + shape.contact_shell * 1e9
+    deepest = 2 * (shape.contact_shell + shape.water_shell) * 1e9  # delta_h + 2 water shells: the cores touch
+    k = 3.5 * 8 * to_kernel(g_star, Dim.PRESSURE) * math.sqrt(r_c * deepest)
+    mass = 4230 * 4 / 3 * math.pi * (r_c * 1e-9) ** 3 / 1e-21  # ag
+    assert stiff.dt == pytest.approx(cfg.dem.time_step_safety * 2 * math.pi * math.sqrt(mass / k), rel=1e-12)
 
 
 def test_plate_adhesion_moved(backend):
@@ -162,7 +170,7 @@ def test_displacement_keys_are_checked():
 
     with pytest.raises(ConfigError, match="exactly one of them"):
         validate_config({"compaction": {"control": "displacement"}})
-    with pytest.raises(ConfigError, match="a key of control"):
+    with pytest.raises(ConfigError, match="travel: keys of control"):
         validate_config({"compaction": {"travel": "5 nm"}})
     with pytest.raises(ConfigError, match="not below plate_start"):
         validate_config({"compaction": {"control": "displacement", "final_height": "50 nm", "plate_start": "40 nm"}})

@@ -112,3 +112,26 @@ def test_a_broken_data_file_is_named_at_validate(tmp_path, capsys):
     cfg = _config(tmp_path, '[run]\ninput = "bad.data"\nstages = ["neighbors"]\n')
     assert main(["validate", str(cfg)]) == 2
     assert "bad.data: no atoms" in capsys.readouterr().err
+
+
+def test_the_input_is_read_once_while_it_is_unchanged(tmp_path, monkeypatch):
+    """validate's checks and the run share one read of run.input; a changed file (or other
+    options) is read again."""
+    import os
+
+    from taichi_dem import inputs
+    from taichi_dem.config import validate_config
+
+    data, _ = liggghts_file(tmp_path / "agg.data")
+    reads = []
+    real = inputs.read_data_file
+    monkeypatch.setattr(inputs, "read_data_file", lambda *a: reads.append(a) or real(*a))
+    cfg = validate_config({"run": {"input": str(data), "import": {"atom_style": "hybrid granular molecular"}}})
+    first = inputs.load_input(cfg)
+    assert inputs.load_input(cfg) is first and len(reads) == 1
+    contact = validate_config({"run": {"input": str(data), "import": {"atom_style": "hybrid granular molecular",
+                                                                        "radius": "contact"}}})
+    assert inputs.load_input(contact).radius[0] < first.radius[0] and len(reads) == 2
+    os.utime(data, ns=(1, 1))  # the file changed: read again
+    inputs.load_input(contact)
+    assert len(reads) == 3

@@ -89,12 +89,11 @@ def stiffest(e_star: float, g_star: float, r_c, delta: float):
 def force(h, n, v_rel, w_i, r_c, mass, xi, H, dt):
     """A sphere of DEM radius r_c, mass `mass`, spin w_i at distance h from the plane, n the unit
     normal towards the plane, v_rel = v_wall - v_i: (force on the sphere, torque on it, new
-    history, F_n (> 0 repels), overlap r_c - h)."""
+    history)."""
     f = ti.Vector([0.0, 0.0, 0.0])
     torque = ti.Vector([0.0, 0.0, 0.0])
     new_xi = ti.Vector([0.0, 0.0, 0.0])
     delta = r_c - h
-    f_n = 0.0
     if delta > 0.0:
         root = ti.sqrt(r_c * delta)
         s_n = 2.0 * H.e_star * root
@@ -106,12 +105,12 @@ def force(h, n, v_rel, w_i, r_c, mass, xi, H, dt):
         new_xi = xi - xi.dot(n) * n + u_t * dt
         f_t = -k_t * new_xi
         cap = H.mu * ti.abs(f_n)
-        if k_t * new_xi.norm() > cap:
-            if new_xi.norm() > 0.0:
-                new_xi *= cap / (k_t * new_xi.norm())
+        spring = k_t * new_xi.norm()
+        if spring > cap:  # sliding: the spring at the Coulomb limit, no damping (LIGGGHTS)
+            new_xi *= cap / spring
             f_t = -k_t * new_xi
         else:
             f_t += 2.0 * ti.sqrt(5.0 / 6.0) * H.beta * ti.sqrt(k_t * mass) * u_t
         f = -f_n * n + f_t
         torque = (h * n).cross(f_t)
-    return f, torque, new_xi, f_n, delta
+    return f, torque, new_xi

@@ -285,12 +285,8 @@ class _Protocol:
             steps = max(int(math.ceil((self.plate.z - end) / (self.speed * self.sim.dt))), 1)
             self.plate.v = -(self.plate.z - end) / (steps * self.sim.dt)
             self.loop = {"remaining": steps, "end": end, "start": self.plate.z}
-        while self.loop["remaining"] > 0:
-            steps = min(self.loop["remaining"], cfg.control_every)
-            self._advance(steps)
-            self.loop["remaining"] -= steps
-            self._report(0.5 * (self.loop["start"] - self.plate.z) / (self.loop["start"] - self.loop["end"]))
-            self._safe_point()
+        self._remaining_steps(lambda: self._report(0.5 * (self.loop["start"] - self.plate.z) /
+                                                   (self.loop["start"] - self.loop["end"])))
         self.plate.z, self.plate.v = self.loop["end"], 0.0
         self._record()
         self.phase_results.update(travel_m=to_si(self.loop["start"] - self.loop["end"], Dim.LENGTH),
@@ -304,14 +300,12 @@ class _Protocol:
         if self.fresh:
             self.phase, self.phase_start, self.fresh = "hold", self.sim.time, False
             self.loop = {"remaining": int(round(to_kernel(cfg.hold_time, Dim.TIME) / self.sim.dt))}
-        while self.loop["remaining"] > 0:
-            steps = min(self.loop["remaining"], cfg.control_every)
-            self._advance(steps)
-            self.loop["remaining"] -= steps
+
+        def sample() -> None:
             self.hold_plate.append(self.sim.mean_plate_force()[0])
             self.hold_substrate.append(-self.sim.wall_forces()[0])
             self._report(0.6)
-            self._safe_point()
+        self._remaining_steps(sample)
         self._record()
         if self.hold_plate:
             self.phase_results.update(hold_stress_mean_Pa=to_si(float(np.mean(self.hold_plate)) / self.area,
@@ -376,11 +370,7 @@ class _Protocol:
             self._limit("unloading", "particles still touch the lifted plate", "set walls.plate.adhesion = false")
             self._report(0.75)
             self._safe_point()
-        while self.loop["remaining"] > 0:
-            steps = min(self.loop["remaining"], cfg.control_every)
-            self._advance(steps)
-            self.loop["remaining"] -= steps
-            self._safe_point()
+        self._remaining_steps()
         self.plate.v = 0.0
         self._record()
         self._report(0.8)
@@ -408,6 +398,16 @@ class _Protocol:
             "force_tolerance": cfg.force_tolerance})
 
     # --- helpers --------------------------------------------------------------------------
+    def _remaining_steps(self, after: Callable[[], None] = lambda: None) -> None:
+        """Advance the phase's loop["remaining"] steps in control intervals (the last one
+        shorter), calling `after` and reaching a safe point after each."""
+        while self.loop["remaining"] > 0:
+            steps = min(self.loop["remaining"], self.config.compaction.control_every)
+            self._advance(steps)
+            self.loop["remaining"] -= steps
+            after()
+            self._safe_point()
+
     def _advance(self, steps: int) -> None:
         """Run `steps` steps, recording whenever a multiple of compaction.record_every is passed."""
         every = self.config.compaction.record_every
