@@ -271,9 +271,12 @@ class ContactSection(*reversed(registry.CONFIGS)):  # fields in registry order
     compiled into the force kernel. The repulsion stiffness k_n is calibrated per pair from the
     adhesion model (capillary + solvation) whatever the switches. Per component, `[contact.A]` and
     `[contact.B]` override the keys that may differ between materials, `[contact.AB]` the mixed
-    pair's (docs/models/pair_parameters.md).
+    pair's (docs/models/pair_parameters.md). `on_bonded`: an intact sinter bridge replaces these
+    laws on its pair (false), or they act on it too, as in LIGGGHTS (true;
+    docs/models/sinter_bridge.md).
     """
 
+    on_bonded: StrictBool = False  # true: the laws act on bonded pairs too, beside the bridge (LIGGGHTS)
     A: ComponentContact | None = None
     B: ComponentContact | None = None
     AB: PairContact | None = None
@@ -310,13 +313,19 @@ class DemSection(Section):
 
 
 class SinterBridgeSection(Section):
-    """Potyondy-Cundall beam of a sinter bridge (docs/dem.md): Young's modulus and
-    Poisson ratio of the bridge, tensile and shear strength at which it breaks."""
+    """Potyondy-Cundall beam of a sinter bridge (docs/models/sinter_bridge.md): Young's modulus
+    and Poisson ratio of the bridge, tensile and shear strength at which it breaks. `kinematics`:
+    "potyondy_cundall" (frame-objective: a rigid motion of the pair stresses nothing) or
+    "liggghts_nano" (the rates and history update of LIGGGHTS-NANO's bond model);
+    `compression_breaks`: the fibre stress counts the axial stress in compression too
+    (LIGGGHTS-NANO), not only in tension."""
 
     youngs_modulus: Annotated[Pressure, Field(gt=0)] = 56e9
     poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.28
     tensile_strength: Annotated[Pressure, Field(gt=0)] = 4.2e9
     shear_strength: Annotated[Pressure, Field(gt=0)] = 4.2e9
+    kinematics: Literal["potyondy_cundall", "liggghts_nano"] = "potyondy_cundall"
+    compression_breaks: StrictBool = False
 
 
 DemPhase = Literal["load", "hold", "unload", "relax"]

@@ -30,7 +30,7 @@ from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel
 from taichi_dem.neighbors import NeighborList
 from taichi_dem.physics import hertz_wall, registry
 from taichi_dem.physics.hertz_wall import PlateWallSection, WallsSection
-from taichi_dem.physics.sinter_bridge import CRITERIA, BridgeModel, BridgeParamsT
+from taichi_dem.physics.sinter_bridge import CRITERIA, ON_BONDED, BridgeModel, BridgeParamsT
 from taichi_dem.physics.walls import PLATE, SUBSTRATE, Plate
 from taichi_dem.rigid import RigidScheme
 from taichi_dem.snapshot import Snapshot
@@ -102,8 +102,9 @@ class Simulation:
     (1/ps; NaN: the same rate); viscous (ag/ps) is a drag -viscous v on every particle
     (`integrate.decay`). The three are attributes a scene may change between runs.
     `overlap_limit` (nm): a DEM overlap beyond it stops the run (default: the cores touch). `mode` "bridges" models the
-    intact bonds of `bonds` as breakable sinter bridges of material `bridges` (the bonds need
-    not be given: then there are none); "single" treats every contact as non-bonded; "rigid"
+    intact bonds of `bonds` as breakable sinter bridges of material and kinematics `bridges` (the
+    bonds need not be given: then there are none), instead of the non-bonded laws or, when
+    `model.on_bonded`, beside them; "single" treats every contact as non-bonded; "rigid"
     moves each aggregate as one rigid body (`rigid.RigidScheme`). `walls` ([walls]; None: both
     walls of the pair laws with adhesion): each wall's model ("pair" laws or a "hertz" plane of its
     own material, `physics/hertz_wall.py`) and whether its contacts have the surface forces
@@ -127,6 +128,7 @@ class Simulation:
         self.bonds = bonds if bonds is not None and self.mode != SINGLE else BondTable(1)
         self.bparams = fieldpool.field(self, "dem.bparams", BridgeParamsT, ())
         self.bparams[None] = (bridges or BridgeModel(1.0, 1.0, 1.0, 1.0)).params()
+        self.bond_options = (bridges.options if bridges is not None else 0) | (ON_BONDED if model.on_bonded else 0)
         self.bond_scratch = fieldpool.field(self, "dem.bond_scratch", ti.f64, self.bonds.capacity)
         self.broken_at_start = self.bonds.n - int(self.bonds.intact().sum())
         self.break_log: list[dict[str, np.ndarray]] = []
@@ -297,7 +299,7 @@ class Simulation:
         s, nl, m = self.state, self.nlist, self.model
         pair_forces(nl.n_pairs, s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers, self.bond_fields,
                     self.overlap, self.steps, self.model_fields, self.dt if advance else 0.0,
-                    m.terms if terms is None else terms, self.mode, active_backend().compensated)
+                    m.terms if terms is None else terms, self.mode, self.bond_options, active_backend().compensated)
 
     def gather_kernel(self, decay: ti.Vector | tuple = NO_DECAY, kick: bool = True, terms: int | None = None,
                       advance: bool = True) -> None:

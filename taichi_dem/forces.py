@@ -20,7 +20,8 @@ from taichi_dem.model import BRIDGES, RIGID
 from taichi_dem.neighbors import find_pair, separation
 from taichi_dem.physics import hertz, hertz_wall, registry, rolling, tangential
 from taichi_dem.physics.geometry import contact_area, pair_contact, wall_contact, wall_contact_area
-from taichi_dem.physics.sinter_bridge import SHEAR, TENSION, beam_update, bridge_energy, bridge_stresses
+from taichi_dem.physics.sinter_bridge import (COMPRESSION, COMPRESSION_BREAKS, LIGGGHTS_NANO, ON_BONDED, SHEAR, TENSION,
+                                             beam_update, bridge_energy, bridge_stresses)
 from taichi_dem.physics.walls import PLATE, SUBSTRATE
 
 FRICTION = tangential.BIT | rolling.BIT
@@ -139,17 +140,23 @@ def nonbonded_pair(s, r, n, v_rel, w_i, w_j, r_i, r_j, xi, theta, k_n, deepest: 
 
 
 @ti.func
-def bridge_pair(b, r, n, v_rel, w_i, w_j, r_i, r_j, B: ti.template(), dt):
-    """Sinter bridge b of a pair at centre distance r (nm), unit normal n from i to j, its bond
-    point dividing the centre line in the ratio of the radii: (force on j, torque on i, torque on
-    j, sigma, tau, distance from i to the bond point); the beam state of b updated."""
+def bridge_pair(b, r, n, v_rel, w_i, w_j, r_i, r_j, shell, B: ti.template(), dt, options: ti.template()):
+    """Sinter bridge b of a pair at centre distance r (nm), unit normal n from i to j, with the
+    kinematics of `options` (`sinter_bridge.BridgeModel.levers`: the shear point divides the
+    centre line in the ratio of the radii, or sits on the contact spheres of radius R + shell):
+    (force on j, torque on i, torque on j, sigma, tau, distance from i to the shear point); the
+    beam state of b updated."""
     a_i = r * r_i / (r_i + r_j)
     a_j = r - a_i
+    w_rel = w_j - w_i
+    if ti.static(options & LIGGGHTS_NANO):
+        a_i, a_j = r_i + shell, r_j + shell
+        w_rel = (a_j * w_j - a_i * w_i) / r
     v_c = v_rel - (a_i * w_i + a_j * w_j).cross(n)
     bond = B.data[b]
     BP = B.params[None]
-    f_n, f_s, m_b, m_t = beam_update(r, n, bond.normal, bond.f_s, bond.m_b, bond.m_t, v_c, w_j - w_i,
-                                     0.5 * (w_i + w_j) * dt, bond.length0, bond.r_sb, BP, dt)
+    f_n, f_s, m_b, m_t = beam_update(r, n, bond.normal, bond.f_n, bond.f_s, bond.m_b, bond.m_t, v_rel.dot(n), v_c,
+                                     w_rel, 0.5 * (w_i + w_j) * dt, bond.length0, bond.r_sb, BP, dt, options)
     B.data[b].f_n = f_n
     B.data[b].f_s = f_s
     B.data[b].m_b = m_b
@@ -157,7 +164,7 @@ def bridge_pair(b, r, n, v_rel, w_i, w_j, r_i, r_j, B: ti.template(), dt):
     B.data[b].normal = n
     force = f_n * n + f_s
     moment = m_b + m_t * n
-    sigma, tau = bridge_stresses(f_n, f_s, m_b, m_t, bond.r_sb)
+    sigma, tau = bridge_stresses(f_n, f_s, m_b, m_t, bond.r_sb, options)
     return force, -a_i * n.cross(f_s) - moment, -a_j * n.cross(f_s) + moment, sigma, tau, a_i
 
 
@@ -176,14 +183,15 @@ def _log_break(b, step, kind, sigma, tau, where, B: ti.template()):
 @ti.kernel
 def pair_forces(n_pairs: ti.i32, S: ti.template(), box: ti.types.vector(3, ti.f64), L: ti.template(),
                 B: ti.template(), deepest: ti.template(), step: ti.i32, M: ti.template(), dt: ti.f64,
-                terms: ti.template(), mode: ti.template(), compensated: ti.template()):
+                terms: ti.template(), mode: ti.template(), options: ti.template(), compensated: ti.template()):
     """Per pair p = (i, j) of L.pairs: force on j into L.f_pair[p], torques on i and j into L.tq_i,
     L.tq_j; the tangential and rolling histories L.xi[p], L.theta[p] advanced by the step dt (0:
     evaluate only); the largest DEM overlap into deepest[None]. L.k_n[p] from `pair_stiffnesses`
     (at each neighbour rebuild). `mode` (compile time): BRIDGES, an intact sinter bridge
-    L.pair_bond[p] >= 0 replaces the non-bonded laws, and one that breaks is logged (at `step`)
-    and the pair goes on non-bonded from this step; RIGID, pairs within one aggregate exert
-    nothing; SINGLE, every pair is non-bonded."""
+    L.pair_bond[p] >= 0 replaces the non-bonded laws (acts beside them with the ON_BONDED bit
+    of `options`, the bridge options of `sinter_bridge.BridgeModel.options`), and one that
+    breaks is logged (at `step`) and the pair goes on non-bonded from this step; RIGID, pairs
+    within one aggregate exert nothing; SINGLE, every pair is non-bonded."""
     for p in range(n_pairs):
         i, j = L.pairs[p][0], L.pairs[p][1]
         P = pair_params(M, S, i, j)
@@ -204,24 +212,34 @@ def pair_forces(n_pairs: ti.i32, S: ti.template(), box: ti.types.vector(3, ti.f6
             b = L.pair_bond[p]
             if b >= 0:
                 if B.data[b].intact != 0:
-                    force, t_i, t_j, sigma, tau, a_i = bridge_pair(b, r, n, v_rel, S.omega[i], S.omega[j],
-                                                                   S.radius[i], S.radius[j], B, dt)
+                    f_b, tb_i, tb_j, sigma, tau, a_i = bridge_pair(b, r, n, v_rel, S.omega[i], S.omega[j],
+                                                                   S.radius[i], S.radius[j],
+                                                                   M.shape[None].contact_shell, B, dt, options)
                     _record_overlap(deepest, M.shape[None].delta_h - s)
                     BP = B.params[None]
-                    kind = ti.cast(sigma > BP.sigma_c, ti.i32) * TENSION + ti.cast(tau > BP.tau_c, ti.i32) * SHEAR
-                    bonded = 1
-                    if kind != 0:
+                    normal = TENSION  # the fibre stress; a pushed bridge's, with compression_breaks: COMPRESSION
+                    if ti.static(options & COMPRESSION_BREAKS):
+                        normal = ti.select(B.data[b].f_n <= 0.0, TENSION, COMPRESSION)
+                    kind = ti.cast(sigma > BP.sigma_c, ti.i32) * normal + ti.cast(tau > BP.tau_c, ti.i32) * SHEAR
+                    if kind != 0:  # broken: from this step on the pair is non-bonded only
                         B.data[b].intact = 0
                         _log_break(b, step, kind, sigma, tau, S.pos[i] + a_i * n, B)
-                        bonded = 0
+                    else:
+                        bonded = 1
+                        force, t_i, t_j = f_b, tb_i, tb_j
         skip = bonded
+        if ti.static(options & ON_BONDED):
+            skip = 0
         if ti.static(mode == RIGID):
             if S.aggregate[i] == S.aggregate[j] and S.aggregate[i] >= 0:
                 skip = 1
         if skip == 0:
-            force, t_i, t_j, new_xi, new_theta = nonbonded_pair(s, r, n, v_rel, S.omega[i], S.omega[j], S.radius[i],
+            f_c, tc_i, tc_j, new_xi, new_theta = nonbonded_pair(s, r, n, v_rel, S.omega[i], S.omega[j], S.radius[i],
                                                                 S.radius[j], L.xi[p], L.theta[p], L.k_n[p], deepest,
                                                                 P, M, terms, dt)
+            force += f_c
+            t_i += tc_i
+            t_j += tc_j
         L.xi[p] = new_xi
         L.theta[p] = new_theta
         L.f_pair[p] = force

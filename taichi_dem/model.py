@@ -56,6 +56,7 @@ class ContactModel:
     contact_shell: float
     reach: float  # interaction range beyond the nominal contact (nm), over every pair
     table: CapillaryTable
+    on_bonded: bool = False  # the laws act on bonded pairs too (contact.on_bonded)
 
     @classmethod
     def from_config(cls, cfg: ContactSection, radii_nm: np.ndarray, walls: bool = True) -> "ContactModel":
@@ -75,7 +76,7 @@ class ContactModel:
         density = tuple(to_kernel(v["density"], Dim.DENSITY) for v in registry.component_values(cfg))
         kernel = tuple(tuple(registry.kernel_values(v) for v in row) for row in values)
         return cls(terms=terms, kernel=kernel, density=density, water_shell=water_shell,
-                   contact_shell=length(cfg.contact_shell), reach=reach, table=table)
+                   contact_shell=length(cfg.contact_shell), reach=reach, table=table, on_bonded=cfg.on_bonded)
 
     @property
     def delta_h(self) -> float:

@@ -68,7 +68,8 @@ def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, br
     with the normal stiffness sampled from the reach down to the largest overlap a contact may
     reach, dem.max_overlap or touching cores, and the tangential spring with the rotation it
     drives; `_contact_oscillators`) and, with `bridges`, every bridge of `bond_geometry` =
-    (r_sb, L0, R_i, R_j) (nm arrays; `BridgeModel.angular_frequencies_sq`); checked against
+    (r_sb, L0, R_i, R_j) (nm arrays; `BridgeModel.angular_frequencies_sq`; with model.on_bonded
+    the stiffest contact's omega^2 added, its springs in parallel with the bridge's); checked against
     dem.time_step when given. `components` (per particle; default every component) matter only
     when the components' parameters differ. `hertz_walls`: (E*, G*) of the Hertz walls present
     (kernel units; `hertz_wall.stiffest` at the same deepest overlap, on the particle's mass).
@@ -97,12 +98,13 @@ def time_step_for(model: ContactModel, radii_nm: np.ndarray, cfg: DemSection, br
     bridge_period = math.inf
     if bridges is not None and bond_geometry is not None and len(bond_geometry[0]):
         r_sb, length0, r_i, r_j = (np.asarray(v, float) for v in bond_geometry)
-        a_i = length0 * r_i / (r_i + r_j)
+        a_i, a_j = bridges.levers(length0, r_i, r_j, model.contact_shell)
         light = int(np.argmin(model.density))  # bridges may join components: the lighter one, conservatively
-        w2 = bridges.angular_frequencies_sq(r_sb, length0, a_i, length0 - a_i, model.mass(r_i, light),
+        w2 = bridges.angular_frequencies_sq(r_sb, length0, a_i, a_j, model.mass(r_i, light),
                                             model.mass(r_j, light), model.inertia(r_i, light),
                                             model.inertia(r_j, light))
-        bridge_period = 2.0 * math.pi / math.sqrt(float(w2.max()))
+        # contact.on_bonded: the contact springs act beside the bridge's, in parallel (an upper bound)
+        bridge_period = 2.0 * math.pi / math.sqrt(float(w2.max()) + (best[0] if model.on_bonded else 0.0))
     period = min(contact_period, bridge_period)
     given = None if cfg.time_step == "auto" else cfg.time_step / 1e-12
     dt = choose_time_step(period, given, cfg.time_step_safety, cfg.max_safety, cfg.allow_unstable_time_step)

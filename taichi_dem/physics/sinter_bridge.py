@@ -21,6 +21,15 @@ the bond frame, and the model is frame-independent. The bridge breaks when
     sigma = -F_n / A + |M_b| r_sb / I > sigma_c   (tension; compression lowers the fibre stress)
     tau   = |F_s| / A + |M_t| r_sb / J > tau_c.
 
+Options (`BridgeModel.options`, compiled in; docs/models/sinter_bridge.md has why the defaults
+differ): LIGGGHTS_NANO takes the rates and the history update of LIGGGHTS-NANO's bond model
+(`cohesion_model_bond.h`): the axial force incremental, -k_n A (v . n) dt, and every stored
+vector projected onto the new axis instead of turned with the pair; the shear rate at the
+surfaces of the contact spheres, v_c = v_rel - ((R_i + s) w_i + (R_j + s) w_j) x n; the bending
+and twisting rate ((R_j + s) w_j - (R_i + s) w_i) / r (s the contact shell). COMPRESSION_BREAKS
+counts |F_n| / A in the fibre stress, compression too. ON_BONDED lets the non-bonded laws act on
+a bonded pair as well (LIGGGHTS adds the bond to the pair style's force).
+
 Units: kernel units (nm, ps, ag); stresses ag/(nm ps^2) = 1e12 Pa.
 """
 import math
@@ -32,8 +41,11 @@ import taichi as ti
 from taichi_dem.units import Dim, to_kernel
 
 BRIDGE_RATIO = 0.48
-TENSION, SHEAR = 1, 2  # bits of the break criterion (both: 3)
-CRITERIA = {TENSION: "tension", SHEAR: "shear", TENSION | SHEAR: "tension+shear"}
+TENSION, SHEAR, COMPRESSION = 1, 2, 4  # break criterion bits (COMPRESSION: compression_breaks, pushed)
+CRITERIA = {TENSION: "tension", SHEAR: "shear", TENSION | SHEAR: "tension+shear", COMPRESSION: "compression",
+            COMPRESSION | SHEAR: "compression+shear"}
+LIGGGHTS_NANO, COMPRESSION_BREAKS, ON_BONDED = 1, 2, 4  # bits of BridgeModel.options
+KINEMATICS = {"potyondy_cundall": 0, "liggghts_nano": LIGGGHTS_NANO}
 
 BridgeParamsT = ti.types.struct(youngs=ti.f64, shear_modulus=ti.f64, sigma_c=ti.f64, tau_c=ti.f64)
 
@@ -52,6 +64,8 @@ class BridgeModel:
     shear_modulus: float
     sigma_c: float
     tau_c: float
+    kinematics: str = "potyondy_cundall"
+    compression_breaks: bool = False
 
     @classmethod
     def from_config(cls, cfg) -> "BridgeModel":
@@ -59,7 +73,22 @@ class BridgeModel:
         stress = lambda v: to_kernel(v, Dim.PRESSURE)  # noqa: E731
         return cls(youngs=stress(cfg.youngs_modulus),
                    shear_modulus=stress(cfg.youngs_modulus / (2.0 * (1.0 + cfg.poisson_ratio))),
-                   sigma_c=stress(cfg.tensile_strength), tau_c=stress(cfg.shear_strength))
+                   sigma_c=stress(cfg.tensile_strength), tau_c=stress(cfg.shear_strength),
+                   kinematics=cfg.kinematics, compression_breaks=cfg.compression_breaks)
+
+    @property
+    def options(self) -> int:
+        """The compile-time bits of the kinematics and the break rule (module docstring)."""
+        return KINEMATICS[self.kinematics] | (COMPRESSION_BREAKS if self.compression_breaks else 0)
+
+    def levers(self, r, r_i, r_j, contact_shell):
+        """Distances (nm) from the centres of i and j to the point where the shear force acts:
+        the centre line divided in the ratio of the radii, or (liggghts_nano) the contact
+        radii R + contact_shell (arrays allowed)."""
+        if self.kinematics == "liggghts_nano":
+            return np.asarray(r_i) + contact_shell, np.asarray(r_j) + contact_shell
+        a_i = np.asarray(r) * r_i / (np.asarray(r_i) + r_j)
+        return a_i, r - a_i
 
     def params(self):
         return BridgeParamsT(youngs=self.youngs, shear_modulus=self.shear_modulus, sigma_c=self.sigma_c,
@@ -116,34 +145,60 @@ def turn_with_bond(v, n_old, n, spin):
 
 
 @ti.func
-def beam_update(r, n, n_old, f_s, m_b, m_t, v_c, w_rel, spin, length0, r_sb, BP: ti.template(), dt):
-    """One Potyondy-Cundall update of a bridge (module docstring). r: centre distance (nm); n, n_old:
-    bond axis now and at the last update; f_s, m_b, m_t: stored shear force, bending moment and
-    twisting moment (scalar along n) on j; v_c (nm/ps), w_rel (1/ps): j relative to i; spin: mean
-    rotation of the pair over the step (rad). Returns (f_n, f_s, m_b, m_t): axial force on j
-    (< 0 pulls j towards i) and the updated stored values."""
+def carry(f_n, f_s, m_b, m_t, n_old, n, spin, options: ti.template()):
+    """The stored bond values (axial force f_n and twisting moment m_t along the old axis n_old,
+    shear force f_s, bending moment m_b) carried onto the new axis n: turned with the bond
+    (`turn_with_bond`, by the mean rotation `spin`), or with LIGGGHTS_NANO projected onto it
+    (the axial parts scaled by n_old . n, the normal parts of f_s and m_b dropped)."""
+    if ti.static(options & LIGGGHTS_NANO):
+        c = n_old.dot(n)
+        f_n, m_t = f_n * c, m_t * c
+        f_s = f_s - f_s.dot(n) * n
+        m_b = m_b - m_b.dot(n) * n
+    else:
+        f_s = turn_with_bond(f_s, n_old, n, spin)
+        m_b = turn_with_bond(m_b, n_old, n, spin)
+    return f_n, f_s, m_b, m_t
+
+
+@ti.func
+def beam_update(r, n, n_old, f_n, f_s, m_b, m_t, v_n, v_c, w_rel, spin, length0, r_sb, BP: ti.template(), dt,
+                options: ti.template()):
+    """One update of a bridge (module docstring). r: centre distance (nm); n, n_old: bond axis now
+    and at the last update; f_n, f_s, m_b, m_t: stored axial force, shear force, bending moment
+    and twisting moment (scalar along n) on j; v_n (nm/ps): normal relative velocity of j; v_c
+    (nm/ps): j's shear point relative to i's; w_rel (1/ps): bending and twisting rate; spin: mean
+    rotation of the pair over the step (rad). Returns the updated (f_n, f_s, m_b, m_t): f_n < 0
+    pulls j towards i; the axial force is -k_n A (r - L0) exactly, or with LIGGGHTS_NANO the
+    carried one plus -k_n A v_n dt."""
     area = math.pi * r_sb * r_sb
     second = 0.25 * math.pi * r_sb ** 4
     k_n, k_s = BP.youngs / length0, BP.shear_modulus / length0
-    f_s = turn_with_bond(f_s, n_old, n, spin)
-    m_b = turn_with_bond(m_b, n_old, n, spin)
+    f_n, f_s, m_b, m_t = carry(f_n, f_s, m_b, m_t, n_old, n, spin, options)
     du = v_c * dt
     dth = w_rel * dt
     twist = dth.dot(n)
     f_s = f_s - k_s * area * (du - du.dot(n) * n)
     m_b = m_b - k_n * second * (dth - twist * n)
     m_t = m_t - k_s * 2.0 * second * twist
-    f_n = -k_n * area * (r - length0)
+    if ti.static(options & LIGGGHTS_NANO):
+        f_n = f_n - k_n * area * v_n * dt
+    else:
+        f_n = -k_n * area * (r - length0)
     return f_n, f_s, m_b, m_t
 
 
 @ti.func
-def bridge_stresses(f_n, f_s, m_b, m_t, r_sb):
-    """(sigma, tau): largest tensile fibre stress -F_n/A + |M_b| r_sb/I and largest shear stress
-    |F_s|/A + |M_t| r_sb/J of a bridge (stress units)."""
+def bridge_stresses(f_n, f_s, m_b, m_t, r_sb, options: ti.template()):
+    """(sigma, tau): largest tensile fibre stress -F_n/A + |M_b| r_sb/I (|F_n|/A with
+    COMPRESSION_BREAKS) and largest shear stress |F_s|/A + |M_t| r_sb/J of a bridge (stress
+    units)."""
     area = math.pi * r_sb * r_sb
     second = 0.25 * math.pi * r_sb ** 4
-    return -f_n / area + m_b.norm() * r_sb / second, f_s.norm() / area + ti.abs(m_t) * r_sb / (2.0 * second)
+    axial = -f_n
+    if ti.static(options & COMPRESSION_BREAKS):
+        axial = ti.abs(f_n)
+    return axial / area + m_b.norm() * r_sb / second, f_s.norm() / area + ti.abs(m_t) * r_sb / (2.0 * second)
 
 
 @ti.func
