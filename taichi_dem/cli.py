@@ -37,6 +37,8 @@ def _add_import_options(p: argparse.ArgumentParser, bonds: bool) -> None:
                    "(default: every type A)")
     p.add_argument("--radius", choices=["nominal", "contact"],
                    help="the file's diameters: nominal, or contact = 2 (R + contact_shell) as LIGGGHTS-NANO writes")
+    p.add_argument("--substrate-z", metavar="HEIGHT", help="the substrate's height in the file, e.g. '16.944 nm' "
+                   "(it becomes z = 0; default: the box's zlo)")
     if bonds:
         p.add_argument("--bonds", choices=["file", "molecules", "none"],
                        help="bonds from the Bonds section, from same-molecule pairs closer than --bond-distance x "
@@ -56,7 +58,7 @@ def _import_overrides(args: argparse.Namespace) -> list[str]:
         except LammpsDataError as exc:
             raise ConfigError("--type-map", [str(exc)]) from None
         out.append("run.import.types={" + ", ".join(f'"{k}" = "{v}"' for k, v in table.items()) + "}")
-    for key in ("radius", "bonds", "bond_distance", "units", "atom_style"):
+    for key in ("radius", "bonds", "bond_distance", "units", "atom_style", "substrate_z"):
         value = getattr(args, key, None)
         if value is not None:
             out.append(f"run.import.{key}={json.dumps(value)}")

@@ -40,7 +40,9 @@ class ImportSection(Section):
     names in its title), what its diameters are ("nominal", or "contact" = 2 (R +
     contact.contact_shell), LIGGGHTS-NANO's), and where bonds come from ("file": its Bonds section;
     "molecules": pairs of one molecule closer than bond_distance x (R_i + R_j), LIGGGHTS-NANO's
-    bondMaxSeparationDistance; "none")."""
+    bondMaxSeparationDistance; "none"). The lower box corner becomes the origin, z = 0 the
+    substrate; `substrate_z` is the substrate's height in the file instead (a LIGGGHTS wall mesh
+    above zlo)."""
 
     units: Literal["si", "cgs", "micro", "nano"] = "si"
     atom_style: Literal["sphere", "granular", "bpm/sphere", "hybrid granular molecular"] | None = None
@@ -48,6 +50,7 @@ class ImportSection(Section):
     radius: Literal["nominal", "contact"] = "nominal"
     bonds: Literal["file", "molecules", "none"] = "file"
     bond_distance: Annotated[float, Field(gt=0.0, le=2.0)] = 1.01
+    substrate_z: Length | None = None
 
     @model_validator(mode="after")
     def _types_parse(self) -> "ImportSection":

@@ -56,7 +56,8 @@ def read_data_file(path: str | Path, options: ImportSection, contact_shell: floa
 
     return read_data(path, units=options.units, atom_style=options.atom_style,
                      types=type_map(options.types) if options.types else None, radius=options.radius,
-                     contact_shell=contact_shell, bonds=options.bonds, bond_distance=options.bond_distance)
+                     contact_shell=contact_shell, bonds=options.bonds, bond_distance=options.bond_distance,
+                     substrate_z=options.substrate_z)
 
 
 def load_input(cfg: Config) -> Snapshot:

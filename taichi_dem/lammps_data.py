@@ -77,12 +77,15 @@ _OWN_TYPES = re.compile(r"\btypes (\d+:[AB](?:,\d+:[AB])*)")  # the type map in 
 
 def read_data(path: str | Path, units: str = "si", atom_style: str | None = None,
               bridge_ratio: float = BRIDGE_RATIO, types: dict[int, int] | None = None, radius: str = "nominal",
-              contact_shell: float = 0.0, bonds: str = "file", bond_distance: float = 1.01) -> Snapshot:
+              contact_shell: float = 0.0, bonds: str = "file", bond_distance: float = 1.01,
+              substrate_z: float | None = None) -> Snapshot:
     """Read a LAMMPS/LIGGGHTS data file into an SI snapshot. `atom_style` defaults to the comment
     after `Atoms` (``Atoms # bpm/sphere``). types: {atom type: component} (None: the map in the
     title of a file taichi-dem wrote, else every type component 0); radius: what the diameter
     column is, "nominal" or "contact" (= 2 (R + contact_shell), contact_shell in m); bonds:
-    "file", "molecules" (same-molecule pairs with r < bond_distance (R_i + R_j)) or "none"."""
+    "file", "molecules" (same-molecule pairs with r < bond_distance (R_i + R_j)) or "none".
+    The lower box corner moves to the origin; `substrate_z` (m, in the file's frame; None: zlo)
+    is the substrate's height instead, z = 0 after the move (a wall mesh above zlo)."""
     length, mass, time = _units(units)
     path = Path(path)
     if radius not in RADIUS_CONVENTIONS:
@@ -122,7 +125,17 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
     pos = np.stack([cols["x"], cols["y"], cols["z"]], axis=1)[order]
     if table.shape[1] == len(STYLES[style]) + 3:
         pos = pos + table[order, -3:] * box
-    pos = (pos - lo) * length
+    origin = lo * length
+    if substrate_z is not None:
+        if not bounds["z"][0] * length <= substrate_z < bounds["z"][1] * length:
+            raise LammpsDataError(f"{path}: substrate_z {substrate_z:.6g} m is outside the box's z range "
+                                  f"[{bounds['z'][0] * length:.6g}, {bounds['z'][1] * length:.6g}) m")
+        origin[2] = substrate_z
+    pos = pos * length - origin
+    if substrate_z is not None and np.any(pos[:, 2] < 0):
+        bad = int(np.flatnonzero(pos[:, 2] < 0)[0])
+        raise LammpsDataError(f"{path}:{atom_rows[order[bad]][0]}: atom {ids[bad]} lies below the substrate "
+                              f"(z = {pos[bad, 2]:.6g} m above it); set substrate_z to the substrate's height")
     atom_types = cols["type"][order].astype(np.int64)
     component = _components(atom_types, types, [atom_rows[k][0] for k in order], path)
     shell = contact_shell if radius == "contact" else 0.0
@@ -153,12 +166,15 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
         if "molecule" not in cols:
             raise LammpsDataError(f"{path}: bonds from molecules need molecule IDs; atom style {style} has none "
                                   "(use bpm/sphere or 'hybrid granular molecular', or bonds = \"file\")")
-        pairs = molecule_bonds(pos, radius_m, box * length, molecule, bond_distance)
+        pairs = molecule_bonds(pos, radius_m, box * length, molecule, bond_distance)  # box: lateral period
     density = cols["density"][order] * mass / length**3
-    return Snapshot(pos=pos, radius=radius_m, box=box * length, vel=vel, omega=omega,
+    box = box * length
+    box[2] = bounds["z"][1] * length - origin[2]
+    return Snapshot(pos=pos, radius=radius_m, box=box, vel=vel, omega=omega,
                     component=component, aggregate=np.where(molecule > 0, molecule - 1, -1).astype(np.int32),
                     bonds=pairs, bond_r=bridge_ratio * np.minimum(radius_m[pairs[:, 0]], radius_m[pairs[:, 1]]),
                     meta={"source": str(path), "atom_style": style, "units": units, "radius": radius,
+                          "substrate_z_m": float(origin[2]),
                           "bonds_from": bonds, "types": {str(t): "AB"[component[k]] for t, k in
                                                          zip(*np.unique(atom_types, return_index=True))},
                           "density_kg_m3": {"min": float(density.min()), "max": float(density.max())}})

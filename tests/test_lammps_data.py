@@ -94,6 +94,22 @@ def test_reads_a_handwritten_file(tmp_path):
     np.testing.assert_allclose(s.box, [10e-9, 10e-9, 11e-9])
 
 
+def test_substrate_z_moves_a_wall_face_to_z_0(tmp_path):
+    """The file's atoms at z 1, 1, 7 (nano, zlo -1): a substrate face at 0.5 puts them at 0.5, 0.5,
+    6.5 and the box top at 9.5; a face above an atom centre or outside the box is refused."""
+    path = tmp_path / "f.data"
+    path.write_text(GOOD)
+    s = read_data(path, units="nano", substrate_z=0.5e-9)
+    np.testing.assert_allclose(s.pos[:, 2], [0.5e-9, 0.5e-9, 6.5e-9])
+    np.testing.assert_allclose(s.pos[:, :2], read_data(path, units="nano").pos[:, :2])
+    np.testing.assert_allclose(s.box, [10e-9, 10e-9, 9.5e-9])
+    assert s.meta["substrate_z_m"] == 0.5e-9
+    with pytest.raises(LammpsDataError, match=r"f.data:13: atom 1 lies below the substrate"):
+        read_data(path, units="nano", substrate_z=1.5e-9)
+    with pytest.raises(LammpsDataError, match=r"substrate_z 1.2e-08 m is outside the box's z range"):
+        read_data(path, units="nano", substrate_z=12e-9)
+
+
 @pytest.mark.parametrize("change, line, what", [
     (("2 1 2 2.0 1.0 3 1 1", "2 1 2 2.0 1.0 3 1"), 14, "values"),
     (("3 0 1 4.0 1.0 7 7 7", "3 0 1 4.0 abc 7 7 7"), 15, "not a number"),
