@@ -318,9 +318,10 @@ def wall_contact_force(i, k: ti.template(), model: ti.template(), h, n, v_wall, 
     else:
         shape = M.shape[None]
         v_rel = v_wall - S.vel[i]
-        fw, tw, xw = hertz_wall.force(h, n, v_rel, S.omega[i], S.radius[i] + shape.contact_shell, S.mass[i],
-                                      W.xi[i, k], W.hertz[k], dt)
+        fw, tw, xw, rw = hertz_wall.force(h, n, v_rel, S.omega[i], S.radius[i] + shape.contact_shell, S.mass[i],
+                                          W.xi[i, k], W.theta[i, k], W.hertz[k], dt)
         W.xi[i, k] = xw
+        W.theta[i, k] = rw  # the Hertz wall's rolling torque (epsd2), in the rolling history's place
         if ti.static(terms & registry.SURFACE):
             s = h - S.radius[i]
             if s < shape.reach:

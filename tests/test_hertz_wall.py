@@ -95,6 +95,41 @@ def test_driven_particle_sticks_on_the_spring_then_slides_at_mu_fn(backend):
     assert stick > 10 and slide > 10
 
 
+def test_rolling_friction_is_the_epsd2_spring_then_its_limit(backend):
+    """A particle held pressed into a frictionless wall and spun at w about x: the torque is
+    -k_t R_c^2 w t while below mu_r R_c F_n, then -mu_r R_c F_n (LIGGGHTS epsd2); spin about the
+    normal is not resisted, and mu_r = 0 leaves no torque."""
+    shell = validate_config({}).contact.contact_shell * 1e9
+    delta, mu_r, r_c = 0.1, 0.05, R + shell  # nm
+    sims = {name: _sim(r_c - delta, friction=0.0, rolling_friction=mu) for name, mu in
+            (("roll", mu_r), ("twist", mu_r), ("off", 0.0))}
+    sim, _, cfg = sims["roll"]
+    f_n = _hertz(cfg, delta, 0.0, float(sim.state.mass.to_numpy()[0]))
+    _, g_star = effective_moduli(cfg.walls, cfg.walls.substrate)
+    k_r = 8 * to_kernel(g_star, Dim.PRESSURE) * math.sqrt(r_c * delta) * r_c**2
+    limit = mu_r * r_c * f_n
+    w = limit / (k_r * sim.dt * 150)  # the spring reaches the limit at step 150
+    out = {}
+    for name, spin in (("roll", (w, 0.0, 0.0)), ("twist", (0.0, 0.0, w)), ("off", (w, 0.0, 0.0))):
+        sim = sims[name][0]
+        flags, omega = sim.state.flags.to_numpy(), sim.state.omega.to_numpy()
+        flags[0], omega[0] = FLAG_DRIVEN, spin
+        sim.state.flags.from_numpy(flags)
+        sim.state.omega.from_numpy(omega)
+        torques = []
+        for _ in range(300):
+            sim.run(1, check=False)
+            torques.append(sim.torque.to_numpy()[0].astype(float))
+        out[name] = np.array(torques)
+    spring = k_r * w * sim.dt * np.arange(1, 301)
+    below, above = spring < 0.999 * limit, spring > 1.001 * limit
+    assert below.sum() > 100 and above.sum() > 100
+    assert np.allclose(out["roll"][below, 0], -spring[below], rtol=1e-9)
+    assert np.allclose(out["roll"][above, 0], -limit, rtol=1e-9)
+    assert np.abs(out["roll"][:, 1:]).max() < 1e-12 * limit
+    assert np.abs(out["twist"]).max() < 1e-12 * limit and np.abs(out["off"]).max() < 1e-12 * limit
+
+
 def test_a_stiff_hertz_wall_sets_the_time_step(backend):
     """dt = safety x 2 pi sqrt(m / k) of the Hertz wall's stiffest spring, the tangential one with
     the rotation it drives, 3.5 x 8 G* sqrt(R_c delta_max), at the deepest overlap (touching cores)."""

@@ -11,6 +11,14 @@ point (LIGGGHTS normal_model_hertz.h, tangential_model_history.h):
     gamma_t = -2 sqrt(5/6) beta sqrt(k_t m);   if k_t |xi| > mu |F_n|: xi scaled to mu |F_n| / k_t, F_t = -k_t xi
     beta = ln e / sqrt(ln^2 e + pi^2),  1/E* = (1 - nu_p^2)/E_p + (1 - nu_w^2)/E_w,
     1/G* = 2 (2 - nu_p)(1 + nu_p)/E_p + 2 (2 - nu_w)(1 + nu_w)/E_w.
+
+Rolling friction (LIGGGHTS `rolling_friction epsd2`, rolling_model_epsd2.h; `rolling_friction`
+mu_r > 0): an elastic-plastic spring torque on the sphere's spin across the normal,
+w_t = w - (w . n) n,
+
+    M_r += k_t R_c^2 w_t dt,  |M_r| <= mu_r R_c |F_n|  (scaled back onto the limit),  torque -M_r,
+
+no dashpot; the stored M_r is dropped when the contact opens.
 """
 from __future__ import annotations
 
@@ -26,22 +34,23 @@ from taichi_dem.units import Dim, to_kernel
 PAIR, HERTZ = 0, 1  # wall models, a compile-time switch of the gather kernel
 MODELS = {"pair": PAIR, "hertz": HERTZ}
 
-HertzWallT = ti.types.struct(e_star=ti.f64, g_star=ti.f64, beta=ti.f64, mu=ti.f64)
+HertzWallT = ti.types.struct(e_star=ti.f64, g_star=ti.f64, beta=ti.f64, mu=ti.f64, mu_r=ti.f64)
 
 
 class WallSection(Section):
     """One wall: `model` "pair" (the pair laws of [contact] with R* = R_i, the wall a sphere of
     infinite radius with the particles' shells) or "hertz" (this section's material: Young's
-    modulus, Poisson ratio, restitution coefficient, friction coefficient); `adhesion`: the
-    surface forces of [contact] (capillary, solvation, van der Waals, electrostatic) act on the
-    wall's contacts."""
+    modulus, Poisson ratio, restitution coefficient, friction coefficient, rolling friction
+    coefficient of LIGGGHTS's epsd2 model, 0: none); `adhesion`: the surface forces of [contact]
+    (capillary, solvation, van der Waals, electrostatic) act on the wall's contacts."""
 
     model: Literal["pair", "hertz"] = "pair"
     adhesion: StrictBool = True
     youngs_modulus: Annotated[Pressure, Field(gt=0)] = 56e9
-    poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.28
+    poisson_ratio: Annotated[float, Field(gt=-1.0, le=0.5)] = 0.28  # 0.5: incompressible, as LIGGGHTS allows
     restitution: Annotated[float, Field(gt=0.0, le=1.0)] = 0.1
     friction: Annotated[float, Field(ge=0.0)] = 0.2
+    rolling_friction: Annotated[float, Field(ge=0.0)] = 0.0
 
 
 class PlateWallSection(WallSection):
@@ -55,7 +64,7 @@ class WallsSection(Section):
     uses (LIGGGHTS's per-type youngsModulus and poissonsRatio of the particles)."""
 
     particle_youngs_modulus: Annotated[Pressure, Field(gt=0)] = 56e9
-    particle_poisson_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 0.28
+    particle_poisson_ratio: Annotated[float, Field(gt=-1.0, le=0.5)] = 0.28
     substrate: WallSection = WallSection()
     plate: PlateWallSection = PlateWallSection()
 
@@ -74,7 +83,7 @@ def params(walls: WallsSection, wall: WallSection) -> dict[str, float]:
     e_star, g_star = effective_moduli(walls, wall)
     log_e = math.log(wall.restitution)
     return {"e_star": to_kernel(e_star, Dim.PRESSURE), "g_star": to_kernel(g_star, Dim.PRESSURE),
-            "beta": log_e / math.sqrt(log_e**2 + math.pi**2), "mu": wall.friction}
+            "beta": log_e / math.sqrt(log_e**2 + math.pi**2), "mu": wall.friction, "mu_r": wall.rolling_friction}
 
 
 def stiffest(e_star: float, g_star: float, r_c, delta: float):
@@ -86,13 +95,14 @@ def stiffest(e_star: float, g_star: float, r_c, delta: float):
 
 
 @ti.func
-def force(h, n, v_rel, w_i, r_c, mass, xi, H, dt):
+def force(h, n, v_rel, w_i, r_c, mass, xi, m_roll, H, dt):
     """A sphere of DEM radius r_c, mass `mass`, spin w_i at distance h from the plane, n the unit
-    normal towards the plane, v_rel = v_wall - v_i: (force on the sphere, torque on it, new
-    history)."""
+    normal towards the plane, v_rel = v_wall - v_i, tangential history xi and rolling torque
+    m_roll: (force on the sphere, torque on it, new xi, new m_roll)."""
     f = ti.Vector([0.0, 0.0, 0.0])
     torque = ti.Vector([0.0, 0.0, 0.0])
     new_xi = ti.Vector([0.0, 0.0, 0.0])
+    new_roll = ti.Vector([0.0, 0.0, 0.0])
     delta = r_c - h
     if delta > 0.0:
         root = ti.sqrt(r_c * delta)
@@ -113,4 +123,11 @@ def force(h, n, v_rel, w_i, r_c, mass, xi, H, dt):
             f_t += 2.0 * ti.sqrt(5.0 / 6.0) * H.beta * ti.sqrt(k_t * mass) * u_t
         f = -f_n * n + f_t
         torque = (h * n).cross(f_t)
-    return f, torque, new_xi
+        if H.mu_r > 0.0:
+            new_roll = m_roll + k_t * r_c * r_c * (w_i - w_i.dot(n) * n) * dt
+            limit = H.mu_r * r_c * ti.abs(f_n)
+            size = new_roll.norm()
+            if size > limit:
+                new_roll *= limit / size
+            torque -= new_roll
+    return f, torque, new_xi, new_roll
