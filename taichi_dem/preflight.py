@@ -122,7 +122,8 @@ def _input_radii(cfg: Config) -> tuple[tuple[float, float] | None, list[str]]:
     try:
         snap = load_input(cfg)
     except (ValueError, OSError) as exc:  # a bad data or state file: LammpsDataError, StateFileError
-        return None, [f"run.input = {cfg.run.input!r}: {exc}"]
+        text = str(exc)
+        return None, [text if text.startswith("run.input = ") else f"run.input = {cfg.run.input!r}: {text}"]
     if snap.n == 0:
         return None, [f"run.input = {cfg.run.input!r}: holds no particles"]
     return (float(snap.radius.min()), float(snap.radius.max())), []
