@@ -1,0 +1,128 @@
+"""The shipped LIGGGHTS-NANO example scene (configs/liggghts_nano_aggregate.toml, docs/input_states.md):
+its particles, bonds, bridge material, walls and protocol against the example's own inputs
+(tests/data/liggghts_nano/data.aggregate and the numbers of its include.bonds,
+include.potential_params* and in.liggghts, quoted here), and a shortened run of it, deterministic."""
+import csv
+import io
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from taichi_dem.config import ImportSection, load_config
+from taichi_dem.inputs import load_input, read_data_file
+from taichi_dem.physics.sinter_bridge import BridgeModel
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENE = ROOT / "configs" / "liggghts_nano_aggregate.toml"
+EXAMPLE = ROOT / "tests" / "data" / "liggghts_nano" / "data.aggregate"
+# include.bonds, the diagonal of the per-type-pair tables (types 1-13; m)
+BOND_RADIUS = np.array([1.2, 1.44, 1.68, 1.92, 2.16, 2.4, 2.64, 2.88, 3.12, 3.6, 4.08, 4.32, 4.8]) * 1e-9
+MAX_SEPARATION = np.array([5.05, 6.06, 7.07, 8.08, 9.09, 10.1, 11.11, 12.12, 13.13, 15.15, 17.17, 18.18, 20.2]) * 1e-9
+OFF_DIAGONAL = {(1, 2): 5.555e-9, (1, 13): 1.262e-8, (12, 13): 1.919e-8}  # bondMaxSeparationDistance entries
+SUBSTRATE_FACE = 1.6944e-8  # wall.stl's top face (m)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_config(SCENE)
+
+
+def example_atoms():
+    """(type, position, contact diameter) of data.aggregate's atoms, in ID order."""
+    rows = [line.split() for line in EXAMPLE.read_text().splitlines()[9:] if line.strip()]
+    rows.sort(key=lambda r: int(r[0]))
+    table = np.array([[float(v) for v in r] for r in rows])
+    return table[:, 1].astype(int), table[:, 2:5], table[:, 5]
+
+
+def test_shipped_data_file_is_the_example_converted(scene):
+    """The example's file imported as the scene's header says equals the shipped file as the scene
+    reads it: positions from the substrate's face, nominal radii, the same bonds."""
+    options = ImportSection(atom_style="hybrid granular molecular", types={"1-13": "A"}, radius="contact",
+                            bonds="molecules", substrate_z=SUBSTRATE_FACE)
+    converted = read_data_file(EXAMPLE, options, scene.contact.contact_shell)
+    shipped = load_input(scene)
+    assert shipped.n == converted.n == 31
+    assert np.allclose(shipped.pos, converted.pos, rtol=0, atol=1e-20)
+    assert np.array_equal(shipped.radius, converted.radius)
+    assert np.array_equal(shipped.bonds, converted.bonds) and np.array_equal(shipped.bond_r, converted.bond_r)
+    types, pos, diameter = example_atoms()
+    assert np.allclose(shipped.radius, diameter / 2 - 0.075e-9, rtol=1e-12)
+    assert np.allclose(shipped.pos[:, 2], pos[:, 2] - SUBSTRATE_FACE, rtol=0, atol=1e-20)
+    assert np.allclose(shipped.pos[:, :2], pos[:, :2] + 8.472e-8, rtol=0, atol=1e-20)  # xlo, ylo to the origin
+    assert (shipped.component == 0).all() and (shipped.aggregate == 0).all()
+
+
+def test_bonds_and_bond_radii_are_the_examples_tables(scene):
+    """Bonds: every pair closer than the example's bondMaxSeparationDistance of its types, found by
+    brute force over the example's atoms; radii: bondRadius of the pair's types."""
+    types, pos, _ = example_atoms()
+    for (a, b), value in OFF_DIAGONAL.items():  # the table is 1.01 x the nominal radius sum
+        assert value == pytest.approx(0.5 * (MAX_SEPARATION[a - 1] + MAX_SEPARATION[b - 1]), rel=1e-3)
+    limit = 0.5 * (MAX_SEPARATION[types - 1][:, None] + MAX_SEPARATION[types - 1][None, :])
+    dist = np.linalg.norm(pos[:, None] - pos[None, :], axis=2)
+    i, j = np.nonzero(np.triu(dist < limit, k=1))
+    snap = load_input(scene)
+    assert sorted(map(tuple, snap.bonds.tolist())) == sorted(zip(i.tolist(), j.tolist()))
+    assert len(i) == 32
+    expected = np.minimum(BOND_RADIUS[types[snap.bonds[:, 0]] - 1], BOND_RADIUS[types[snap.bonds[:, 1]] - 1])
+    assert np.allclose(snap.bond_r, expected, rtol=1e-12)
+
+
+def test_bridge_material_and_walls_are_the_examples(scene):
+    """include.bonds (bondYoungs, bondPoisson, strengths), the kernel's bridge stiffness E A / L0
+    from them, and in.liggghts / include.potential_params_noadhesion (walls, protocol)."""
+    bridge = scene.sinter_bridge
+    assert (bridge.youngs_modulus, bridge.poisson_ratio) == (5.6e10, 0.28)
+    assert (bridge.tensile_strength, bridge.shear_strength) == (4.2e9, 4.2e9)
+    assert (bridge.kinematics, bridge.compression_breaks, scene.contact.on_bonded) == ("liggghts_nano", True, True)
+    model = BridgeModel.from_config(bridge)
+    snap = load_input(scene)
+    length0 = np.linalg.norm(np.diff(snap.pos[snap.bonds], axis=1)[:, 0], axis=1)
+    k_n = model.youngs * 1e12 * math.pi * snap.bond_r**2 / length0  # N/m: kernel stress unit 1e12 Pa
+    assert np.allclose(k_n, 5.6e10 * math.pi * snap.bond_r**2 / length0, rtol=1e-12)
+    walls = scene.walls
+    assert (walls.particle_youngs_modulus, walls.particle_poisson_ratio) == (5.6e10, 0.5)
+    for wall in (walls.substrate, walls.plate):
+        assert (wall.model, wall.adhesion, wall.youngs_modulus, wall.poisson_ratio, wall.restitution,
+                wall.friction, wall.rolling_friction) == ("hertz", False, 5.6e10, 0.5, 0.1, 0.2, 0.95)
+    comp = scene.compaction
+    assert comp.control == "displacement" and comp.withdraw == "lift"
+    assert comp.plate_start + SUBSTRATE_FACE == pytest.approx(8.872e-8, rel=1e-12)  # cad2 moved up 8.872e-08
+    assert comp.travel == pytest.approx(0.5 * 180000 * 5e-13, rel=1e-12)  # -0.5 m/s for 180000 steps of 0.5 ps
+    assert comp.plate_speed == comp.withdraw_speed == 0.5
+    assert scene.damping.viscous == 1e-11 and scene.damping.viscous_phases == ("unload", "relax")
+    assert not scene.contact.capillary and not scene.contact.solvation  # the example's default set
+
+
+def shortened_run(out: Path) -> subprocess.CompletedProcess:
+    """The scene with the plate starting 1 nm above the aggregate and travelling 8 nm, relaxing
+    at most 1 ns: every phase, in a test's time."""
+    snap = load_input(load_config(SCENE))
+    top = float(np.max(snap.pos[:, 2] + snap.radius))
+    sets = [f"compaction.plate_start={top + 1e-9!r}", "compaction.travel='8 nm'", "compaction.plate_speed='20 m/s'",
+            "compaction.withdraw_speed='20 m/s'", "compaction.relax.max_time='1 ns'", "compaction.record_every=500",
+            "export.vtk=false"]
+    argv = [sys.executable, "-m", "taichi_dem", "run", str(SCENE), "--out", str(out), "--threads", "1"]
+    return subprocess.run(argv + [a for s in sets for a in ("--set", s)], capture_output=True, text=True,
+                          timeout=900)
+
+
+@pytest.mark.slow  # two CLI runs, each with its own set-up (about a minute)
+def test_shortened_scene_runs_and_is_deterministic(tmp_path):
+    runs = [shortened_run(tmp_path / name) for name in ("a", "b")]
+    for r in runs:
+        assert r.returncode == 0, r.stderr[-2000:]
+    tables = [(tmp_path / name / "compaction.csv").read_text() for name in ("a", "b")]
+    assert tables[0] == tables[1]
+    rows = list(csv.DictReader(io.StringIO(tables[0])))
+    assert [p for p in ("load", "unload", "relax") if p not in {r["phase"] for r in rows}] == []
+    extent = np.array([float(r["extent_z_m"]) for r in rows])
+    assert extent.min() < extent[0] - 5e-9  # the 8 nm travel squeezed the aggregate
+    results = json.loads((tmp_path / "a" / "results.json").read_text())
+    assert results["input"]["sha256"] == json.loads((tmp_path / "b" / "results.json").read_text())["input"]["sha256"]
