@@ -25,6 +25,11 @@ def film_height(pos: np.ndarray, radius: np.ndarray, quantile: float = 0.99) -> 
     return float(np.quantile(pos[:, 2] + radius, quantile))
 
 
+def film_extent(pos: np.ndarray, radius: np.ndarray) -> float:
+    """The film's whole extent along z, max(z + R) - min(z - R) (the unit of pos and radius)."""
+    return float(np.max(pos[:, 2] + radius) - np.min(pos[:, 2] - radius))
+
+
 def bond_vectors(snap) -> tuple[np.ndarray, np.ndarray]:
     """(d, L0) of every bond of a Snapshot (m): the minimum-image vector from bonds[:, 0] to
     bonds[:, 1] and the rest length, the stored `bond_length0` or, where it is NaN, |d|."""

@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from taichi_dem.measure import film_height
+from taichi_dem.measure import film_extent, film_height
 from taichi_dem import interrupts
 from taichi_dem.checkpoint import Checkpoints, prefixed, safe_point, unprefixed
 from taichi_dem.config import Config
@@ -87,11 +87,6 @@ def compact(snap: Snapshot, config: Config, progress: Progress | None = None,
     return out
 
 
-def _extent(z, radius) -> float:
-    """The state's extent along z, max(z + R) - min(z - R), in the unit of z and R."""
-    return float(np.max(z + radius) - np.min(z - radius))
-
-
 def series_columns(tables: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """Columns of several pressures' records (or breaks) one after the other."""
     return {k: np.concatenate([np.asarray(t[k]) for t in tables]) for k in tables[0]}
@@ -144,7 +139,7 @@ class _Protocol:
         results = {
             "pressure_target_Pa": self.pressure, "control": self.config.compaction.control, **self.phase_results,
             "plate_stress_max_Pa": float(np.nanmax(self.records["plate_stress_Pa"])),
-            "extent_z_m": _extent(out.pos[:, 2], out.radius),
+            "extent_z_m": film_extent(out.pos, out.radius),
             "film_height_before_m": film_height(snap.pos * 1e9, snap.radius * 1e9,
                                                 self.config.analysis.height_quantile) * 1e-9,
             "film_height_m": height, "bridges": sim.bonds.n, "broken_bridges": sim.broken_bridges(),
@@ -448,7 +443,7 @@ class _Protocol:
                "plate_stress_Pa": to_si(plate / self.area, Dim.PRESSURE),
                "substrate_stress_Pa": to_si(substrate / self.area, Dim.PRESSURE),
                "film_height_m": film_height(pos, radius, self.config.analysis.height_quantile) * 1e-9,
-               "extent_z_m": _extent(pos[:, 2], radius) * 1e-9,
+               "extent_z_m": film_extent(pos, radius) * 1e-9,
                "kinetic_energy_J": to_si(sim.kinetic_energy(), Dim.ENERGY),
                "bridge_energy_J": to_si(sim.bond_energy(), Dim.ENERGY), "intact_bridges": intact,
                "broken_bridges": sim.broken_bridges(), "contacts": len(sim.nlist.touching(sim.state, CONTACT_FACTOR))}
