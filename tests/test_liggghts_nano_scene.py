@@ -83,9 +83,13 @@ def test_bridge_material_and_walls_are_the_examples(scene):
     assert (bridge.kinematics, bridge.compression_breaks, scene.contact.on_bonded) == ("liggghts_nano", True, True)
     model = BridgeModel.from_config(bridge)
     snap = load_input(scene)
-    length0 = np.linalg.norm(np.diff(snap.pos[snap.bonds], axis=1)[:, 0], axis=1)
-    k_n = model.youngs * 1e12 * math.pi * snap.bond_r**2 / length0  # N/m: kernel stress unit 1e12 Pa
-    assert np.allclose(k_n, 5.6e10 * math.pi * snap.bond_r**2 / length0, rtol=1e-12)
+    types, pos, _ = example_atoms()
+    i, j = snap.bonds[:, 0], snap.bonds[:, 1]
+    length0 = np.linalg.norm(pos[j] - pos[i], axis=1)  # the example's centre distances at step 0 (m)
+    r_bond = np.minimum(BOND_RADIUS[types[i] - 1], BOND_RADIUS[types[j] - 1])  # its bondRadius table
+    k_n = model.youngs * 1e12 * math.pi * snap.bond_r**2 / np.linalg.norm(np.diff(snap.pos[snap.bonds], axis=1)[:, 0],
+                                                                        axis=1)  # N/m: kernel stress unit 1e12 Pa
+    assert np.allclose(k_n, 5.6e10 * math.pi * r_bond**2 / length0, rtol=1e-9)  # bondYoungs A / L0
     walls = scene.walls
     assert (walls.particle_youngs_modulus, walls.particle_poisson_ratio) == (5.6e10, 0.5)
     for wall in (walls.substrate, walls.plate):
