@@ -85,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate", help="check a config and print it resolved, with units")
     val.add_argument("config", help="TOML config")
+    val.add_argument("--explain", action="store_true",
+                     help="print the model the config implies (what is compiled and why) and its time step")
     _add_config_options(val)
 
     ana = sub.add_parser("analyze", help="porosity and coordination of a state (or a run's last state)")
@@ -197,7 +199,8 @@ def _resume_hint(folder: Path, argv: list[str], saved: str) -> str:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """The resolved config, after every check `run` makes before its first stage (the time-step
-    checks start the backend when a DEM stage is listed)."""
+    checks start the backend when a DEM stage is listed); with --explain the model instead
+    (`preflight.explain`)."""
     from taichi_dem.backend import init_backend
     from taichi_dem.config import config_to_toml, load_config
 
@@ -207,7 +210,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
         b = cfg.backend
         init_backend(b.arch, b.precision, b.threads, b.offline_cache, b.cache_dir)
         preflight.check_time_step(cfg, args.config)
-    print(config_to_toml(cfg), end="")
+    if args.explain:
+        print("\n".join(preflight.explain(cfg)))
+    else:
+        print(config_to_toml(cfg), end="")
     return 0
 
 

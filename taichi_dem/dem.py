@@ -26,7 +26,7 @@ from taichi_dem.forces import (BondFields, PairBuffers, WallFields, bond_energie
 from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, SphereScheme, blocked_sum, count_nonzero, decay,
                                   first_unhealthy, kinetic_energies, largest_net_force)
 from taichi_dem.measure import minimum_image
-from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel
+from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel, Term
 from taichi_dem.neighbors import NeighborList
 from taichi_dem.physics import hertz_wall, registry
 from taichi_dem.physics.hertz_wall import PlateWallSection, WallsSection
@@ -66,7 +66,7 @@ def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None
     as given. In the rigid mode the time step comes from the contacts alone."""
     dem = config.dem
     radii_nm = snap.radius * 1e9
-    model = ContactModel.from_config(config.contact, radii_nm, walls=True)
+    model = ContactModel.from_config(config.contact, radii_nm, walls=True, components=np.unique(snap.component))
     bridges = BridgeModel.from_config(config.sinter_bridge) if dem.mode == "bridges" else None
     step = time_step_for(model, radii_nm, dem, bridges, bond_geometry(snap) if bridges is not None else None,
                          snap.component, hertz_walls(config.walls, dem.substrate, plate is not None))
@@ -78,7 +78,34 @@ def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None
                      mode=dem.mode, walls=config.walls)
     rotational = config.damping.rotational
     sim.rotational_damping = math.nan if rotational == "same" else to_kernel(rotational, Dim.ANGULAR_VELOCITY)
+    terms = sim.compiled()
+    log.info("model compiled: %s", "; ".join(f"{t.name} ({t.why})" for t in terms if t.compiled))
+    log.info("model not compiled: %s", "; ".join(f"{t.name} ({t.why})" for t in terms if not t.compiled))
     return sim, step
+
+
+def scene_terms(model: ContactModel, mode: str, bridges: BridgeModel | None, intact_bonds: int | None,
+                substrate: bool, plate: bool, walls: WallsSection) -> tuple[Term, ...]:
+    """What the step's kernels compile and why: the contact laws and the pair table
+    (`ContactModel.report`), the model mode (with `bridges`' options; `intact_bonds` None: not
+    known before the film exists), the substrate and the plate with their wall models."""
+    if mode == "bridges":
+        bonds = "the aggregates' sinter bridges" if intact_bonds is None else f"{intact_bonds} intact sinter bridges"
+        options = [f"kinematics {bridges.kinematics}"] if bridges is not None else []
+        options += ["compression breaks"] * bool(bridges is not None and bridges.compression_breaks)
+        options += ["contact laws on bonded pairs"] * model.on_bonded
+        modes = [Term("sinter bridges", True, f"dem.mode = bridges: {bonds}" + "".join(f", {o}" for o in options))]
+    elif mode == "rigid":
+        modes = [Term("rigid bodies", True, "dem.mode = rigid: each aggregate one rigid body"),
+                 Term("sinter bridges", False, "dem.mode = rigid")]
+    else:
+        modes = [Term("sinter bridges", False, "dem.mode = single: every contact non-bonded")]
+    out = []
+    for name, there, wall, absent in (("substrate", substrate, walls.substrate, "dem.substrate = false"),
+                                      ("plate", plate, walls.plate, "no plate in this scene")):
+        forces = "with the surface forces" if wall.adhesion else "without surface forces"
+        out.append(Term(name, there, f"walls.{name}.model = {wall.model}, {forces}" if there else absent))
+    return (*model.report, *modes, *out)
 
 
 def hertz_walls(walls: WallsSection, substrate: bool, plate: bool) -> list[tuple[float, float]]:
@@ -140,6 +167,7 @@ class Simulation:
         self.overlap_limit = model.core_contact_overlap if overlap_limit is None else float(overlap_limit)
         self.walls = (SUBSTRATE if substrate else 0) | (PLATE if plate is not None else 0)
         walls = walls or WallsSection(plate=PlateWallSection(adhesion=True))
+        self.wall_sections, self.bridges = walls, bridges
         self.sub_terms, self.plate_terms = (model.terms if w.adhesion else model.terms & ~registry.SURFACE
                                             for w in (walls.substrate, walls.plate))
         self.wall_models = hertz_wall.MODELS[walls.substrate.model] | hertz_wall.MODELS[walls.plate.model] << 1
@@ -177,6 +205,16 @@ class Simulation:
         self.rebuild()
         self.evaluate_forces()
         self._refuse_overlaps()
+
+    def compiled(self) -> tuple[Term, ...]:
+        """What this simulation's kernels compile and why (`scene_terms`)."""
+        mode = {SINGLE: "single", BRIDGES: "bridges", RIGID: "rigid"}[self.mode]
+        return scene_terms(self.model, mode, self.bridges, int(self.bonds.intact().sum()) if self.bonds.n else 0,
+                           bool(self.walls & SUBSTRATE), self.plate is not None, self.wall_sections)
+
+    def describe_model(self) -> dict[str, str]:
+        """`compiled` for a results file: {part: "compiled (why)" or "not compiled (why)"}."""
+        return {t.name: t.line().split(": ", 1)[1] for t in self.compiled()}
 
     def _bond_reach(self, bridges: BridgeModel | None, state: ParticleState) -> float:
         """Reach beyond touching (nm) that keeps every intact bridge listed up to its break: the

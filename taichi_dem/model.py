@@ -2,13 +2,18 @@
 bit mask), one parameter set per component pair, the shape struct and the capillary table
 (docs/design.md, "Laws as units"; the laws in physics/, listed in physics/registry.py).
 
-`ContactModel.from_config` resolves and converts the `[contact]` section once; the kernels take
+`ContactModel.from_config` resolves and converts the `[contact]` section once, for the components
+present, and compiles only the laws that can act there: a law switched off, or idle (a zero
+coefficient, `law.idle`) in every pair of the components present, is left out of `terms`, and
+one component present makes the model `uniform` (the kernels read one parameter set);
+`ContactModel.report` says, per law, whether it is compiled and why. The kernels take
 `ContactModel.fields(owner)`, a `ModelFields` handle of pooled fields: the pair table
 `pairs[c_i, c_j]` (a struct of every law's parameters), the shape struct and the table.
 """
+import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 import numpy as np
 import taichi as ti
@@ -43,6 +48,17 @@ class ModelFields(NamedTuple):
     uniform: bool
 
 
+class Term(NamedTuple):
+    """One part of the compiled model: its name, whether it is compiled, and why (or why not)."""
+
+    name: str
+    compiled: bool
+    why: str
+
+    def line(self) -> str:
+        return f"{self.name}: {'compiled' if self.compiled else 'not compiled'} ({self.why})"
+
+
 @dataclass(frozen=True)
 class ContactModel:
     """The non-bonded model of one run. Lengths nm, forces ag nm/ps^2, stresses ag/(nm ps^2).
@@ -57,26 +73,45 @@ class ContactModel:
     reach: float  # interaction range beyond the nominal contact (nm), over every pair
     table: CapillaryTable
     on_bonded: bool = False  # the laws act on bonded pairs too (contact.on_bonded)
+    report: tuple[Term, ...] = ()  # per law: compiled or not, and why
 
     @classmethod
-    def from_config(cls, cfg: ContactSection, radii_nm: np.ndarray, walls: bool = True) -> "ContactModel":
-        """The model for the nominal radii present (nm): the capillary table spans their range."""
-        terms = sum(bit for name, bit in TERM_NAMES.items() if getattr(cfg, name))
+    def from_config(cls, cfg: ContactSection, radii_nm: np.ndarray, walls: bool = True,
+                    components: Sequence[int] | None = None) -> "ContactModel":
+        """The model for the nominal radii (nm) and the components (indices; None: both) present:
+        the capillary table spans the radii; with one component every pair entry holds that
+        component's parameters (`uniform`); the laws idle in every pair present are left out."""
+        present = sorted({int(c) for c in components}) if components is not None else list(range(N_COMPONENTS))
+        if not present or not set(present) <= set(range(N_COMPONENTS)):
+            raise ValueError(f"components {present}: allowed indices {list(range(N_COMPONENTS))}")
+        values = registry.pair_values(cfg)
+        if len(present) == 1:  # one parameter set: the kernels read pairs[0, 0]
+            only = values[present[0]][present[0]]
+            values = [[only] * N_COMPONENTS for _ in range(N_COMPONENTS)]
+        terms, report = _compiled_terms(cfg, [values[c][d] for c in present for d in present])
         length = lambda v: to_kernel(v, Dim.LENGTH)  # noqa: E731
         water_shell = length(cfg.water_shell)
         radii_nm = np.asarray(radii_nm, float)
         rh = cfg.relative_humidity or DRY_CALIBRATION_RH  # dry (no capillary term): k_n in the dry limit
         table = _capillary_table(float(radii_nm.min()), float(radii_nm.max()), rh, water_shell,
                                  length(cfg.table_gap_step), cfg.table_radius_nodes, walls)
-        values = registry.pair_values(cfg)
         reach = table.grid.range  # the longest meniscus; a law with a core-gap CUTOFF reaches that
         for law in registry.NORMAL:
             if registry.enabled(law, terms) and hasattr(law, "CUTOFF"):
                 reach = max([reach] + [length(v[law.CUTOFF]) - 2.0 * water_shell for row in values for v in row])
-        density = tuple(to_kernel(v["density"], Dim.DENSITY) for v in registry.component_values(cfg))
+        density = [to_kernel(v["density"], Dim.DENSITY) for v in registry.component_values(cfg)]
+        if len(present) == 1:
+            density = [density[present[0]]] * N_COMPONENTS
         kernel = tuple(tuple(registry.kernel_values(v) for v in row) for row in values)
-        return cls(terms=terms, kernel=kernel, density=density, water_shell=water_shell,
-                   contact_shell=length(cfg.contact_shell), reach=reach, table=table, on_bonded=cfg.on_bonded)
+        components_term = (Term("pair table", False, f"only component {registry.COMPONENTS[present[0]]} present")
+                           if len(present) == 1 else Term("pair table", True, "components A and B present"))
+        model = cls(terms=terms, kernel=kernel, density=tuple(density), water_shell=water_shell,
+                    contact_shell=length(cfg.contact_shell), reach=reach, table=table, on_bonded=cfg.on_bonded,
+                    report=(*report, components_term))
+        if len(present) > 1 and model.uniform:
+            model = dataclasses.replace(model, report=(*report, Term("pair table", False,
+                                                                     "A and B have the same parameters")))
+        return model
 
     @property
     def delta_h(self) -> float:
@@ -133,6 +168,34 @@ class ContactModel:
     def enabled(self) -> list[str]:
         """Names of the switched-on terms (repulsion is always on)."""
         return ["repulsion"] + [name for name, bit in TERM_NAMES.items() if self.terms & bit]
+
+
+def _compiled_terms(cfg: ContactSection, pairs: list[dict[str, float]]) -> tuple[int, tuple[Term, ...]]:
+    """The bit mask of the laws to compile for these pairs' SI values, and why each is or is
+    not: a switched law is compiled when its switch is on and it can act in at least one pair
+    (`law.idle`)."""
+    terms, report = 0, [Term("repulsion", True, "always: the DEM spheres' Hertz repulsion")]
+    for law in registry.LAWS:
+        if law.NAME is None:
+            continue
+        if not getattr(cfg, law.NAME):
+            report.append(Term(law.NAME, False, f"contact.{law.NAME} = false"))
+            continue
+        idle = {law.idle(v) for v in pairs} if hasattr(law, "idle") else {None}
+        if None in idle:
+            terms |= law.BIT
+            report.append(Term(law.NAME, True, _acts(law.NAME, cfg)))
+        else:
+            report.append(Term(law.NAME, False, f"{' and '.join(sorted(idle))} in every pair present: no force"))
+    return terms, tuple(report)
+
+
+def _acts(name: str, cfg: ContactSection) -> str:
+    """Why a compiled law is there (its switch, and the value that sets its strength)."""
+    detail = {"capillary": f"relative_humidity = {cfg.relative_humidity:g}",
+              "damping": f"damping_coefficient = {cfg.damping_coefficient:g} N s/m^3",
+              "van_der_waals": f"hamaker = {cfg.hamaker:g} J"}.get(name)
+    return f"contact.{name} = true" + (f", {detail}" if detail else "")
 
 
 @lru_cache(maxsize=8)

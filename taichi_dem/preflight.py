@@ -5,7 +5,9 @@ the hours of the stages before the one it breaks.
 `problems` needs no backend: the stage order, the size tables, the box against the largest
 particle, the kernel cache folder. `time_step_problems` needs the backend started (the contact
 model's force samples run as a kernel): an explicit `dem.time_step` against the stable limit of
-the config's radii, and the phase durations against `run.max_steps`.
+the config's radii, and the phase durations against `run.max_steps`. `explain` (`taichi-dem
+validate --explain`) says which model the config implies: the laws, pair table, mode and walls the
+DEM kernels compile and why, and the time step they will get.
 """
 from __future__ import annotations
 
@@ -113,6 +115,56 @@ def _radius_range(cfg: Config) -> tuple[tuple[float, float] | None, list[str]]:
     if "particles" in cfg.run.stages:
         return (cfg.particles.radius_min, cfg.particles.radius_max), []
     return None, []
+
+
+def _components(cfg: Config) -> list[int]:
+    """The components (indices) the generating stage or the input makes."""
+    from taichi_dem.inputs import load_input
+
+    if cfg.run.input is not None:
+        return sorted({int(c) for c in load_input(cfg).component})
+    gen = cfg.aggregates if "aggregates" in cfg.run.stages else cfg.particles
+    if gen.components == 1 or gen.fraction_a == 1.0:
+        return [0]
+    return [1] if gen.fraction_a == 0.0 else [0, 1]
+
+
+def explain(cfg: Config) -> list[str]:
+    """With the backend started, after `check`: the model of the config's DEM stages (what the
+    kernels compile and why, `dem.scene_terms`) and the time step (`time_step_for`; before the
+    film exists, from the contacts and walls: the bridges' modes can only shorten it), one line
+    each. A config without a DEM stage compiles no model."""
+    from taichi_dem.dem import hertz_walls, scene_terms
+    from taichi_dem.inputs import load_input
+    from taichi_dem.model import ContactModel
+    from taichi_dem.physics.sinter_bridge import BridgeModel
+    from taichi_dem.time_step import bond_geometry, time_step_for
+    from taichi_dem.units import Dim, to_si
+
+    stages = [s for s in cfg.run.stages if s in DEM_STAGES]
+    radii, _ = _radius_range(cfg)
+    if not stages or radii is None:
+        return ["model: no DEM stage (relax, compaction) listed: no model is compiled"]
+    radii_nm = np.array(radii) * 1e9
+    model = ContactModel.from_config(cfg.contact, radii_nm, components=_components(cfg))
+    snap = load_input(cfg) if cfg.run.input is not None else None
+    bridges = BridgeModel.from_config(cfg.sinter_bridge) if cfg.dem.mode == "bridges" else None
+    intact = int(snap.bond_intact.sum()) if snap is not None else None
+    plate = "compaction" in stages
+    terms = scene_terms(model, cfg.dem.mode, bridges, intact, cfg.dem.substrate, plate, cfg.walls)
+    lines = [f"model of the {' and '.join(stages)} stage{'s' * (len(stages) > 1)}, particles of "
+             f"{radii_nm.min():.3g}-{radii_nm.max():.3g} nm:"]
+    lines += [f"  {t.line()}" for t in terms]
+    geometry = bond_geometry(snap) if snap is not None and bridges is not None and intact else None
+    step = time_step_for(model, radii_nm, cfg.dem, bridges if geometry is not None else None, geometry,
+                         hertz_walls=hertz_walls(cfg.walls, cfg.dem.substrate, plate))
+    lines.append(f"time step: {to_si(step.dt, Dim.TIME):.4g} s = {step.safety:.3g} x the period "
+                 f"{to_si(step.period, Dim.TIME):.4g} s of the stiffest {step.stiffest}"
+                 + ("" if cfg.dem.time_step == "auto" else " (dem.time_step as given)"))
+    if bridges is not None and geometry is None:
+        lines.append("  the sinter bridges' modes are known once the film exists; a stiffer bridge shortens the step "
+                     "(the run logs the one it takes)")
+    return lines
 
 
 def _input_radii(cfg: Config) -> tuple[tuple[float, float] | None, list[str]]:

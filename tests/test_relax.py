@@ -23,6 +23,9 @@ def test_relax_small_film_comes_to_rest(backend, tmp_path):
     assert balance["force_ratio"] < result["force_tolerance"] == 1.0  # measured 0.61
     assert balance["max_net_force_N"] == pytest.approx(balance["force_ratio"] * balance["typical_contact_force_N"])
     assert result["terms"] == ["repulsion", "capillary", "solvation", "damping", "tangential", "rolling"]
+    assert result["model"]["plate"] == "not compiled (no plate in this scene)"
+    assert result["model"]["van_der_waals"] == "not compiled (contact.van_der_waals = false)"
+    assert result["model"]["sinter bridges"].startswith("compiled (dem.mode = bridges: ")
     assert 0 < result["time_step"]["safety"] <= 0.05 + 1e-12
     with open(out / "relax.csv") as f:
         rows = list(csv.DictReader(f))

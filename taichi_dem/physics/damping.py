@@ -25,6 +25,11 @@ class Config(Section):
     damping_coefficient: Annotated[Damping, Field(ge=0)] = 5e6
 
 
+def idle(values: dict[str, float]) -> str | None:
+    """Why the law exerts no force with one pair's SI values (None: it can): gamma_n = 0."""
+    return "damping_coefficient = 0" if values["damping_coefficient"] == 0.0 else None
+
+
 @ti.func
 def force(gamma_n, r_star, v_n):
     """-gamma_n (2 R*)^2 v_n."""

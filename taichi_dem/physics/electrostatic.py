@@ -50,6 +50,11 @@ def convert(values: dict[str, float]) -> dict[str, float]:
             "electrostatic_cutoff": to_kernel(values["electrostatic_cutoff"], Dim.LENGTH)}
 
 
+def idle(values: dict[str, float]) -> str | None:
+    """Why the law exerts no force with one pair's SI values (None: it can): psi_i psi_j = 0."""
+    return "surface_potential = 0" if values["surface_potential"] == 0.0 else None
+
+
 @ti.func
 def force(prefactor, r_eff, core_gap, debye_length, cutoff):
     """prefactor R_eff exp(-D / debye_length), D = max(core_gap, 0); 0 beyond cutoff."""

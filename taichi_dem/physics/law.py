@@ -12,6 +12,9 @@ A law is one module of `taichi_dem.physics` (registered in `physics/registry.py`
   it returns (without it: the table keys);
 - its `@ti.func`: `normal(c, P, M)` for a normal-force term (c the `ContactT` of the contact,
   P the pair's parameter struct, M the model's fields) or the friction functions;
+- optionally `idle(values)`: why the law exerts no force with one pair's SI values (say a zero
+  coefficient), None where it can; a law idle in every pair present is not compiled
+  (`model.ContactModel.from_config`);
 - optionally `CUTOFF`, the key of the core gap it is cut at (the neighbour list reaches it), and
   a time-step spring (`tangential.spring`, `rolling.spring`; normal laws enter the time step
   through the sampled normal force).

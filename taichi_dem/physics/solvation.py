@@ -34,6 +34,13 @@ class Config(Section):
     solvation_min_gap: Annotated[Length, Field(ge=0)] = 0.0525e-9
 
 
+def idle(values: dict[str, float]) -> str | None:
+    """Why the law exerts no force with one pair's SI values (None: it can): F_0 = 0 at every R_c."""
+    if values["solvation_force"] == 0.0 and values["solvation_force_slope"] == 0.0:
+        return "solvation_force = solvation_force_slope = 0"
+    return None
+
+
 @ti.func
 def force(core_gap, r_core, f0_const, f0_slope, period, min_gap):
     """F_solv at core gap D (nm) for harmonic core radius R_c (nm); 0 below min_gap."""
