@@ -21,9 +21,10 @@ SCENE_CAPACITY = 64
 
 def pair_potential(model: ContactModel, r_i: float, r_j: float, samples: int = 40_001):
     """(gaps, U): the normal-force potential (energy units) of a resting pair of nominal radii
-    r_i, r_j (nm) from the deepest overlap (cores touching) to 0.01 nm beyond the reach."""
+    r_i, r_j (nm) from the deepest overlap (cores touching) to 0.01 nm beyond the reach; the
+    force is 0 from the reach on, where the pair kernel cuts every law."""
     gaps = np.linspace(model.delta_h - model.core_contact_overlap, model.reach + 0.01, samples)
-    f = normal_forces(model, np.array([r_i]), np.array([r_j]), gaps, model.terms)[0]
+    f = np.where(gaps < model.reach, normal_forces(model, np.array([r_i]), np.array([r_j]), gaps, model.terms)[0], 0.0)
     work = 0.5 * (f[1:] + f[:-1]) * np.diff(gaps)
     return gaps, np.append(np.cumsum(work[::-1])[::-1], 0.0)
 
@@ -56,3 +57,4 @@ def released_pair_energy_error(radius: float, s0: float, safety: float, periods:
     depth = -float(potential.min())
     return {"error": worst / depth, "depth": depth, "dt": dt, "period": step.period,
             "dt_omega": 2 * np.pi * safety, "precision": active_backend().precision}
+
