@@ -6,6 +6,11 @@ adhesive well, undamped, central (no tangential terms). Their energy E = kinetic
 U(s) = integral from s to beyond the reach of F(s') ds' (F > 0 repels) evaluated by the trapezoid
 rule on the kernel's own normal-force samples, is conserved by the exact dynamics; velocity Verlet
 conserves it up to an error bounded in time and of order (omega dt)^2 (docs/time_step.md).
+
+`released_cluster_energy`: the same for a free cluster of many particles of the size table's
+extremes, released at rest with every contact off its equilibrium gap: E = kinetic + the sum of
+U(s) over every pair, sampled over a fixed simulated time, for the error and the drift per step
+of each precision and time step (`benchmarks/energy_drift.py`).
 """
 import numpy as np
 
@@ -58,3 +63,63 @@ def released_pair_energy_error(radius: float, s0: float, safety: float, periods:
     return {"error": worst / depth, "depth": depth, "dt": dt, "period": step.period,
             "dt_omega": 2 * np.pi * safety, "precision": active_backend().precision}
 
+
+CLUSTER_RADII = (1.5, 4.5, 11.5)  # nm: the smallest, a typical and the largest radius of the size table
+
+
+def free_cluster(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(positions, radii) in nm of n particles of CLUSTER_RADII grown one at a time against a
+    random earlier one at a nominal gap drawn in [-0.1, 0.3] nm (off the equilibrium gap 0),
+    no two closer than touching-minus-0.1 nm, around the middle of a 200 nm box."""
+    rng = np.random.default_rng(seed)
+    radii = rng.choice(CLUSTER_RADII, n)
+    pos = np.zeros((n, 3))
+    for k in range(1, n):
+        while True:
+            j = int(rng.integers(k))
+            u = rng.normal(size=3)
+            trial = pos[j] + u / np.linalg.norm(u) * (radii[j] + radii[k] + rng.uniform(-0.1, 0.3))
+            gaps = np.linalg.norm(pos[:k] - trial, axis=1) - radii[:k] - radii[k]
+            if (gaps[np.arange(k) != j] > 0.0).all():
+                pos[k] = trial
+                break
+    return pos + 100.0, radii
+
+
+def released_cluster_energy(safety: float, time_ps: float, n: int = 20, samples: int = 400, seed: int = 0,
+                            **contact) -> dict:
+    """E(t) of `free_cluster(n, seed)` released at rest, undamped and central (damping and the
+    tangential terms off), at dt = safety x the automatic period, sampled `samples` times over
+    `time_ps`: {"time": ps, "energy": E - E(0), "binding": the sum of the initially bound pairs'
+    well depths, "dt", "period", "steps"} (energies ag nm^2/ps^2). Kinetic energy in f64 from the
+    kernel's velocities; U of each pair from `pair_potential` of its two radii."""
+    contact = {**contact, "damping": False, "tangential": False, "rolling": False}
+    pos, radii = free_cluster(n, seed)
+    model = ContactModel.from_config(ContactSection(**contact), radii)
+    snap = Snapshot(pos=pos * 1e-9, radius=radii * 1e-9, box=np.array([200.0, 200.0, 200.0]) * 1e-9)
+    step = time_step_for(model, radii, DemSection())
+    sim = Simulation(dem_state(snap, model, SCENE_CAPACITY), model, safety * step.period, substrate=False)
+    tables = {(a, b): pair_potential(model, a, b, 8001) for a in CLUSTER_RADII for b in CLUSTER_RADII if a <= b}
+    i, j = np.triu_indices(n, 1)
+    key = [(min(radii[a], radii[b]), max(radii[a], radii[b])) for a, b in zip(i, j)]
+    mass = sim.state.mass.to_numpy()[:n].astype(np.float64)
+
+    def energy() -> float:
+        p = sim.state.positions()[:n]
+        v = sim.state.vel.to_numpy()[:n].astype(np.float64)
+        gap = np.linalg.norm(p[i] - p[j], axis=1) - radii[i] - radii[j]
+        u = sum(float(np.interp(g, *tables[k])) for g, k in zip(gap, key))
+        return 0.5 * float((mass[:, None] * v * v).sum()) + u
+
+    e0 = energy()
+    gap0 = np.linalg.norm(pos[i] - pos[j], axis=1) - radii[i] - radii[j]
+    binding = sum(-float(tables[k][1].min()) for g, k in zip(gap0, key) if g < model.reach)
+    every = max(1, int(round(time_ps / sim.dt / samples)))
+    times, energies = [0.0], [0.0]
+    while sim.time < time_ps:
+        sim.run(every, check=False)
+        times.append(sim.time)
+        energies.append(energy() - e0)
+    sim.check()
+    return {"time": np.array(times), "energy": np.array(energies), "binding": binding, "dt": sim.dt,
+            "period": step.period, "steps": sim.steps, "precision": active_backend().precision}
