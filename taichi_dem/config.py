@@ -295,7 +295,10 @@ class DemSection(Section):
     the stiffest oscillator (contacts and sinter bridges) on the lightest particle; a given time
     step above max_safety x that period is refused unless `allow_unstable_time_step`. `mode`:
     "bridges" (breakable sinter bridges), "rigid" (each aggregate one rigid body), "single"
-    (no bridges: every contact non-bonded)."""
+    (no bridges: every contact non-bonded). `perturbation` > 0 moves every particle of the
+    state a DEM stage starts from by perturbation x its nominal radius x a uniform random vector
+    of [-1, 1]^3 drawn from `perturbation_seed`: one film, other trajectories (the chaos of a
+    fixed seed, docs/speed_accuracy.md)."""
 
     mode: Literal["bridges", "rigid", "single"] = "bridges"
 
@@ -305,6 +308,8 @@ class DemSection(Section):
     allow_unstable_time_step: StrictBool = False
     substrate: StrictBool = True
     max_overlap: Annotated[Length, Field(gt=0)] | None = None  # None: the cores touch
+    perturbation: Annotated[float, Field(ge=0.0, le=1e-3)] = 0.0
+    perturbation_seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
 
     @model_validator(mode="after")
     def _safety_capped(self) -> "DemSection":

@@ -10,6 +10,7 @@ every neighbour rebuild and at the end of every `run`: a NaN, a particle outside
 run-away overlap or an intact bridge beyond the neighbour cutoff stops the run with an
 `InstabilityError` that names the particle and what to change. Kernel units (nm, ps, ag).
 """
+import dataclasses
 import logging
 import math
 
@@ -65,6 +66,7 @@ def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None
     models of [walls], the rotational damping of [damping]; a plate and background damping (1/ps)
     as given. In the rigid mode the time step comes from the contacts alone."""
     dem = config.dem
+    snap = perturbed(snap, dem.perturbation, dem.perturbation_seed)
     radii_nm = snap.radius * 1e9
     model = ContactModel.from_config(config.contact, radii_nm, walls=True, components=np.unique(snap.component))
     bridges = BridgeModel.from_config(config.sinter_bridge) if dem.mode == "bridges" else None
@@ -106,6 +108,16 @@ def scene_terms(model: ContactModel, mode: str, bridges: BridgeModel | None, int
         forces = "with the surface forces" if wall.adhesion else "without surface forces"
         out.append(Term(name, there, f"walls.{name}.model = {wall.model}, {forces}" if there else absent))
     return (*model.report, *modes, *out)
+
+
+def perturbed(snap: Snapshot, amplitude: float, seed: int) -> Snapshot:
+    """The snapshot with every position moved by amplitude x its nominal radius x a uniform
+    random vector of [-1, 1]^3 (numpy's default generator seeded with `seed`); itself when
+    amplitude is 0."""
+    if amplitude == 0.0:
+        return snap
+    shift = np.random.default_rng(seed).uniform(-1.0, 1.0, snap.pos.shape) * (amplitude * snap.radius[:, None])
+    return dataclasses.replace(snap, pos=snap.pos + shift)
 
 
 def hertz_walls(walls: WallsSection, substrate: bool, plate: bool) -> list[tuple[float, float]]:

@@ -252,3 +252,28 @@ def test_overlapping_cores_at_set_up_are_refused_naming_the_pair(backend):
         make_sim([[C, C, 2.5 - 0.6], [C + 6.0, C, C]], [2.5, 2.5], substrate=True)
     sim, _ = make_sim([[C, C, C], [C + 5.0 - 0.5, C, C]], [2.5, 2.5])  # 0.65 nm of DEM overlap: cores apart
     assert sim.steps == 0
+
+
+def test_perturbation_moves_each_particle_within_its_amplitude(backend):
+    """dem.perturbation: every coordinate moved by at most amplitude x R, reproducibly per seed,
+    and the DEM stage's simulation starts from the moved state."""
+    from taichi_dem.config import validate_config
+    from taichi_dem.dem import perturbed, simulation_for
+    from taichi_dem.snapshot import Snapshot
+
+    rng = np.random.default_rng(0)
+    snap = Snapshot(pos=rng.uniform(0, 90e-9, (20, 3)) + [0, 0, 10e-9], radius=rng.uniform(1.5e-9, 11.5e-9, 20),
+                    box=np.full(3, 100e-9))
+    one, again, other = (perturbed(snap, 1e-12, seed) for seed in (1, 1, 2))
+    shift = one.pos - snap.pos
+    assert np.array_equal(one.pos, again.pos) and not np.array_equal(one.pos, other.pos)
+    assert (np.abs(shift) <= 1e-12 * snap.radius[:, None] * (1 + 1e-6)).all()
+    assert np.abs(shift).max() > 0.5e-12 * snap.radius.min()
+    assert perturbed(snap, 0.0, 1) is snap
+    cfg = validate_config({"dem": {"perturbation": 1e-12, "perturbation_seed": 1, "mode": "single"},
+                           "contact": {"capillary": False, "relative_humidity": 0.0}})
+    sparse = Snapshot(pos=np.array([[10e-9, 10e-9, 20e-9], [60e-9, 60e-9, 60e-9]]), radius=np.full(2, 3e-9),
+                      box=np.full(3, 100e-9))
+    sim, _ = simulation_for(sparse, cfg)
+    assert np.allclose(sim.state.positions() * 1e-9, perturbed(sparse, 1e-12, 1).pos, rtol=0, atol=1e-24)
+    assert not np.array_equal(sim.state.positions() * 1e-9, sparse.pos)
