@@ -53,12 +53,19 @@ class SweepError(RuntimeError):
 class SweepFile(Section):
     """A sweep file: `base` (a config path relative to the sweep file, or the name of a shipped
     config), `[set]` overrides for every point, `[axes]` (config key -> list of values, combined
-    as `combine` = "product" or "zip"; none: the seeds alone, an ensemble) and `seeds` (each
-    point once per seed; empty: the base config's run.seed)."""
+    as `combine` = "product" or "zip"; none: the seeds alone, an ensemble; or "one_at_a_time":
+    the reference, base and `[set]` alone, and each axis value alone on it, a knob study) and
+    `seeds` (each point once per seed; empty: the base config's run.seed). Only with
+    one_at_a_time: `knob_seeds`, the seeds of the knob points (empty: `seeds`), so that the
+    reference can have the larger ensemble that measures the seed-to-seed spread, and `[cross]`
+    (config key -> values), scenes crossed with the whole knob study (a reference and every
+    knob at each pressure, say)."""
 
     base: str
     seeds: tuple[int, ...] = ()
-    combine: Literal["product", "zip"] = "product"
+    knob_seeds: tuple[int, ...] = ()
+    combine: Literal["product", "zip", "one_at_a_time"] = "product"
+    cross: dict[str, Annotated[list[Any], Field(min_length=1)]] = {}
     axes: dict[str, Annotated[list[Any], Field(min_length=1)]] = {}
     set: dict[str, Any] = {}
 
@@ -111,28 +118,50 @@ def load_sweep(path: str | Path) -> Plan:
         sweep = SweepFile.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(source, error_lines(exc.errors())) from None
-    problems = [p for key in [*sweep.axes, *sweep.set] if (p := unknown_key(key))]
+    problems = [p for key in [*sweep.axes, *sweep.cross, *sweep.set] if (p := unknown_key(key))]
     if sweep.seeds and "run.seed" in sweep.axes:
         problems.append("'run.seed' is an axis and seeds are given: give the seeds once, as seeds = [...]")
     lengths = {len(v) for v in sweep.axes.values()}
     if sweep.combine == "zip" and len(lengths) > 1:
         lengths_by_axis = {k: len(v) for k, v in sweep.axes.items()}
         problems.append(f"combine = 'zip' needs axes of one length; got {lengths_by_axis}")
+    for name, given in (("knob_seeds", sweep.knob_seeds), ("[cross]", sweep.cross)):
+        if given and sweep.combine != "one_at_a_time":
+            problems.append(f"{name}: only with combine = 'one_at_a_time'")
+    problems += [f"{key!r} is in [cross] and [axes]: a key is a knob or a crossed scene" for key in sweep.cross
+                 if key in sweep.axes]
     if problems:
         raise ConfigError(source, problems)
     base_path = _base_path(sweep.base, path.parent)
     base = config_to_dict(load_config(base_path))
-    combos = (itertools.product(*sweep.axes.values()) if sweep.combine == "product" or not sweep.axes
-              else zip(*sweep.axes.values()))
     seeds = sweep.seeds or (base["run"]["seed"],)
-    names = _axis_names(tuple(sweep.axes))
-    points = [_point(base, sweep.set, dict(zip(sweep.axes, values)), seed, names, source)
-              for values in combos for seed in seeds]
+    names = _axis_names((*sweep.cross, *sweep.axes))
+    label = "reference" if sweep.combine == "one_at_a_time" else None  # the name of the point without a knob
+    points = [_point(base, sweep.set, values, seed, names, source, label, len(sweep.cross))
+              for values, point_seeds in _combinations(sweep, seeds) for seed in point_seeds]
     keys = [p.key for p in points]
     twins = sorted({k for k in keys if keys.count(k) > 1})
     if twins:
         raise ConfigError(source, [f"points {twins} appear twice: an axis lists one value twice"])
-    return Plan(source, str(base_path), tuple(sweep.axes), sweep.combine, tuple(points))
+    return Plan(source, str(base_path), (*sweep.cross, *sweep.axes), sweep.combine, tuple(points))
+
+
+def _combinations(sweep: SweepFile, seeds: tuple[int, ...]) -> list[tuple[dict[str, Any], tuple[int, ...]]]:
+    """(axis values, seeds) of each point group: every combination of the axes (product or
+    zip) with every seed; or one_at_a_time, for each combination of `[cross]`: the reference
+    (the cross values alone) with `seeds`, then each axis value alone with `knob_seeds` (or
+    `seeds`)."""
+    axes = sweep.axes
+    if sweep.combine == "one_at_a_time":
+        knob_seeds = sweep.knob_seeds or seeds
+        groups = []
+        for scene in itertools.product(*sweep.cross.values()):
+            at = dict(zip(sweep.cross, scene))
+            groups += [(at, seeds)] + [({**at, key: value}, knob_seeds) for key, values in axes.items()
+                                       for value in values]
+        return groups
+    combos = itertools.product(*axes.values()) if sweep.combine == "product" or not axes else zip(*axes.values())
+    return [(dict(zip(axes, values)), seeds) for values in combos]
 
 
 def _base_path(base: str, folder: Path) -> Path:
@@ -151,10 +180,15 @@ def _axis_names(axes: tuple[str, ...]) -> dict[str, str]:
 
 
 def _point(base: dict[str, Any], fixed: dict[str, Any], values: dict[str, Any], seed: int, names: dict[str, str],
-           source: str) -> Point:
+           source: str, label: str | None = None, crossed: int = 0) -> Point:
     """One point: the base config with the fixed overrides, the axis values and the seed set,
-    validated (an invalid one keeps its error and no config)."""
-    parts = [f"{names[k]}={_slug(v)}" for k, v in values.items()] + [f"seed={seed}"]
+    validated (an invalid one keeps its error and no config). `label`: the name part of a
+    point without a knob value (the reference of a knob study), after its `crossed` first
+    values (the [cross] scene)."""
+    parts = [f"{names[k]}={_slug(v)}" for k, v in values.items()]
+    if label and len(values) == crossed:
+        parts.append(label)
+    parts.append(f"seed={seed}")
     key = "_".join(parts)
     if len(key) > MAX_KEY_CHARS:
         key = "point-" + hashlib.sha256(key.encode()).hexdigest()[:12]

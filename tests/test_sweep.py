@@ -214,6 +214,36 @@ def test_zip_pairs_the_axes_and_product_crosses_them(tmp_path):
     assert last["film"]["width"] == ["250 nm", "250 nm"]  # the base reached the point
 
 
+def test_one_at_a_time_varies_each_knob_alone_on_the_reference(tmp_path):
+    """A knob study: the reference with every seed, then each axis value alone (the other axes
+    at the base's value) with the knob seeds."""
+    from taichi_dem.sweep import load_sweep
+
+    plan = load_sweep(write_sweep(tmp_path, 'base = "tiny.toml"\ncombine = "one_at_a_time"\nseeds = [1, 2, 3]\n'
+                                  'knob_seeds = [1]\n[set]\n"film.porosity_samples" = 3000\n[axes]\n'
+                                  '"aggregates.count" = [3, 5]\n"analysis.grid_spacing" = ["1 nm"]\n'))
+    assert [p.key for p in plan.points] == ["reference_seed=1", "reference_seed=2", "reference_seed=3",
+                                            "count=3_seed=1", "count=5_seed=1", "grid_spacing=1nm_seed=1"]
+    configs = {p.key: p.config for p in plan.points}
+    assert configs["reference_seed=2"]["aggregates"]["count"] == 4 and configs["reference_seed=2"]["run"]["seed"] == 2
+    assert configs["count=5_seed=1"]["aggregates"]["count"] == 5
+    assert configs["count=5_seed=1"]["analysis"]["grid_spacing"] == "2 nm"  # the other knob at the base value
+    assert configs["grid_spacing=1nm_seed=1"]["analysis"]["grid_spacing"] == "1 nm"
+    assert all(c["film"]["porosity_samples"] == 3000 for c in configs.values())
+    crossed = load_sweep(write_sweep(tmp_path, 'base = "tiny.toml"\ncombine = "one_at_a_time"\nseeds = [1, 2]\n'
+                                     'knob_seeds = [1]\n[cross]\n"compaction.pressures" = [["1 MPa"], ["10 MPa"]]\n'
+                                     '[axes]\n"aggregates.count" = [3]\n'))
+    assert [p.key for p in crossed.points] == [
+        "pressures=1MPa_reference_seed=1", "pressures=1MPa_reference_seed=2", "pressures=1MPa_count=3_seed=1",
+        "pressures=10MPa_reference_seed=1", "pressures=10MPa_reference_seed=2", "pressures=10MPa_count=3_seed=1"]
+    assert crossed.axes == ("compaction.pressures", "aggregates.count")
+    assert crossed.points[5].config["compaction"]["pressures"] == ["10 MPa"]
+    for text in ('knob_seeds = [1]\n', '[cross]\n"aggregates.count" = [3]\n',
+                 'combine = "one_at_a_time"\n[cross]\n"aggregates.count" = [3]\n[axes]\n"aggregates.count" = [5]\n'):
+        with pytest.raises(Exception, match="knob_seeds|cross"):
+            load_sweep(write_sweep(tmp_path, 'base = "tiny.toml"\n' + text))
+
+
 def test_axis_columns_hold_numbers_in_one_unit(tmp_path):
     """A quantity axis becomes a number in the unit the config displays it in, whatever unit each
     value was written in; a list counts by its last item; a text axis has no number."""
