@@ -21,6 +21,10 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
+try:
+    import resource
+except ImportError:  # Windows: no getrusage
+    resource = None
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -119,6 +123,15 @@ def prepare_folder(folder: Path, cfg: Config, overwrite: bool, resume: bool,
     return previous
 
 
+def peak_rss_mb() -> float | None:
+    """The process's peak resident memory so far (MB; host memory: a GPU's own is not counted;
+    None on Windows). In a sweep worker it spans the points the process ran before."""
+    if resource is None:
+        return None
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kB on Linux, bytes on macOS
+    return round(peak / 1024.0**2 if sys.platform == "darwin" else peak / 1024.0, 1)
+
+
 def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_backend: Callable[[], dict[str, Any]],
                  overwrite: bool = False, resume: bool = False, argv: list[str] | None = None,
                  initial: Callable[[], Snapshot] | None = None, input_info: dict[str, Any] | None = None) -> Path:
@@ -177,7 +190,7 @@ def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_ba
                 results[name] = stage_results
                 write_json(folder / "results.json", results)
                 manifest["stages"].append({"name": name, "completed": True, "wall_s": round(wall, 3),
-                                           "state": state_file.name})
+                                           "peak_rss_mb": peak_rss_mb(), "state": state_file.name})
                 write_json(folder / "manifest.json", manifest)
                 log.info("stage %s: done in %.2f s", name, wall)
                 progress.advance(overall)
