@@ -24,6 +24,11 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
                    help="override a config value (repeatable), e.g. --set neighbors.skin='0.4 nm'")
 
 
+def _add_preset_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", choices=["fast", "balanced", "reference"],
+                   help="speed-accuracy settings under the config's own (docs/speed_accuracy.md); overrides run.preset")
+
+
 def _add_backend_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arch", choices=["cpu", "gpu", "cuda", "vulkan", "metal"],
                    help="Taichi backend (gpu: best available); overrides backend.arch")
@@ -79,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_import_options(run, bonds=False)
     _add_backend_options(run)
     _add_config_options(run)
+    _add_preset_option(run)
     mode = run.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true", help="continue a run folder from its last completed stage")
     mode.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
@@ -88,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--explain", action="store_true",
                      help="print the model the config implies (what is compiled and why) and its time step")
     _add_config_options(val)
+    _add_preset_option(val)
 
     ana = sub.add_parser("analyze", help="porosity and coordination of a state (or a run's last state)")
     ana.add_argument("state", help="state .npz or run folder")
@@ -145,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     handlers = {"run": cmd_run, "validate": cmd_validate, "analyze": cmd_analyze, "export": cmd_export,
                 "import": cmd_import, "sweep": cmd_sweep, "sweep-report": cmd_sweep_report,
                 "info": cmd_info, "bench": cmd_bench}
+    if getattr(args, "preset", None):
+        args.overrides.append(f"run.preset={json.dumps(args.preset)}")
     try:
         with interrupts.installed():
             return handlers[args.command](args)

@@ -67,7 +67,8 @@ class RunSection(Section):
     """What to run: the stages in order, the seed, the name of the run folder. `input`: a state
     to start from (a state .npz or a LAMMPS/LIGGGHTS data file read by [run.import]; a relative
     path is relative to the config file); the stages then start from it and list no generating
-    stage."""
+    stage. `preset`: the speed-accuracy settings of configs/presets/<preset>.toml
+    (docs/speed_accuracy.md), under what the file and --set give."""
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")] = "run"
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
@@ -76,6 +77,7 @@ class RunSection(Section):
     checkpoint_every: Annotated[WallTime, Field(gt=0)] = 600.0  # wall time between checkpoints of a DEM stage
     input: Annotated[str, Field(min_length=1)] | None = None
     import_: ImportSection = Field(default_factory=ImportSection, alias="import")  # `import` is a Python keyword
+    preset: Literal["fast", "balanced", "reference"] | None = None  # configs/presets/<name>.toml under the file
 
     @model_validator(mode="after")
     def _unique_stages(self) -> "RunSection":
@@ -537,9 +539,11 @@ def _input_beside(raw: dict[str, Any], folder: Path) -> None:
 
 
 def validate_config(raw: dict[str, Any], source: str = "<dict>", overrides: typing.Sequence[str] = ()) -> Config:
-    """Validate a raw mapping (with `section.key=value` overrides applied) into a frozen Config."""
+    """Validate a raw mapping (with `section.key=value` overrides applied, over its run.preset's
+    values) into a frozen Config."""
     for item in overrides:
         _apply_override(raw, item, source)
+    raw = _with_preset(raw, source)
     non_finite = _non_finite(raw)
     if non_finite:
         raise ConfigError(source, non_finite)
@@ -547,6 +551,35 @@ def validate_config(raw: dict[str, Any], source: str = "<dict>", overrides: typi
         return Config.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(source, error_lines(exc.errors())) from None
+
+
+PRESETS = typing.get_args(typing.get_args(RunSection.model_fields["preset"].annotation)[0])
+
+
+def _with_preset(raw: dict[str, Any], source: str) -> dict[str, Any]:
+    """`raw` over the values of its run.preset (configs/presets/<name>.toml): each key the
+    preset sets counts where `raw` does not set it. Raises ConfigError for an unknown preset."""
+    run = raw.get("run")
+    name = run.get("preset") if isinstance(run, dict) else None
+    return raw if name is None else merged(preset_table(name, source), raw)
+
+
+def preset_table(name: str, source: str = "<dict>") -> dict[str, Any]:
+    """The values of a preset (configs/presets/<name>.toml) as nested tables; ConfigError naming
+    run.preset for an unknown one."""
+    if name not in PRESETS:
+        raise ConfigError(source, [f"run.preset = {name!r}: allowed {', '.join(map(repr, PRESETS))} "
+                                   "(configs/presets/, docs/speed_accuracy.md)"])
+    return tomllib.loads(embedded_config_path(f"presets/{name}").read_text(encoding="utf-8"))
+
+
+def merged(under: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """Tables merged key by key, `over` winning (a new dict; neither input changes)."""
+    out = dict(under)
+    for key, value in over.items():
+        both = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = merged(out[key], value) if both else value
+    return out
 
 
 def embedded_config_path(name: str = "quickstart") -> Path:

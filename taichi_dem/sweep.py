@@ -33,7 +33,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, ValidationError
 
 from taichi_dem.config import (Config, ConfigError, config_to_dict, config_to_toml, embedded_config_path, error_lines,
-                               load_config, set_key, unknown_key, validate_config)
+                               load_config, merged, preset_table, set_key, unknown_key, validate_config)
 from taichi_dem.files import write_json, write_text
 from taichi_dem.quantity import Section
 
@@ -195,7 +195,10 @@ def _point(base: dict[str, Any], fixed: dict[str, Any], values: dict[str, Any], 
     raw = copy.deepcopy(base)
     for k, v in [*fixed.items(), *values.items(), ("run.seed", seed)]:
         set_key(raw, k, v, source, k)
+    preset = values.get("run.preset", fixed.get("run.preset"))
     try:
+        if preset is not None:  # the preset is the point's setting: over the base, not under it
+            raw = merged(raw, preset_table(preset, f"{source} point {key}"))
         return Point(key, values, seed, config_to_dict(validate_config(raw, f"{source} point {key}")))
     except ConfigError as exc:
         return Point(key, values, seed, None, str(exc))

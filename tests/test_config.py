@@ -155,3 +155,28 @@ def test_validate_prints_only_toml_on_stdout():
     out = subprocess.run([sys.executable, "-m", "taichi_dem", "validate", str(config)], capture_output=True,
                          text=True, check=True)
     assert validate_config(tomllib.loads(out.stdout)) == load_config(config)
+
+
+@pytest.mark.parametrize("preset", ["fast", "balanced", "reference"])
+def test_a_preset_fills_what_the_file_leaves_and_yields_to_it(preset, tmp_path):
+    """defaults < preset < config file < --set; every shipped preset sets only config keys."""
+    from taichi_dem.config import embedded_config_path
+
+    values = tomllib.loads(embedded_config_path(f"presets/{preset}").read_text())
+    cfg = validate_config({"run": {"preset": preset}})
+    for section, keys in values.items():
+        for key, value in keys.items():
+            expected = validate_config({section: {key: value}})
+            assert getattr(getattr(cfg, section), key) == getattr(getattr(expected, section), key), (section, key)
+    file = validate_config({"run": {"preset": preset}, "dem": {"time_step_safety": 0.03}})
+    assert file.dem.time_step_safety == 0.03
+    cli = validate_config({"run": {"preset": preset}}, overrides=["dem.time_step_safety=0.04"])
+    assert cli.dem.time_step_safety == 0.04
+    config = tmp_path / "c.toml"
+    config.write_text('[run]\nstages = ["particles", "neighbors"]\n')
+    assert main(["validate", str(config), "--preset", preset]) == 0
+
+
+def test_an_unknown_preset_is_refused_naming_the_key():
+    with pytest.raises(ConfigError, match=r"run.preset = 'quick': allowed 'fast', 'balanced', 'reference'"):
+        validate_config({"run": {"preset": "quick"}})

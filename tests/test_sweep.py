@@ -244,6 +244,18 @@ def test_one_at_a_time_varies_each_knob_alone_on_the_reference(tmp_path):
             load_sweep(write_sweep(tmp_path, 'base = "tiny.toml"\n' + text))
 
 
+def test_a_preset_axis_sets_the_presets_values_over_the_base(tmp_path):
+    from taichi_dem.config import preset_table
+    from taichi_dem.sweep import load_sweep
+
+    plan = load_sweep(write_sweep(tmp_path, 'base = "tiny.toml"\ncombine = "one_at_a_time"\n'
+                                  '[axes]\n"run.preset" = ["fast"]\n'))
+    fast = preset_table("fast")["dem"]["time_step_safety"]
+    reference, preset = (p.config for p in plan.points)
+    assert reference["dem"]["time_step_safety"] == 0.05 != fast  # the base's
+    assert preset["dem"]["time_step_safety"] == fast and preset["run"]["preset"] == "fast"
+
+
 def test_axis_columns_hold_numbers_in_one_unit(tmp_path):
     """A quantity axis becomes a number in the unit the config displays it in, whatever unit each
     value was written in; a list counts by its last item; a text axis has no number."""
