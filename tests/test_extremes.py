@@ -147,3 +147,34 @@ def test_elastic_pair_beyond_the_verlet_limit_is_stopped(backend):
                            dt=0.5 * step.period, **ELASTIC)
     with pytest.raises(InstabilityError):
         unstable.run(400)
+
+
+F32_WALL = """
+import numpy as np, sys
+from taichi_dem.backend import init_backend
+init_backend("cpu", sys.argv[1], 1)
+from taichi_dem.config import ContactSection
+from taichi_dem.model import ContactModel
+from taichi_dem.time_step import normal_forces
+model = ContactModel.from_config(ContactSection(), np.array([1.5, 11.5]))
+gaps = np.linspace(-0.5, 1.7, 400)
+np.save(sys.argv[2], normal_forces(model, np.array([11.5, 1.5, 11.5]), np.array([0.0, 11.5, 11.5]), gaps, model.terms))
+"""
+
+
+@pytest.mark.parametrize("precision", ["f32", "mixed"])
+def test_the_largest_particle_on_a_wall_in_single_precision(tmp_path, precision):
+    """The wall contact of an 11.5 nm particle reads the capillary table's last radius node; in
+    f32 the index bound nr - 1.000001 rounded to nr - 1 and read beyond the table (NaN forces,
+    a crash in the time step). Its forces agree with f64 (each precision in a process of its own)."""
+    import subprocess
+    import sys
+
+    out = {}
+    for p in ("f64", precision):
+        subprocess.run([sys.executable, "-c", F32_WALL, p, str(tmp_path / f"{p}.npy")], check=True, timeout=300,
+                       capture_output=True)
+        out[p] = np.load(tmp_path / f"{p}.npy")
+    assert np.isfinite(out[precision]).all()
+    scale = np.abs(out["f64"]).max(axis=1, keepdims=True)
+    assert np.abs(out[precision] - out["f64"]).max() < 1e-4 * scale.max()

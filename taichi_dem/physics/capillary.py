@@ -322,14 +322,17 @@ def interpolate(values: ti.template(), grid: ti.template(), s, r_w, cls: ti.i32)
     is interpolated between its radius nodes (log-spaced), then both nodes are read at the same
     fraction of the way to it and blended; gaps below the table read its first node, gaps beyond
     the rupture give 0. `grid` is a struct with the CapillaryGrid axes."""
-    fr = ti.min(ti.max(ti.log(r_w / grid.r_lo) / grid.dlogr, 0.0), grid.nr - 1.000001)
-    i_r = ti.cast(ti.floor(fr), ti.i32)
+    # the node index clamped as an integer: a float bound such as nr - 1.000001 rounds to nr - 1
+    # in f32 and read one radius node beyond the table (NaN forces, or a crash, for the largest
+    # particle on a wall)
+    fr = ti.min(ti.max(ti.log(r_w / grid.r_lo) / grid.dlogr, 0.0), grid.nr - 1.0)
+    i_r = ti.min(ti.cast(ti.floor(fr), ti.i32), grid.nr - 2)
     wr = fr - i_r
     rupture = (1 - wr) * values[cls, i_r, grid.ns] + wr * values[cls, i_r + 1, grid.ns]
     f = 0.0
     if s <= rupture:
-        fu = ti.min(ti.max((s - grid.s_lo) / (rupture - grid.s_lo), 0.0) * (grid.ns - 1), grid.ns - 1.000001)
-        i_u = ti.cast(ti.floor(fu), ti.i32)
+        fu = ti.min(ti.max((s - grid.s_lo) / (rupture - grid.s_lo), 0.0) * (grid.ns - 1), grid.ns - 1.0)
+        i_u = ti.min(ti.cast(ti.floor(fu), ti.i32), grid.ns - 2)
         wu = fu - i_u
         f = (1 - wr) * ((1 - wu) * values[cls, i_r, i_u] + wu * values[cls, i_r, i_u + 1]) + \
             wr * ((1 - wu) * values[cls, i_r + 1, i_u] + wu * values[cls, i_r + 1, i_u + 1])
