@@ -132,9 +132,10 @@ def write_report(out: str | Path) -> list[Path]:
     rows = table(out, record)
     if not rows:
         return []
-    columns = {name: [r.get(name, math.nan) for r in rows] for name in rows[0]}
-    columns = {k: ([str(v).replace(",", ";").replace("\n", " ") for v in c] if isinstance(c[0], str) else c)
-               for k, c in columns.items()}  # CSV cells hold no commas
+    names = list(dict.fromkeys(name for r in rows for name in r))  # a knob study's rows set one axis each
+    columns = {name: [r.get(name, math.nan) for r in rows] for name in names}
+    columns = {k: ([_cell(v) for v in c] if any(isinstance(v, str) for v in c) else c)
+               for k, c in columns.items()}
     written = [write_csv(out / "sweep.csv", columns)]
     try:
         import pyarrow as pa
@@ -158,17 +159,24 @@ def write_report(out: str | Path) -> list[Path]:
     return written
 
 
+def _cell(value: Any) -> str:
+    """A text column's cell: no commas (CSV), empty where the row has no value."""
+    if isinstance(value, float) and math.isnan(value):
+        return ""
+    return str(value).replace(",", ";").replace("\n", " ")
+
+
 def mean_over_seeds(rows: list[dict[str, Any]], axis_column: str, result: str,
                     others: list[str]) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     """Per value of the other axes: (label, axis values, mean, standard error, seeds counted) of
     `result` over the finished points' seeds at each axis value; lines with no finite value
     are left out. The standard error of one seed is NaN."""
     groups: dict[str, dict[float, list[float]]] = {}
-    for r in rows:
-        x, y = r[axis_column], r[result]
+    for r in rows:  # a row without the axis (another knob of a knob study) is left out
+        x, y = r.get(axis_column, math.nan), r[result]
         if r["status"] != "done" or not (math.isfinite(x) and math.isfinite(y)):
             continue
-        label = ", ".join(f"{a.rsplit('.', 1)[-1]}={r[a]}" for a in others)
+        label = ", ".join(f"{a.rsplit('.', 1)[-1]}={r[a]}" for a in others if a in r)
         groups.setdefault(label, {}).setdefault(x, []).append(y)
     lines = []
     for label, by_x in groups.items():

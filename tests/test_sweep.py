@@ -244,6 +244,24 @@ def test_one_at_a_time_varies_each_knob_alone_on_the_reference(tmp_path):
             load_sweep(write_sweep(tmp_path, 'base = "tiny.toml"\n' + text))
 
 
+def test_the_table_of_a_knob_study_has_every_knobs_column(tmp_path):
+    """A one_at_a_time row sets one axis: the table has every axis column, empty in the other rows."""
+    import csv
+
+    from taichi_dem.analysis.sweep_report import write_report
+    from taichi_dem.sweep import _record, load_sweep
+
+    plan = load_sweep(write_sweep(tmp_path, 'base = "tiny.toml"\ncombine = "one_at_a_time"\n[axes]\n'
+                                  '"aggregates.count" = [3]\n"analysis.grid_spacing" = ["1 nm", "3 nm"]\n'))
+    _record(tmp_path / "out", plan, {})
+    write_report(tmp_path / "out")
+    with open(tmp_path / "out" / "sweep.csv") as f:
+        rows = {r["point"]: r for r in csv.DictReader(f)}
+    assert float(rows["grid_spacing=3nm_seed=0"]["analysis.grid_spacing [nm]"]) == 3.0
+    assert rows["grid_spacing=3nm_seed=0"]["aggregates.count"] == ""
+    assert rows["count=3_seed=0"]["aggregates.count"] == "3" and rows["reference_seed=0"]["aggregates.count"] == ""
+
+
 def test_a_preset_axis_sets_the_presets_values_over_the_base(tmp_path):
     from taichi_dem.config import preset_table
     from taichi_dem.sweep import load_sweep
