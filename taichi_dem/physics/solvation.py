@@ -3,13 +3,14 @@
 
     F_solv = F_0 cos(2 pi D / p) exp(-D / p),   F_0 = solvation_force + solvation_force_slope R_c,
 
-for core gap solvation_min_gap <= D < solvation_cutoff (else 0); R_c = 2 r_1 r_2 / (r_1 + r_2) the
-harmonic core radius (2 r_1 for a wall). Kernel units: D, R_c, p in nm, forces ag nm/ps^2.
+for core gap D >= solvation_min_gap (else 0), out to the model's reach; R_c = 2 r_1 r_2 / (r_1 + r_2)
+the harmonic core radius (2 r_1 for a wall). Kernel units: D, R_c, p in nm, forces ag nm/ps^2.
 
-The cutoff (default 1.5 nm, about 7 periods: the envelope exp(-D/p) is below 1e-3 there) sets the
-neighbour reach of a dry or dry-ish scene, whose menisci reach less far: without it the force was
-cut at the meniscus reach, at a dry 0.31 nm nominal gap a jump of 0.24 nN (3 % of an 11.5 nm
-pair's repulsion at contact), an energy error that a smaller time step did not remove.
+solvation_cutoff (default 1.5 nm, about 7 periods: the envelope exp(-D/p) is below 1e-3 there) is
+the core gap the force reaches at least: the neighbour reach covers it, and where the menisci
+reach farther (humid scenes) the force acts out to them, as before. Without it a dry scene cut the
+force at the menisci's short reach, 0.31 nm nominal gap, a jump of 0.24 nN for an 11.5 nm pair,
+an energy error that a smaller time step did not remove.
 """
 import math
 from typing import Annotated
@@ -23,7 +24,7 @@ from taichi_dem.units import Dim
 
 NAME = "solvation"
 BIT = 2
-CUTOFF = "solvation_cutoff"  # the core gap it is cut at: the neighbour list reaches it
+CUTOFF = "solvation_cutoff"  # the core gap it reaches at least: the neighbour list reaches it
 KEYS = (Key("solvation_force", Dim.FORCE, mix=geometric),
         Key("solvation_force_slope", Dim.STIFFNESS, mix=geometric),
         Key("solvation_period", Dim.LENGTH, mix=arithmetic),
@@ -57,10 +58,10 @@ def idle(values: dict[str, float]) -> str | None:
 
 
 @ti.func
-def force(core_gap, r_core, f0_const, f0_slope, period, min_gap, cutoff):
-    """F_solv at core gap D (nm) for harmonic core radius R_c (nm); 0 below min_gap and from cutoff on."""
+def force(core_gap, r_core, f0_const, f0_slope, period, min_gap):
+    """F_solv at core gap D (nm) for harmonic core radius R_c (nm); 0 below min_gap."""
     f = 0.0
-    if min_gap <= core_gap < cutoff:
+    if core_gap >= min_gap:
         f = (f0_const + f0_slope * r_core) * ti.cos(2.0 * math.pi * core_gap / period) * ti.exp(-core_gap / period)
     return f
 
@@ -68,4 +69,4 @@ def force(core_gap, r_core, f0_const, f0_slope, period, min_gap, cutoff):
 @ti.func
 def normal(c, P: ti.template(), M: ti.template()):
     return force(c.core_gap, c.r_c, P.solvation_force, P.solvation_force_slope, P.solvation_period,
-                 P.solvation_min_gap, P.solvation_cutoff)
+                 P.solvation_min_gap)
