@@ -101,19 +101,21 @@ def released_cluster_energy(safety: float, time_ps: float, n: int = 20, samples:
     sim = Simulation(dem_state(snap, model, SCENE_CAPACITY), model, safety * step.period, substrate=False)
     tables = {(a, b): pair_potential(model, a, b, 8001) for a in CLUSTER_RADII for b in CLUSTER_RADII if a <= b}
     i, j = np.triu_indices(n, 1)
-    key = [(min(radii[a], radii[b]), max(radii[a], radii[b])) for a, b in zip(i, j)]
+    lo, hi = np.minimum(radii[i], radii[j]), np.maximum(radii[i], radii[j])
+    kinds = [(key, (lo == key[0]) & (hi == key[1])) for key in tables]  # the pairs of each radius pair
     mass = sim.state.mass.to_numpy()[:n].astype(np.float64)
+
+    def potential(gap: np.ndarray) -> float:
+        return sum(float(np.interp(gap[m], *tables[key]).sum()) for key, m in kinds)
 
     def energy() -> float:
         p = sim.state.positions()[:n]
         v = sim.state.vel.to_numpy()[:n].astype(np.float64)
-        gap = np.linalg.norm(p[i] - p[j], axis=1) - radii[i] - radii[j]
-        u = sum(float(np.interp(g, *tables[k])) for g, k in zip(gap, key))
-        return 0.5 * float((mass[:, None] * v * v).sum()) + u
+        return 0.5 * float((mass[:, None] * v * v).sum()) + potential(np.linalg.norm(p[i] - p[j], axis=1) - lo - hi)
 
     e0 = energy()
-    gap0 = np.linalg.norm(pos[i] - pos[j], axis=1) - radii[i] - radii[j]
-    binding = sum(-float(tables[k][1].min()) for g, k in zip(gap0, key) if g < model.reach)
+    bound = np.linalg.norm(pos[i] - pos[j], axis=1) - lo - hi < model.reach
+    binding = sum(-float(tables[key][1].min()) * int((m & bound).sum()) for key, m in kinds)
     every = max(1, int(round(time_ps / sim.dt / samples)))
     times, energies = [0.0], [0.0]
     while sim.time < time_ps:
