@@ -25,7 +25,9 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
 
 
 def _add_preset_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", choices=["fast", "balanced", "reference"],
+    from taichi_dem.config import PRESETS
+
+    p.add_argument("--preset", choices=PRESETS,
                    help="speed-accuracy settings under the config's own (docs/speed_accuracy.md); overrides run.preset")
 
 

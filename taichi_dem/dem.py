@@ -93,9 +93,10 @@ def scene_terms(model: ContactModel, mode: str, bridges: BridgeModel | None, int
     known before the film exists), the substrate and the plate with their wall models."""
     if mode == "bridges":
         bonds = "the aggregates' sinter bridges" if intact_bonds is None else f"{intact_bonds} intact sinter bridges"
-        options = [f"kinematics {bridges.kinematics}"] if bridges is not None else []
-        options += ["compression breaks"] * bool(bridges is not None and bridges.compression_breaks)
-        options += ["contact laws on bonded pairs"] * model.on_bonded
+        options = [] if bridges is None else [f"kinematics {bridges.kinematics}"] + (
+            ["compression breaks"] if bridges.compression_breaks else [])
+        if model.on_bonded:
+            options.append("contact laws on bonded pairs")
         modes = [Term("sinter bridges", True, f"dem.mode = bridges: {bonds}" + "".join(f", {o}" for o in options))]
     elif mode == "rigid":
         modes = [Term("rigid bodies", True, "dem.mode = rigid: each aggregate one rigid body"),

@@ -10,7 +10,6 @@ one component present makes the model `uniform` (the kernels read one parameter 
 `ContactModel.fields(owner)`, a `ModelFields` handle of pooled fields: the pair table
 `pairs[c_i, c_j]` (a struct of every law's parameters), the shape struct and the table.
 """
-import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple, Sequence
@@ -103,15 +102,15 @@ class ContactModel:
         if len(present) == 1:
             density = [density[present[0]]] * N_COMPONENTS
         kernel = tuple(tuple(registry.kernel_values(v) for v in row) for row in values)
-        components_term = (Term("pair table", False, f"only component {registry.COMPONENTS[present[0]]} present")
-                           if len(present) == 1 else Term("pair table", True, "components A and B present"))
-        model = cls(terms=terms, kernel=kernel, density=tuple(density), water_shell=water_shell,
-                    contact_shell=length(cfg.contact_shell), reach=reach, table=table, on_bonded=cfg.on_bonded,
-                    report=(*report, components_term))
-        if len(present) > 1 and model.uniform:
-            model = dataclasses.replace(model, report=(*report, Term("pair table", False,
-                                                                     "A and B have the same parameters")))
-        return model
+        if len(present) == 1:
+            table_term = Term("pair table", False, f"only component {registry.COMPONENTS[present[0]]} present")
+        elif _uniform(kernel, density):
+            table_term = Term("pair table", False, "A and B have the same parameters")
+        else:
+            table_term = Term("pair table", True, "components A and B present")
+        return cls(terms=terms, kernel=kernel, density=tuple(density), water_shell=water_shell,
+                   contact_shell=length(cfg.contact_shell), reach=reach, table=table, on_bonded=cfg.on_bonded,
+                   report=(*report, table_term))
 
     @property
     def delta_h(self) -> float:
@@ -126,8 +125,7 @@ class ContactModel:
     @property
     def uniform(self) -> bool:
         """Whether every component pair has the same parameters (and every component the same density)."""
-        first = self.kernel[0][0]
-        return all(v == first for row in self.kernel for v in row) and len(set(self.density)) == 1
+        return _uniform(self.kernel, self.density)
 
     def pair(self, c: int = 0, d: int = 0) -> dict:
         """Kernel parameters of the pair of components c, d."""
@@ -168,6 +166,12 @@ class ContactModel:
     def enabled(self) -> list[str]:
         """Names of the switched-on terms (repulsion is always on)."""
         return ["repulsion"] + [name for name, bit in TERM_NAMES.items() if self.terms & bit]
+
+
+def _uniform(kernel, density) -> bool:
+    """Whether every pair entry holds the same parameters and every component the same density."""
+    first = kernel[0][0]
+    return all(v == first for row in kernel for v in row) and len(set(density)) == 1
 
 
 def _compiled_terms(cfg: ContactSection, pairs: list[dict[str, float]]) -> tuple[int, tuple[Term, ...]]:

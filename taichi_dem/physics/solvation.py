@@ -29,7 +29,7 @@ KEYS = (Key("solvation_force", Dim.FORCE, mix=geometric),
         Key("solvation_force_slope", Dim.STIFFNESS, mix=geometric),
         Key("solvation_period", Dim.LENGTH, mix=arithmetic),
         Key("solvation_min_gap", Dim.LENGTH, mix=arithmetic),
-        Key("solvation_cutoff", Dim.LENGTH, mix=arithmetic))
+        Key("solvation_cutoff", Dim.LENGTH, mix=arithmetic, table=False))  # sets the reach only
 
 
 class Config(Section):
