@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import functools
 import json
 import math
 import sys
@@ -158,6 +159,7 @@ def _same(first: dict, second: dict, key: str) -> None:
                              "seed gave two answers")
 
 
+@functools.lru_cache(maxsize=None)
 def stage_cost(folder: Path) -> dict:
     """Wall time (s) of the compaction stage and of all stages, the peak memory (MB), and the
     compaction's particle-steps per second and steps."""
@@ -181,22 +183,16 @@ def reanalysed(point: dict, knob: str, value) -> tuple[dict, float]:
     from taichi_dem.analysis import analyze, settings
     from taichi_dem.analysis.sweep_report import HEADLINES, lookup
     from taichi_dem.config import validate_config
-    from taichi_dem.generation.deposition import monte_carlo_porosity
-    from taichi_dem.snapshot import load_snapshot
 
     folder = point["folder"]
     if knob == "film.porosity_samples":
-        snap = load_snapshot(folder / "state_film.npz")
-        height = json.loads((folder / "results.json").read_text())["film"]["film_height_m"] * 1e9
         t0 = time.perf_counter()
-        phi, _ = monte_carlo_porosity(snap.pos * 1e9, snap.radius * 1e9, tuple(snap.box[:2] * 1e9), height,
-                                      int(value), point["seed"])
-        return {"film_porosity": phi}, time.perf_counter() - t0
+        return {"film_porosity": film_porosity(point, int(value))}, time.perf_counter() - t0
     overrides = [f"{knob}={json.dumps(value)}"]
     if knob == "analysis.resistance.rtol":
         overrides.append('analysis.resistance.solver="amg"')
     cfg = validate_config(copy.deepcopy(point["config"]), str(folder), overrides)  # overrides edit the mapping
-    snap = load_snapshot(sorted(folder.glob("state_compaction*.npz"))[-1])
+    snap = _final_state(folder)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         results = analyze(snap, Path(tmp), settings(cfg.analysis, cfg.contact.contact_shell, vtk=False))
@@ -209,15 +205,17 @@ def reanalysed(point: dict, knob: str, value) -> tuple[dict, float]:
     return out, wall
 
 
-def reference_film_porosity(point: dict) -> float:
+def film_porosity(point: dict, samples: int) -> float:
+    """The Monte Carlo porosity of a point's deposited film with `samples` points (the film
+    stage's estimate, `deposition.monte_carlo_porosity`, over its film height)."""
     from taichi_dem.generation.deposition import monte_carlo_porosity
     from taichi_dem.snapshot import load_snapshot
 
     folder = point["folder"]
     snap = load_snapshot(folder / "state_film.npz")
     height = json.loads((folder / "results.json").read_text())["film"]["film_height_m"] * 1e9
-    return monte_carlo_porosity(snap.pos * 1e9, snap.radius * 1e9, tuple(snap.box[:2] * 1e9), height,
-                                FILM_REFERENCE_SAMPLES, point["seed"])[0]
+    return monte_carlo_porosity(snap.pos * 1e9, snap.radius * 1e9, tuple(snap.box[:2] * 1e9), height, samples,
+                                point["seed"])[0]
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -268,14 +266,21 @@ def summarise(points: list[dict], reanalysis: bool) -> list[dict]:
     return rows
 
 
+@functools.lru_cache(maxsize=None)
+def _final_state(folder: Path):
+    """A point's last compaction state (read once: every knob of its seed compares with it)."""
+    from taichi_dem.snapshot import load_snapshot
+
+    return load_snapshot(sorted(folder.glob("state_compaction*.npz"))[-1])
+
+
 def _moved(folder: Path, reference: Path) -> float:
     """Median distance (nm) between the particles of two points' final compaction states: how far
     apart two trajectories of one film ended (a knob, or a 1e-12 perturbation, against the
     reference of its seed)."""
     from taichi_dem.measure import minimum_image
-    from taichi_dem.snapshot import load_snapshot
 
-    a, b = (load_snapshot(sorted(f.glob("state_compaction*.npz"))[-1]) for f in (folder, reference))
+    a, b = (_final_state(f) for f in (folder, reference))
     if a.n != b.n:
         return math.nan
     return float(np.median(np.linalg.norm(minimum_image(a.pos - b.pos, a.box), axis=1)) * 1e9)
@@ -333,7 +338,7 @@ def _mean_cost(costs: list[dict]) -> dict:
 
 def _reanalysis_rows(scene: tuple, ref: dict, base: dict) -> list[dict]:
     rows = []
-    film = {s: reference_film_porosity(p) for s, p in ref.items()}
+    film = {s: film_porosity(p, FILM_REFERENCE_SAMPLES) for s, p in ref.items()}
     film_v = np.array(list(film.values()))
     film_base = {"film_porosity": {"mean": float(film_v.mean()), "seed_std": float(film_v.std(ddof=1)),
                                    "chaos_std": math.nan, "seeds_counted": len(film_v)}}
