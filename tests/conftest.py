@@ -1,10 +1,8 @@
 """One Taichi start per test session (kernel compilation dominates small tests); the offline
 cache keeps compiled kernels between sessions."""
-import os
-
 import pytest
 
-PRECISION = os.environ.get("TAICHI_DEM_TEST_PRECISION", "f64")
+from tolerance import PRECISION
 
 
 @pytest.fixture(scope="session")

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from conftest import PRECISION
+from tolerance import PRECISION
 
 SMALL = ["aggregates.count=10", 'film.width=["250 nm", "250 nm"]', f'backend.precision="{PRECISION}"',
          'run.stages=["aggregates", "film", "analysis"]']

@@ -3,7 +3,6 @@
 stopped in its first stage can be resumed or overwritten. The real signals (SIGINT, SIGTERM from
 outside the process) on the compaction are the slow test at the end."""
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -17,8 +16,8 @@ from taichi_dem.checkpoint import Checkpoints
 from taichi_dem.cli import main
 from taichi_dem.config import embedded_config_path
 from taichi_dem.snapshot import load_snapshot
+from tolerance import PRECISION
 
-PRECISION = os.environ.get("TAICHI_DEM_TEST_PRECISION", "f64")
 RELAX = ["--set", "run.stages=['aggregates', 'film', 'relax']", "--set", "relax.max_time='600 ps'",
          "--precision", PRECISION]  # not to rest: 600 ps (2,400 steps) are enough to stop and go on
 

@@ -1,6 +1,5 @@
 """End-to-end runs of the command line (in process: one Taichi start per session)."""
 import json
-import os
 import subprocess
 import sys
 
@@ -10,10 +9,10 @@ import pytest
 from taichi_dem.cli import main
 from taichi_dem.snapshot import load_snapshot
 from test_neighbors import reference_pairs
+from tolerance import PRECISION
 
 SMALL = ["--set", "run.stages=['particles', 'neighbors', 'export']", "--set", "particles.count=400",
          "--set", "particles.box=['80 nm', '80 nm', '60 nm']"]
-PRECISION = os.environ.get("TAICHI_DEM_TEST_PRECISION", "f64")
 
 
 def run(tmp_path, name="run", *extra):

@@ -2,15 +2,14 @@
 model modes of the DEM."""
 import csv
 import json
-import os
 
 import numpy as np
 import pytest
 
 from taichi_dem.cli import main
 from taichi_dem.snapshot import load_snapshot
+from tolerance import PRECISION
 
-PRECISION = os.environ.get("TAICHI_DEM_TEST_PRECISION", "f64")
 TARGET = 0.3e6  # Pa
 CONFIG = """
 [run]

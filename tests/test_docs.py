@@ -34,3 +34,15 @@ def test_the_tests_a_page_cites_exist():
             if "::" in ref:
                 path, name = ref.split("::", 1)
                 assert f"def {name}(" in (root.parent / path).read_text(encoding="utf-8"), f"{page.name}: {ref}"
+
+
+def test_every_test_file_the_docs_name_exists():
+    """Paths `tests/...py` (and `tests/...py::name`) in README.md and docs/ are in the suite: a
+    moved or renamed test leaves no stale reference."""
+    import re
+
+    root = DOCS.parent.parent
+    for page in [root / "README.md", *root.glob("docs/**/*.md")]:
+        for path, name in re.findall(r"(tests/[\w/]+\.py)(?:::(\w+))?", page.read_text(encoding="utf-8")):
+            assert (root / path).is_file(), f"{page.name}: {path}"
+            assert not name or f"def {name}(" in (root / path).read_text(encoding="utf-8"), f"{page.name}: {name}"

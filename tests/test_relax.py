@@ -1,7 +1,6 @@
 """The relax scene end to end: a tiny film relaxed through the command line."""
 import csv
 import json
-import os
 
 import numpy as np
 import pytest
@@ -9,8 +8,7 @@ import pytest
 from taichi_dem.cli import main
 from taichi_dem.config import embedded_config_path
 from taichi_dem.snapshot import load_snapshot
-
-PRECISION = os.environ.get("TAICHI_DEM_TEST_PRECISION", "f64")
+from tolerance import PRECISION
 
 
 def test_relax_small_film_comes_to_rest(backend, tmp_path):

@@ -9,7 +9,7 @@ import math
 import matplotlib.image
 import pytest
 
-from conftest import PRECISION
+from tolerance import PRECISION
 
 BASE = f"""
 [run]

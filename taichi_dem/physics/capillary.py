@@ -18,7 +18,7 @@ tension of the size class of the smaller core diameter (4, 6, 8, 10 nm classes),
 TIP3P to real water. The code keeps this value unrounded (0.1335 N/m for the 4 nm class at RH
 0.5); the published force tables used it rounded to 0.001 N/m (0.133), which moves the force by
 0.2-0.7 %; with the rounded value the equations reproduce those tables to 5e-4
-(tests/test_adhesion.py). The table is indexed by R (log-spaced nodes) and, at each, by the
+(tests/physics/test_adhesion.py). The table is indexed by R (log-spaced nodes) and, at each, by the
 nominal gap s = r - R_1 - R_2 (so D = s + 2 water_shell - 2 h_w) as a fraction of the way from
 touching cores to that radius's rupture gap, and holds one slab per surface-tension class.
 

@@ -13,6 +13,7 @@ from dem_helpers import make_sim
 from taichi_dem.dem import Simulation
 from taichi_dem.integrate import NO_DECAY, DecayT, half_kick
 from taichi_dem.state import FLAG_FROZEN
+from tolerance import per_precision
 
 R, C = 1.5, 50.0
 
@@ -83,7 +84,7 @@ def test_torque_above_the_strength_spins_up_at_the_excess(backend):
     w0, t0 = float(sim.state.omega[1][1]), sim.time
     sim.run(2000)
     rate = (float(sim.state.omega[1][1]) - w0) / (sim.time - t0)
-    assert rate == pytest.approx(0.5 * m_r / inertia, rel=1e-6)
+    assert rate == pytest.approx(0.5 * m_r / inertia, rel=per_precision(f64=1e-6, mixed=1e-6, f32=5e-4))  # f32: 4.8e-5
 
 
 def test_spinning_particle_slows_at_the_strength_then_rings_elastically(backend):

@@ -5,13 +5,12 @@ import numpy as np
 import pytest
 from scipy.special import beta as beta_fn
 
-from conftest import PRECISION
 from dem_helpers import ELASTIC, make_sim, normal_forces, positions
 from taichi_dem.state import FLAG_DRIVEN, FLAG_FROZEN
+from tolerance import per_precision
 
 C = 50.0  # centre of the test box (nm)
-EXACT = PRECISION == "f64"  # round-off tolerances below are for f64; f32 and mixed get looser ones
-ROUND_OFF = 1e-12 if EXACT else 1e-5
+ROUND_OFF = per_precision(f64=1e-12, mixed=1e-5, f32=1e-5)  # sums of forces against their size
 
 
 def test_pair_settles_at_nominal_distance(backend):
@@ -21,7 +20,7 @@ def test_pair_settles_at_nominal_distance(backend):
         sim.run(3000)
         p = positions(sim)
         assert abs(np.linalg.norm(p[1] - p[0]) - (r1 + r2)) < 0.005
-        assert sim.kinetic_energy() < (1e-12 if EXACT else 1e-8)
+        assert sim.kinetic_energy() < per_precision(f64=1e-12, mixed=1e-8, f32=1e-8)
 
 
 def test_sphere_settles_on_substrate(backend):
@@ -66,7 +65,7 @@ def test_hertz_collision_conserves_energy_and_lasts_the_hertz_time(backend):
         p = positions(sim)
         in_contact += np.linalg.norm(p[1] - p[0]) < 5.15
     assert in_contact * dt == pytest.approx(t_c, rel=0.01)
-    assert sim.kinetic_energy() == pytest.approx(e0, rel=1e-6 if EXACT else 1e-3)
+    assert sim.kinetic_energy() == pytest.approx(e0, rel=per_precision(f64=1e-6, mixed=1e-3, f32=1e-3))
     vel = sim.state.vel.to_numpy()[:2]
     assert vel[0, 0] == pytest.approx(-v0, rel=1e-5) and vel[1, 0] == pytest.approx(v0, rel=1e-5)
 
@@ -215,7 +214,9 @@ def test_plate_squeezes_a_sphere_onto_the_substrate(backend):
 
     from taichi_dem.dem import Simulation
 
-    sim, step = make_sim([[C, C, 3.0]], [3.0], substrate=True)
+    # solvation off: its oscillation makes the wall force non-monotonic in the gap, so equal and
+    # opposite wall forces hold the sphere at more than one height (f32 found one 0.06 nm low)
+    sim, step = make_sim([[C, C, 3.0]], [3.0], substrate=True, solvation=False)
     plate = Plate(z=6.6, v=-2e-4)  # 0.2 m/s down; touches (DEM overlap) below 6.15 nm
     sim = Simulation(sim.state, sim.model, step.dt, substrate=True, plate=plate)
     sim.run(int(0.8 / (2e-4 * step.dt)))  # to 5.8 nm: both contacts 0.1 nm past the rest distance

@@ -10,8 +10,11 @@ from taichi_dem.config import validate_config
 from taichi_dem.dem import simulation_for, viscous_drag
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel
+from tolerance import per_precision
 
 STEPS = 400
+# the exact decay over 400 steps: round-off of every step (f32 measured 1.2e-6)
+DECAY_RTOL = per_precision(f64=1e-12, mixed=1e-12, f32=1e-5)
 
 
 def _free(mode="single", **damping):
@@ -40,8 +43,8 @@ def test_rates_and_viscous_drag_decay_free_particles_exactly(backend, rotational
     mass = sim.state.mass.to_numpy()[:3]
     zeta_r = 0.05 if rotational == "same" else 0.25
     want_v = v0 * np.exp(-(0.05 + sim.viscous / mass) * t)[:, None]
-    np.testing.assert_allclose(sim.state.vel.to_numpy()[:3], want_v, rtol=1e-12, atol=0)
-    np.testing.assert_allclose(sim.state.omega.to_numpy()[:3], w0 * math.exp(-zeta_r * t), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(sim.state.vel.to_numpy()[:3], want_v, rtol=DECAY_RTOL, atol=0)
+    np.testing.assert_allclose(sim.state.omega.to_numpy()[:3], w0 * math.exp(-zeta_r * t), rtol=DECAY_RTOL, atol=0)
     assert sim.viscous / mass[2] > 0.1 * 0.05  # the drag is a visible part of the decay
 
 
@@ -53,7 +56,7 @@ def test_viscous_drag_alone_leaves_spins_undamped(backend):
     np.testing.assert_array_equal(sim.state.omega.to_numpy()[2], w0)
     mass = sim.state.mass.to_numpy()[2]
     np.testing.assert_allclose(sim.state.vel.to_numpy()[2], np.array([-2e-3, 1e-3, 1e-3]) *
-                               np.exp(-sim.viscous / mass * STEPS * sim.dt), rtol=1e-12)
+                               np.exp(-sim.viscous / mass * STEPS * sim.dt), rtol=DECAY_RTOL)
 
 
 def test_a_rigid_body_feels_the_drag_of_all_its_members(backend):
@@ -64,7 +67,7 @@ def test_a_rigid_body_feels_the_drag_of_all_its_members(backend):
     v0, mass = bodies.vel.to_numpy()[0].copy(), bodies.mass.to_numpy()[0]
     sim.run(STEPS)
     np.testing.assert_allclose(bodies.vel.to_numpy()[0], v0 * math.exp(-2 * sim.viscous / mass * STEPS * sim.dt),
-                               rtol=1e-12)
+                               rtol=DECAY_RTOL)
 
 
 def test_damping_keys_are_checked():

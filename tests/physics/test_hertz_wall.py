@@ -12,6 +12,7 @@ from taichi_dem.physics.hertz_wall import effective_moduli
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.state import FLAG_DRIVEN
 from taichi_dem.units import Dim, to_kernel, to_si
+from tolerance import per_precision
 
 R = 5.0  # nm, nominal
 
@@ -37,14 +38,18 @@ def _hertz(cfg, delta, v_n, mass):
     return 4 / 3 * e_star * root * delta - 2 * math.sqrt(5 / 6) * beta * math.sqrt(2 * e_star * root * mass) * v_n
 
 
+# a force against its closed form: f32 measured 2.8e-6 (the Hertz root), 4e-7 (the spring);
+FORCE_RTOL = per_precision(f64=1e-12, mixed=3e-7, f32=3e-5)  # mixed: forces stored in f32 (6e-8)
+
+
 @pytest.mark.parametrize("delta, v_n", [(0.05, 0.0), (0.2, 0.0), (0.1, 1e-3), (0.1, -2e-3)])
 def test_hertz_wall_force_is_hertz_with_its_damping(backend, delta, v_n):
     shell = validate_config({}).contact.contact_shell * 1e9
     sim, _, cfg = _sim(R + shell - delta, vel=(0.0, 0.0, -v_n * 1e3))
     mass = float(sim.state.mass.to_numpy()[0])
     want = _hertz(cfg, delta, v_n, mass)
-    assert float(sim.force.to_numpy()[0, 2]) == pytest.approx(want, rel=1e-12)
-    assert float(sim.sub_fz.to_numpy()[0]) == pytest.approx(-want, rel=1e-12)
+    assert float(sim.force.to_numpy()[0, 2]) == pytest.approx(want, rel=FORCE_RTOL)
+    assert float(sim.sub_fz.to_numpy()[0]) == pytest.approx(-want, rel=FORCE_RTOL)
     np.testing.assert_array_equal(sim.force.to_numpy()[0, :2], [0.0, 0.0])
 
 
@@ -63,7 +68,7 @@ def test_adhesion_switch_adds_the_pair_laws_surface_forces(backend, gap):
          for m in ("hertz", "pair") for a in (True, False)}
     surface = f["pair", True] - f["pair", False]
     assert surface < 0  # adhesion pulls the particle to the substrate
-    assert f["hertz", True] - f["hertz", False] == pytest.approx(surface, rel=1e-12)
+    assert f["hertz", True] - f["hertz", False] == pytest.approx(surface, rel=FORCE_RTOL)
 
 
 def test_driven_particle_sticks_on_the_spring_then_slides_at_mu_fn(backend):
@@ -87,10 +92,10 @@ def test_driven_particle_sticks_on_the_spring_then_slides_at_mu_fn(backend):
         got = float(sim.force.to_numpy()[0, 0])
         elastic = k_t * u * step * sim.dt
         if elastic < 0.999 * 0.3 * f_n:
-            assert got == pytest.approx(-elastic - gamma_t * u, rel=1e-9)
+            assert got == pytest.approx(-elastic - gamma_t * u, rel=max(1e-9, FORCE_RTOL))
             stick += 1
         elif elastic > 1.001 * 0.3 * f_n:
-            assert got == pytest.approx(-0.3 * f_n, rel=1e-9)
+            assert got == pytest.approx(-0.3 * f_n, rel=max(1e-9, FORCE_RTOL))
             slide += 1
     assert stick > 10 and slide > 10
 

@@ -11,9 +11,12 @@ import pytest
 from dem_helpers import ELASTIC, make_sim, normal_forces
 from taichi_dem.config import ConfigError, ContactSection, DemSection, validate_config
 from taichi_dem.physics import registry
+from tolerance import per_precision
 
 VDW_ONLY = dict(ELASTIC, van_der_waals=True)
 A_VDW = 1.5e-19  # J
+# a law against its closed form: f32 measured 3.4e-8 (the exponential)
+CLOSED_FORM_RTOL = per_precision(f64=1e-12, mixed=1e-12, f32=1e-6)
 
 
 def _two_spheres(components, gap_nm=1.0, **contact):
@@ -118,13 +121,13 @@ def test_screened_coulomb_against_its_closed_form(backend):
         for r_i, r_j in ((1.5, 1.5), (1.5, 10.0)):
             got = normal_forces(model, r_i, r_j, gaps, ELECTROSTATIC, c, d)[0]
             want = [_coulomb(psi_c, psi_d, g, r_i - 0.285, r_j - 0.285) if g < 5.0 else 0.0 for g in core]
-            np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
+            np.testing.assert_allclose(got, want, rtol=CLOSED_FORM_RTOL, atol=0)
     assert normal_forces(model, 1.5, 1.5, [0.5], ELECTROSTATIC, 0, 1)[0, 0] < 0  # opposite: attraction
     wall = normal_forces(model, 10.0, -1.0, gaps, ELECTROSTATIC, 1, 1)[0]
     r_core = 10.0 - 0.285
     want = [4 * math.pi * 78.5 * 8.8541878128e-12 * 1e9 * 0.02**2 * r_core * 1e-9 * math.exp(-g) * 1e6
             if g < 5.0 else 0.0 for g in core]
-    np.testing.assert_allclose(wall, want, rtol=1e-12)
+    np.testing.assert_allclose(wall, want, rtol=CLOSED_FORM_RTOL)
     assert model.reach >= 5.0 - 2 * 0.285  # the neighbour list reaches the cutoff
 
 

@@ -16,7 +16,7 @@ def default_model(radius_nm: float):
     return ContactModel.from_config(ContactSection(), np.array([radius_nm]))
 
 
-CHECKPOINTS = np.loadtxt(Path(__file__).parent / "data" / "adhesion_checkpoints.csv", delimiter=",", skiprows=3)
+CHECKPOINTS = np.loadtxt(Path(__file__).parent.parent / "data" / "adhesion_checkpoints.csv", delimiter=",", skiprows=3)
 
 
 def test_water_layer_and_surface_tension_tables():

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import PRECISION
+from tolerance import PRECISION
 
-SCENE = Path(__file__).parent / "precision_scene.py"
+SCENE = Path(__file__).parent.parent / "precision_scene.py"
 # largest position difference to f64 after 400 steps (nm): measured 5.4e-6 (f32) and 2.0e-7 (mixed)
 # at both places; uncompensated f32 positions had 1.2e-4 nm resolution at x = 1980 nm
 TOLERANCE = {"f32": 5e-5, "mixed": 1e-6}

@@ -9,6 +9,7 @@ import pytest
 
 from dem_helpers import ELASTIC, make_sim
 from taichi_dem.config import SinterBridgeSection
+from tolerance import per_precision
 
 R_I, R_J, SHELL = 2.5, 4.0, 0.075  # nm; SHELL: contact.contact_shell's default
 E, NU, SIGMA_C = 0.056, 0.28, 0.0042
@@ -83,7 +84,7 @@ def test_liggghts_nano_kinematics_match_an_independent_evaluation(backend):
     pos = sim.state.pos.to_numpy()[:2].astype(float)
     ref = LiggghtsNanoBond(pos[0], pos[1], R_I + SHELL, R_J + SHELL, R_SB, E, NU, sim.dt)
     vel, spin = rng.normal(0, 5e-4, (2, 3)), rng.normal(0, 5e-4, (2, 3))
-    scale = SIGMA_C * AREA
+    scale = SIGMA_C * AREA * per_precision(f64=1e-9, mixed=1e-9, f32=1e-5)
     for k in range(200):
         vel += rng.normal(0, 5e-5, (2, 3))
         spin += rng.normal(0, 5e-5, (2, 3))
@@ -96,13 +97,13 @@ def test_liggghts_nano_kinematics_match_an_independent_evaluation(backend):
             n = d / np.linalg.norm(d)
             bond = {key: getattr(sim.bonds.data, key).to_numpy()[0].astype(float)
                     for key in ("f_n", "f_s", "m_b", "m_t")}
-            assert bond["f_n"] == pytest.approx(-ref.hist[0].dot(n), abs=1e-9 * scale)
-            assert np.allclose(bond["f_s"], -ref.hist[1], atol=1e-9 * scale)
-            assert np.allclose(bond["m_t"] * n, -ref.hist[2], atol=1e-9 * scale * R_I)
-            assert np.allclose(bond["m_b"], -ref.hist[3], atol=1e-9 * scale * R_I)
-            assert np.allclose(sim.f_pair.to_numpy()[0], f_j, atol=1e-9 * scale)
-            assert np.allclose(sim.tq_i.to_numpy()[0], t_i, atol=1e-9 * scale * R_I)
-            assert np.allclose(sim.tq_j.to_numpy()[0], t_j, atol=1e-9 * scale * R_I)
+            assert bond["f_n"] == pytest.approx(-ref.hist[0].dot(n), abs=scale)
+            assert np.allclose(bond["f_s"], -ref.hist[1], atol=scale)
+            assert np.allclose(bond["m_t"] * n, -ref.hist[2], atol=scale * R_I)
+            assert np.allclose(bond["m_b"], -ref.hist[3], atol=scale * R_I)
+            assert np.allclose(sim.f_pair.to_numpy()[0], f_j, atol=scale)
+            assert np.allclose(sim.tq_i.to_numpy()[0], t_i, atol=scale * R_I)
+            assert np.allclose(sim.tq_j.to_numpy()[0], t_j, atol=scale * R_I)
     assert sim.broken_bridges() == 0
     assert np.linalg.norm(ref.hist[3]) > 0.02 * SIGMA_C * SECOND / R_SB  # bent: 2 % of the breaking moment
 
@@ -167,8 +168,9 @@ def test_on_bonded_adds_the_contact_laws_to_the_bridge(backend):
     free.pair_kernel(advance=False)
     hertz = float(free.f_pair.to_numpy()[0][0])
     assert hertz > 0
-    assert out[False][0] == pytest.approx(E * AREA / 5.0 * push, rel=1e-9)
-    assert out[True][0] == pytest.approx(out[False][0] + hertz, rel=1e-9)
+    rtol = per_precision(f64=1e-9, mixed=3e-7, f32=3e-5)  # measured: mixed 3.6e-8 (f32 forces), f32 3.9e-6
+    assert out[False][0] == pytest.approx(E * AREA / 5.0 * push, rel=rtol)
+    assert out[True][0] == pytest.approx(out[False][0] + hertz, rel=rtol)
     off, on = out[False][1], out[True][1]
     w2 = (2 * math.pi / off.bridge_period) ** 2 + (2 * math.pi / off.contact_period) ** 2
     assert on.bridge_period == pytest.approx(2 * math.pi / math.sqrt(w2), rel=1e-12)

@@ -10,11 +10,9 @@ import logging
 import numpy as np
 import pytest
 
-from conftest import PRECISION
+from tolerance import EXACT, per_precision
 from dem_helpers import ELASTIC, make_sim, positions
 from taichi_dem.verify import released_cluster_energy
-
-EXACT = PRECISION == "f64"
 
 
 def _error(safety: float, time_ps: float = 100.0, **contact) -> float:
@@ -66,7 +64,7 @@ def test_smallest_with_largest_particle_settle_at_the_nominal_distance(backend):
     sim, _ = make_sim([[50.0, 50.0, 50.0], [50.0 + 13.3, 50.0, 50.0]], [1.5, 11.5])
     sim.run(6000)
     gap = np.linalg.norm(np.diff(positions(sim), axis=0)) - 13.0
-    assert abs(gap) < 0.005 and sim.kinetic_energy() < (1e-12 if EXACT else 1e-8)
+    assert abs(gap) < 0.005 and sim.kinetic_energy() < per_precision(f64=1e-12, mixed=1e-8, f32=1e-8)
 
 
 def test_every_bridge_broken_is_the_single_mode(backend):
@@ -88,7 +86,7 @@ def test_every_bridge_broken_is_the_single_mode(backend):
         sim.run(500)
         runs.append(positions(sim))
     assert np.abs(runs[0] - np.asarray(pos)).max() > 1e-3
-    assert np.abs(runs[0] - runs[1]).max() < (1e-12 if EXACT else 1e-5)
+    assert np.abs(runs[0] - runs[1]).max() < per_precision(f64=1e-12, mixed=1e-5, f32=1e-5)
 
 
 def test_a_pair_across_the_periodic_boundary_moves_as_one_inside(backend):
@@ -102,7 +100,7 @@ def test_a_pair_across_the_periodic_boundary_moves_as_one_inside(backend):
         d = positions(sim)[1] - positions(sim)[0]
         moved.append(d - np.round(d / 100.0) * 100.0)
     assert np.linalg.norm(moved[0]) < 6.0  # still a touching pair, seen through the boundary
-    assert np.abs(moved[0] - moved[1]).max() < (1e-9 if EXACT else 1e-4)
+    assert np.abs(moved[0] - moved[1]).max() < per_precision(f64=1e-9, mixed=1e-4, f32=1e-4)
 
 
 def test_one_particle_and_zero_particles(backend):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from dem_helpers import ELASTIC, make_sim
+from tolerance import per_precision
 
 R = 2.5  # nm, two 5 nm particles
 E, NU, SIGMA_C, TAU_C = 0.056, 0.28, 0.0042, 0.0042
@@ -168,13 +169,14 @@ def test_rigid_motion_produces_no_bond_force(backend, preload):
         sim.pair_kernel()
     turn = rotation(axis, total)
     after = bond_state(sim)
-    scale = SIGMA_C * AREA
-    assert abs(after["f_n"] - before["f_n"]) < 1e-9 * scale
-    assert np.allclose(after["f_s"], turn @ before["f_s"], atol=1e-9 * scale)
-    assert np.allclose(after["m_b"], turn @ before["m_b"], atol=1e-9 * scale * R)
-    assert abs(after["m_t"] - before["m_t"]) < 1e-9 * scale * R
-    if not preload:
-        assert max(np.abs(after["f_s"]).max(), np.abs(after["m_b"]).max(), abs(after["f_n"])) < 1e-12
+    scale = SIGMA_C * AREA * per_precision(f64=1e-9, mixed=1e-9, f32=1e-4)  # f32: 9e-6 after 700 moves
+    assert abs(after["f_n"] - before["f_n"]) < scale
+    assert np.allclose(after["f_s"], turn @ before["f_s"], atol=scale)
+    assert np.allclose(after["m_b"], turn @ before["m_b"], atol=scale * R)
+    assert abs(after["m_t"] - before["m_t"]) < scale * R
+    if not preload:  # an unloaded bridge stays unloaded (f32: 2.4e-8, 1.3e-6 of the breaking force)
+        limit = per_precision(f64=1e-12, mixed=1e-12, f32=1e-4 * SIGMA_C * AREA)
+        assert max(np.abs(after["f_s"]).max(), np.abs(after["m_b"]).max(), abs(after["f_n"])) < limit
 
 
 @pytest.mark.slow
