@@ -5,6 +5,12 @@ import pytest
 from tolerance import PRECISION
 
 
+def pytest_addoption(parser):
+    parser.addoption("--regen", action="store_true",
+                     help="rewrite the reference curves of tests/data/physics from this build (f64 only) "
+                          "instead of comparing with them; review the diff before committing it")
+
+
 @pytest.fixture(scope="session")
 def backend():
     """The session's Taichi backend: CPU, precision from TAICHI_DEM_TEST_PRECISION (f64)."""
