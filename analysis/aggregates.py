@@ -7,6 +7,9 @@ along their bonds (`measure.unwrapped_positions`), so they may be wider than the
 """
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 
 from taichi_dem.measure import unwrapped_positions
@@ -35,14 +38,33 @@ def aggregate_table(snap: Snapshot) -> dict[str, np.ndarray]:
             "bonds": bonds, "het_bonds": het_bonds}
 
 
-def fit_fractal(n: np.ndarray, rg_over_a: np.ndarray) -> tuple[float, float]:
-    """Least-squares fit of ln N = ln kf + Df ln(Rg/a): returns (Df, kf); NaN for both when
-    the sizes do not span a range to fit over (one aggregate size, e.g. a monodisperse table)."""
-    x, y = np.log(rg_over_a), np.log(n)
-    if len(np.unique(n)) < 2 or np.ptp(x) <= 1e-9 * max(float(np.abs(x).max()), 1.0):
-        return float("nan"), float("nan")
-    df, ln_kf = np.polyfit(x, y, 1)
-    return float(df), float(np.exp(ln_kf))
+class FractalFit(NamedTuple):
+    """Df and kf of N = kf (Rg/a)^Df fitted over an ensemble, and the standard error of Df."""
+
+    fractal_dimension: float
+    prefactor: float
+    fractal_dimension_error: float
+
+
+def fit_fractal(n: np.ndarray, rg_over_a: np.ndarray) -> FractalFit:
+    """Least-squares fit of the fractal law N = kf (Rg/a)^Df over an ensemble, written
+    ln(Rg/a) = (ln N - ln kf) / Df: N is exact and Rg/a the quantity that scatters (at a given N
+    each aggregate's shape sets its Rg), so Rg is regressed on N, as DLCA studies do (Rg ~
+    N^(1/Df)). The other way round, ln N on ln(Rg/a), the scatter attenuates the slope: on a DLCA
+    ensemble (20,000 monomers to 100 clusters, N >= 100) it gave Df 1.62-1.72 where this fit
+    gives 1.86-2.03. For aggregates that each obey one law exactly (the tunable method) both fits
+    agree. The standard error of Df is that of the slope s (residual scatter, n - 2 degrees of
+    freedom) over s^2. NaN for all three when the sizes do not span a range to fit over (one
+    aggregate size, e.g. a monodisperse table)."""
+    x, y = np.log(n), np.log(rg_over_a)
+    if len(np.unique(n)) < 2 or np.ptp(y) <= 1e-9 * max(float(np.abs(y).max()), 1.0):
+        return FractalFit(float("nan"), float("nan"), float("nan"))
+    slope, intercept = np.polyfit(x, y, 1)
+    residual = y - (slope * x + intercept)
+    dof = max(len(x) - 2, 1)
+    slope_error = math.sqrt(float(residual @ residual) / dof / float(((x - x.mean()) ** 2).sum()))
+    df = 1.0 / slope
+    return FractalFit(float(df), float(np.exp(-intercept * df)), float(slope_error / slope**2))
 
 
 def coordination(snap: Snapshot) -> dict[str, float]:
@@ -60,13 +82,14 @@ def morphology(snap: Snapshot, fractal_dimension: float, prefactor: float) -> tu
     and the ensemble fits (Rg with and without the a^2 term), bonded coordination and composition."""
     table = aggregate_table(snap)
     rg_a, rgpm_a = table["rg"] / table["a"], table["rg_point_mass"] / table["a"]
-    df, kf = fit_fractal(table["n"], rg_a)
+    df, kf, df_error = fit_fractal(table["n"], rg_a)
     multi = table["n"] > 1
-    df_pm, kf_pm = fit_fractal(table["n"][multi], rgpm_a[multi]) if multi.sum() > 1 else (float("nan"),) * 2
+    df_pm, kf_pm, _ = fit_fractal(table["n"][multi], rgpm_a[multi]) if multi.sum() > 1 else (float("nan"),) * 3
     table = {**table, "rg_over_a": rg_a, "law_error": table["n"] / (prefactor * rg_a**fractal_dimension) - 1.0}
     return table, {
         "aggregates": int(len(table["n"])), "particles": snap.n, "bridges": snap.n_bonds,
-        "fit": {"fractal_dimension": df, "prefactor": kf, "definition": "Rg^2 = point-mass Rg^2 + a^2, "
+        "fit": {"fractal_dimension": df, "fractal_dimension_error": df_error, "prefactor": kf,
+                "definition": "least squares of ln(Rg/a) on ln N; Rg^2 = point-mass Rg^2 + a^2, "
                 "a = mean radius of the aggregate"},
         "fit_point_mass_rg": {"fractal_dimension": df_pm, "prefactor": kf_pm},
         "coordination": coordination(snap), "fraction_a": float((snap.component == 0).mean()),

@@ -56,7 +56,7 @@ def worker(arch: str, thesis_count: int) -> list[dict]:
         table = aggregate_table(snap)
         rg_a = table["rg"] / table["a"]
         varied = len(np.unique(table["n"])) > 1  # a fit needs more than one size
-        df, kf = fit_fractal(table["n"], rg_a) if varied else (float("nan"), float("nan"))
+        df, kf, _ = fit_fractal(table["n"], rg_a) if varied else (float("nan"),) * 3
         law_error = float(np.abs(table["n"] / (cfg.prefactor * rg_a**cfg.fractal_dimension) - 1).max())
         rows.append({"case": name, "method": "tunable", "arch": backend.arch, "precision": "f64",
                      "threads": backend.threads, "aggregates": int(cfg.count), "particles": snap.n,
@@ -71,7 +71,7 @@ def worker(arch: str, thesis_count: int) -> list[dict]:
     wall = time.perf_counter() - t0  # includes compiling (one DLCA run per process)
     table = aggregate_table(snap)
     big = table["n"] >= 20
-    df, kf = fit_fractal(table["n"][big], table["rg"][big] / table["a"][big]) if big.sum() > 2 else (np.nan,) * 2
+    df, kf, _ = fit_fractal(table["n"][big], table["rg"][big] / table["a"][big]) if big.sum() > 2 else (np.nan,) * 3
     rows.append({"case": "5000 monomers", "method": "diffusive", "arch": backend.arch, "precision": "f64",
                  "threads": backend.threads, "aggregates": int(table["n"].size), "particles": snap.n,
                  "seconds": wall, "aggregates_per_s": table["n"].size / wall, "particles_per_s": snap.n / wall,

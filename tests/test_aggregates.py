@@ -41,10 +41,10 @@ def test_every_aggregate_obeys_the_law(thesis):
 def test_ensemble_fit(thesis):
     snap, _ = thesis
     t = aggregate_table(snap)
-    df, kf = fit_fractal(t["n"], t["rg"] / t["a"])
+    df, kf, _ = fit_fractal(t["n"], t["rg"] / t["a"])
     assert abs(df - 1.80) <= 0.03 and abs(kf - 1.30) <= 0.05
     # the point-mass Rg fit gives a lower Df (the tunable method: ~1.75)
-    df_pm, _ = fit_fractal(t["n"], t["rg_point_mass"] / t["a"])
+    df_pm, _, _ = fit_fractal(t["n"], t["rg_point_mass"] / t["a"])
     assert 1.70 < df_pm < 1.79
 
 

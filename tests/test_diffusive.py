@@ -70,15 +70,26 @@ def test_config_checks():
 
 
 @pytest.mark.slow
-def test_fractal_dimension_of_large_clusters(backend):
-    """20,000 monomers (5 nm) at volume fraction 0.01 down to 100 clusters: the aggregates of
-    >= 100 particles have an ensemble Df in 1.70-1.90 (DLCA: ~1.78). About 90 s."""
+def test_fractal_dimension_of_the_dlca_ensemble(backend):
+    """Three boxes of 20,000 monomers (5 nm) at volume fraction 0.01 aggregated down to 400
+    clusters (a mean of 50 monomers each): the pooled clusters of N >= 30 (about 650) give
+    Df = 1/slope of ln(Rg/a) on ln N within 3 standard errors of the DLCA value 1.78, the error
+    below 0.05. Measured 1.824 +- 0.029 (kf 1.22; 1.833, 1.830, 1.809 per seed). Later, at 100 clusters (a mean of 200),
+    the clusters crowd their box (their size is their spacing) and Df rises to 1.92 +- 0.03, as
+    DLCA does on its way to a gel: that stage is not the dilute limit 1.78 describes. About 2.5 min."""
     from taichi_dem.analysis.aggregates import aggregate_table, fit_fractal
     from taichi_dem.generation.diffusive import DiffusionParams, diffuse
 
-    snap, _ = diffuse(np.full(20_000, 5.0), DiffusionParams(volume_fraction=0.01, target_clusters=100, seed=1))
-    t = aggregate_table(snap)
-    big = t["n"] >= 100
-    assert big.sum() >= 40
-    df, _ = fit_fractal(t["n"][big], t["rg"][big] / t["a"][big])
-    assert 1.70 <= df <= 1.90
+    n, rg_a = [], []
+    for seed in (1, 2, 3):
+        snap, _ = diffuse(np.full(20_000, 5.0), DiffusionParams(volume_fraction=0.01, target_clusters=400, seed=seed))
+        t = aggregate_table(snap)
+        n.append(t["n"])
+        rg_a.append(t["rg"] / t["a"])
+    n, rg_a = np.concatenate(n), np.concatenate(rg_a)
+    big = n >= 30
+    assert big.sum() >= 500
+    df, kf, error = fit_fractal(n[big], rg_a[big])
+    assert error < 0.05
+    assert abs(df - 1.78) < 3 * error, (df, error)
+    assert 1.0 < kf < 1.6  # DLCA: about 1.3
