@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 
+from helpers import assert_plot
 from taichi_dem.cli import main
 from taichi_dem.snapshot import Snapshot, save_snapshot
 
@@ -40,16 +41,21 @@ def test_analyze_a_state_file(backend, tmp_path):
     assert res["in_plane"]["resistance_ohm"] == pytest.approx((8 * half + 3 * constriction) / 4, rel=1e-8)
     assert res["in_plane"]["sheet_resistance_ohm"] == pytest.approx(res["in_plane"]["resistance_ohm"])
     assert res["in_plane"]["current_balance"] < 1e-8
-    # pore sizes and the VTK files
-    assert 0 < results["pore_sizes"]["diameter_mode_m"] < 20e-9
+    # pore sizes: the largest ball of the layer's pore space sits in a hollow of the top face
+    # between four spheres, centred on the top (the slab ends there), of radius (sqrt(3) - 1) r;
+    # those balls cover most of the pore volume: the mode is within 10 % of it (measured 2.78 nm
+    # against 2.93 nm, the largest in the image 2.995 nm, within a grid spacing)
     from taichi_dem.analysis.vtk_io import read_image, read_polydata
 
+    largest = 2 * (np.sqrt(3) - 1) * r
     image = read_image(out / "vtk" / "pore_size.vti")
     assert list(image["dimensions"]) == results["porosity"]["grid_points"]
-    assert image["pore_diameter"].max() > 0 and image["pore_diameter"].min() == 0
+    assert abs(image["pore_diameter"].max() - largest) < 0.1975e-9 and image["pore_diameter"].min() == 0
+    assert results["pore_sizes"]["diameter_mode_m"] == pytest.approx(largest, rel=0.1)
     particles = read_polydata(out / "vtk" / "particles_analysis.vtp")
     assert (particles["coordination"] == 4).all() and np.isfinite(particles["potential_in_plane"]).all()
-    assert (out / "porosity_profile.csv").is_file() and (out / "plots" / "porosity_profile.png").is_file()
+    assert (out / "porosity_profile.csv").is_file()
+    assert_plot(out / "plots" / "porosity_profile.png", colours=["r", "b"])  # the mean and the film height
     assert main(args) == 1  # an existing results folder is not replaced silently
     assert main([*args, "--overwrite"]) == 0
     assert main(["analyze", str(state), "--set", "analysis.grid_spacin=1"]) == 2

@@ -6,6 +6,7 @@ import sys
 import numpy as np
 import pytest
 
+from helpers import assert_plot
 from taichi_dem.cli import main
 from taichi_dem.snapshot import load_snapshot
 from test_neighbors import reference_pairs
@@ -156,11 +157,15 @@ def test_aggregate_configs_run(backend, tmp_path, name):
     snap = load_snapshot(out / "state_aggregates.npz")
     assert snap.n == results["particles"] and snap.n_bonds == results["bridges"] >= snap.n - 30
     assert (snap.cluster >= 0).all() and (snap.aggregate >= 0).all()
-    for name_ in ("aggregates.csv", "plots/aggregates_rg.png", "plots/aggregates_sizes.png",
-                  "vtk/particles.vtp", "vtk/particles_bonds.vtp"):
+    for name_ in ("aggregates.csv", "vtk/particles.vtp", "vtk/particles_bonds.vtp"):
         assert (out / name_).is_file(), name_
-    if "c_het_predicted" in results:
-        assert results["coordination"]["heterogeneous"] > 0
+    assert_plot(out / "plots" / "aggregates_rg.png", colours=["r"])  # the fit
+    assert_plot(out / "plots" / "aggregates_sizes.png", coloured=0.02)  # the sampled histogram
+    bonds = snap.bonds[snap.bond_intact]
+    het = snap.component[bonds[:, 0]] != snap.component[bonds[:, 1]]
+    assert results["coordination"]["heterogeneous"] == pytest.approx(2 * het.sum() / snap.n, rel=1e-12)
+    assert results["coordination"]["bonded"] == pytest.approx(2 * len(bonds) / snap.n, rel=1e-12)
+    assert (het.sum() > 0) == ("c_het_predicted" in results)  # two components mix, one has no A-B bond
 
 
 @pytest.mark.slow
@@ -185,9 +190,11 @@ def test_default_main_job(backend, tmp_path):
     assert grid["porosity"] < results["film"]["porosity"] - 0.02  # compacted
     coordination = results["analysis"]["coordination"]
     assert coordination["bridges"]["broken"] == run["broken_bridges"]
-    for name in ("vtk/particles.pvd", "porosity_profile.csv", "coordination.csv", "plots/porosity_profile.png",
-                 "compaction.csv", "broken_bridges.csv", "plots/compaction_stress.png"):
+    for name in ("vtk/particles.pvd", "porosity_profile.csv", "coordination.csv", "compaction.csv",
+                 "broken_bridges.csv"):
         assert (out / name).is_file(), name
+    assert_plot(out / "plots" / "porosity_profile.png", colours=["r", "b"])
+    assert_plot(out / "plots" / "compaction_stress.png", colours=["C0"])
 
 
 def test_diffusive_method_run(backend, tmp_path):
@@ -200,4 +207,5 @@ def test_diffusive_method_run(backend, tmp_path):
                  "--set", "aggregates.diffusive.particles=300"]) == 0
     results = json.loads((out / "results.json").read_text())["aggregates"]
     assert results["method"] == "diffusive" and results["aggregates"] <= 10 and results["particles"] == 300
-    assert results["diffusive"]["sweeps"] > 0 and (out / "plots" / "aggregates_sizes.png").is_file()
+    assert results["diffusive"]["sweeps"] > 0
+    assert_plot(out / "plots" / "aggregates_sizes.png", coloured=0.02)

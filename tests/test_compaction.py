@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from helpers import assert_plot
 from taichi_dem.cli import main
 from taichi_dem.snapshot import load_snapshot
 from tolerance import PRECISION
@@ -119,8 +120,8 @@ def test_broken_bridges_never_decrease_and_are_logged(compacted):
     points = np.array([[float(b[k]) for k in ("x_m", "y_m", "z_m")] for b in breaks])
     assert ((points[:, :2] >= 0) & (points[:, :2] < after.box[:2])).all()  # wrapped into the box
     assert (points[:, 2] > 0).all() and (points[:, 2] < film.box[2]).all()
-    assert (out / "plots" / "compaction_stress.png").stat().st_size > 0
-    assert (out / "plots" / "compaction_broken_bridges.png").stat().st_size > 0
+    assert_plot(out / "plots" / "compaction_stress.png", colours=["C0"])  # the stress curve
+    assert_plot(out / "plots" / "compaction_broken_bridges.png")
 
 
 def test_analysis_sees_the_compacted_film(compacted):

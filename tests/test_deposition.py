@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from helpers import assert_plot
 from taichi_dem.cli import main
 
 PLACE = 1.0055
@@ -91,11 +92,25 @@ def test_bridges_stay_inside_aggregates(film):
 
 
 def test_porosity_in_the_ballistic_range(film):
-    _, results, out = film
-    assert 0.90 <= results["porosity"] <= 0.99
-    assert 0 < results["porosity_error"] < 0.005
-    assert (out / "plots" / "film_side.png").is_file()
-    assert results["coordination"]["non_bonded"] > 0
+    """The film stage's Monte Carlo porosity and its binomial error, against the analysis's grid
+    porosity of the same slab (0.25 nm grid: its error is below 2e-4 here); the non-bonded
+    coordination against the contacts counted here."""
+    from taichi_dem.analysis.porosity import film_porosity
+
+    snap, results, out = film
+    phi, samples = results["porosity"], results["porosity_samples"]
+    assert 0.90 <= phi <= 0.99
+    assert results["porosity_error"] == pytest.approx(np.sqrt(phi * (1 - phi) / samples), rel=1e-12)
+    grid = film_porosity(snap, h=0.25, height_quantile=0.99)
+    assert grid.film_height * 1e-9 == pytest.approx(results["film_height_m"], rel=1e-12)
+    assert abs(grid.porosity - phi) < 4 * results["porosity_error"] + 2e-4
+    pairs, ratio = _pairs(snap)
+    touching = pairs[ratio < 1.01]
+    between = snap.aggregate[touching[:, 0]] != snap.aggregate[touching[:, 1]]
+    assert between.sum() > 0
+    assert results["coordination"]["non_bonded"] == pytest.approx(2 * between.sum() / snap.n, rel=1e-12)
+    assert results["coordination"]["bonded"] == pytest.approx(2 * snap.n_bonds / snap.n, rel=1e-12)
+    assert_plot(out / "plots" / "film_side.png", coloured=0.05)  # the particles
 
 
 def test_monte_carlo_porosity_of_a_known_packing(backend):

@@ -32,13 +32,32 @@ def test_relax_small_film_comes_to_rest(backend, tmp_path):
     assert max(float(r["max_overlap_m"]) for r in rows) < 0.72e-9  # cores never touch
     before, after = load_snapshot(out / "state_film.npz"), load_snapshot(out / "state_relax.npz")
     assert after.n == before.n and np.array_equal(after.bonds, before.bonds)
+    assert after.meta["step"] == result["steps"] and after.bond_intact.all()
+    # at rest is close to a fixed point: relaxed again, the film is at rest within three checks
+    # and moves by a fraction of what it moved to get there (measured: 1,500 steps, 0.30 nm
+    # against 1.92 nm; a relax that stopped anywhere would move it as far again)
+    from taichi_dem.config import load_config
+    from taichi_dem.scenes.relax import relax
+
+    cfg = load_config(config, [f"backend.precision='{PRECISION}'"])
+    again, second, _, _ = relax(after, cfg)
+    assert second["relaxed"] and second["steps"] <= 3 * cfg.relax.record_every
     moved = np.linalg.norm(after.pos - before.pos, axis=1)
-    assert 0 < moved.max() < 20e-9  # the film settles, it does not fly apart
-    assert (after.pos[:, 2] > 0).all()
-    assert after.meta["step"] == result["steps"]
+    moved_again = np.linalg.norm(again.pos - after.pos, axis=1)
+    assert moved.max() > 0.5e-9 and moved_again.max() < 0.25 * moved.max()
+    # the analysed porosity against random points (scipy k-d trees) in the slab of the stated
+    # definition: substrate to the 0.99 quantile of the particle tops (2 nm grid: measured
+    # within 4.2e-4 of three such estimates, whose error is 3.1e-4)
+    from taichi_dem.generation.deposition import monte_carlo_porosity
+
     analysed = json.loads((out / "results.json").read_text())["analysis"]
-    assert 0.9 < analysed["porosity"]["porosity"] < 1.0 and analysed["particles"] == after.n
-    assert 0 < analysed["pore_sizes"]["diameter_median_m"] < 100e-9
+    porosity = analysed["porosity"]
+    assert analysed["particles"] == after.n
+    top = float(np.quantile(after.pos[:, 2] + after.radius, 0.99))
+    assert porosity["evaluated_to_m"] == pytest.approx(top, rel=1e-12)
+    mc, error = monte_carlo_porosity(after.pos * 1e9, after.radius * 1e9, tuple(after.box[:2] * 1e9), top * 1e9,
+                                     400_000, seed=1)
+    assert abs(porosity["porosity"] - mc) < 4 * error + 1e-3
 
 
 def _pair(gap_nm: float):
