@@ -70,7 +70,12 @@ CLUSTER_RADII = (1.5, 4.5, 11.5)  # nm: the smallest, a typical and the largest 
 def free_cluster(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(positions, radii) in nm of n particles of CLUSTER_RADII grown one at a time against a
     random earlier one at a nominal gap drawn in [-0.1, 0.3] nm (off the equilibrium gap 0),
-    no two closer than touching-minus-0.1 nm, around the middle of a 200 nm box."""
+    no two closer than touching-minus-0.1 nm, around the middle of a 200 nm box. A verification
+    scene of at most SCENE_CAPACITY particles: each one is placed against those before it, so
+    the growth is sequential by construction (it is the oracle's scene; a grower with other
+    draws would change the reference energies), and it never scales with a film's N."""
+    if not 0 < n <= SCENE_CAPACITY:
+        raise ValueError(f"free_cluster: n = {n}; a verification cluster has 1 to {SCENE_CAPACITY} particles")
     rng = np.random.default_rng(seed)
     radii = rng.choice(CLUSTER_RADII, n)
     pos = np.zeros((n, 3))
