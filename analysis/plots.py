@@ -52,24 +52,26 @@ def histograms_against_targets(path: str | Path, panels: list[tuple[str, np.ndar
     return _save(fig, path)
 
 
-def film_side_view(path: str | Path, x: np.ndarray, z: np.ndarray, radius: np.ndarray, aggregate: np.ndarray,
-                   width: float, height: float) -> Path:
-    """The film seen from the side (x-z, nm), particles as discs coloured by aggregate, with
-    the film height."""
-    from matplotlib.collections import EllipseCollection
-
-    fig, ax = plt.subplots(figsize=(8, max(2.0, 8 * min(height * 1.2 / width, 3.0))))
-    discs = EllipseCollection(2 * radius, 2 * radius, 0.0, units="xy", offsets=np.column_stack([x % width, z]),
-                              offset_transform=ax.transData, array=(aggregate * 7919 % 97).astype(float),
-                              cmap="tab20", alpha=0.6)
-    ax.add_collection(discs)
-    ax.axhline(height, color="k", ls="--", lw=1, label=f"film height {height:.0f} nm")
-    ax.set_xlim(0, width)
-    ax.set_ylim(0, max(height * 1.2, float((z + radius).max())))
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (nm)")
-    ax.set_ylabel("z (nm)")
-    ax.legend(loc="upper right")
+def film_side_views(path: str | Path, panels: list[tuple[str, np.ndarray, tuple, float, float]]) -> Path:
+    """Side views of a film next to each other (before and after a stage), one per (title, RGB
+    image with row 0 at the top, its extent (x0, x1, z0, z1) in nm, the film height in nm, the
+    plate height in nm or NaN): the image on nm axes, the film height dashed, the plate a grey
+    band above its face."""
+    x0, x1, z0, z1 = panels[0][2]
+    aspect = (z1 - z0) / (x1 - x0)
+    fig, axes = plt.subplots(1, len(panels), squeeze=False, sharey=True,
+                             figsize=(min(3.5 * len(panels), 14), min(max(3.5 * aspect, 2.5), 9)))
+    for ax, (title, image, extent, height, plate) in zip(axes[0], panels):
+        ax.imshow(image, extent=extent, origin="upper", interpolation="nearest")
+        ax.axhline(height, color="k", ls="--", lw=1, label=f"film height {height:.0f} nm")
+        if np.isfinite(plate):
+            ax.axhspan(plate, plate + 0.04 * (extent[3] - extent[2]), color="0.47", label=f"plate at {plate:.0f} nm")
+        ax.set_xlim(extent[0], extent[1])
+        ax.set_ylim(extent[2], extent[3])
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("x (nm)")
+        ax.legend(loc="upper right", fontsize=7)
+    axes[0][0].set_ylabel("z (nm)")
     return _save(fig, path)
 
 

@@ -1,5 +1,5 @@
-"""VTK writers for ParaView: particles as `.vtp` vertices, bonds as `.vtp` lines, a `.pvd` series
-of each.
+"""VTK writers for ParaView: particles as `.vtp` vertices, bonds as `.vtp` lines, the walls and
+the periodic box as `.vtp` quads and lines, a `.pvd` series of each (docs/viewing.md).
 
 Coordinates and lengths are SI (m) like every file of taichi-dem. In ParaView, show particles
 with the Point Gaussian representation (or the Glyph filter, Sphere glyph, scale array `diameter`,
@@ -8,7 +8,8 @@ scale factor 1) and colour by `component`, `aggregate` or `velocity`.
 Particle point data: `radius`, `diameter` (m), `component`, `aggregate`, `cluster`, `velocity`
 (m/s), `omega` (1/s), `id`,
 plus any per-particle arrays the caller adds (`coordination`, potential, ...). Bond cell data:
-`intact`, plus caller arrays such as `stress_ratio`.
+`intact`, plus caller arrays such as `stress_ratio`. Wall cell data: `part` (0 substrate,
+1 plate, 2 box edges).
 """
 from __future__ import annotations
 
@@ -55,12 +56,16 @@ def _cells(conn: np.ndarray) -> vtkCellArray:
 
 
 def _write(poly: vtkPolyData, path: Path) -> Path:
+    """Appended raw binary, uncompressed: particle and bond arrays are mostly floats, which zlib
+    shrinks by 0-3 % at 8x the write time (benchmarks/frames.py: 20,000 particles in 14 ms
+    raw, 104-150 ms with zlib, 53 ms with LZ4, the raw file the smallest of the three)."""
     with atomic_path(path) as tmp:
         writer = vtkXMLPolyDataWriter()
         writer.SetFileName(str(tmp))
         writer.SetInputData(poly)
         writer.SetDataModeToAppended()
-        writer.SetCompressorTypeToZLib()
+        writer.SetCompressorTypeToNone()
+        writer.EncodeAppendedDataOff()
         if writer.Write() != 1:
             raise OSError(f"VTK could not write {path}")
     return path
@@ -106,9 +111,36 @@ def write_bonds(path: str | Path, snap: Snapshot, cell_data: Mapping[str, np.nda
     return _write(poly, Path(path))
 
 
+SERIES = ("particles", "bonds", "walls")  # one .pvd each
+WALL_PARTS = {"substrate": 0, "plate": 1, "box": 2}
+_BOX_EDGES = np.array([[0, 1], [1, 3], [3, 2], [2, 0], [4, 5], [5, 7], [7, 6], [6, 4], [0, 4], [1, 5], [2, 6], [3, 7]])
+
+
+def write_walls(path: str | Path, box: np.ndarray, plate_z: float = float("nan")) -> Path:
+    """The substrate (z = 0) and, when plate_z is finite, the plate as quads over the periodic
+    cell [0, L_x] x [0, L_y], and the box outline up to max(box height, plate) as 12 lines (m);
+    cell data `part` (WALL_PARTS) and `z_m`."""
+    lx, ly, lz = (float(v) for v in box)
+    heights = [0.0] + ([float(plate_z)] if np.isfinite(plate_z) else [])
+    top = max([lz] + heights)
+    corners = np.array([[x, y] for y in (0.0, ly) for x in (0.0, lx)])  # 0 (0,0), 1 (x,0), 2 (0,y), 3 (x,y)
+    quads = np.concatenate([np.column_stack([corners, np.full(4, z)]) for z in heights])
+    cube = np.concatenate([np.column_stack([corners, np.full(4, z)]) for z in (0.0, top)])
+    poly = vtkPolyData()
+    poly.SetPoints(_points(np.concatenate([quads, cube])))
+    poly.SetPolys(_cells(np.arange(4 * len(heights)).reshape(-1, 4)[:, [0, 1, 3, 2]]))
+    poly.SetLines(_cells(_BOX_EDGES + len(quads)))
+    # VTK orders the cells of a polydata verts, lines, polys, strips: the box edges come first
+    part = np.concatenate([np.full(12, WALL_PARTS["box"]), [WALL_PARTS["substrate"], WALL_PARTS["plate"]][:len(heights)]])
+    z = np.concatenate([np.full(12, np.nan), heights])
+    poly.GetCellData().AddArray(_array("part", part.astype(np.int32)))
+    poly.GetCellData().AddArray(_array("z_m", z))
+    return _write(poly, Path(path))
+
+
 def write_pvd(path: str | Path, entries: list[tuple[float, str]]) -> Path:
     """A ParaView collection: (time in s, file name relative to the .pvd) per entry."""
-    rows = "\n".join(f'    <DataSet timestep="{t:.9g}" group="" part="0" file={quoteattr(f)}/>'
+    rows = "\n".join(f'    <DataSet timestep="{t:.17g}" group="" part="0" file={quoteattr(f)}/>'
                      for t, f in entries)
     text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
             f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")
@@ -232,15 +264,87 @@ def read_polydata(path: str | Path) -> dict[str, np.ndarray]:
 
 def export_vtk(snap: Snapshot, folder: str | Path, name: str = "particles") -> list[Path]:
     """`<name>.vtp` (particles) and `particles.pvd`, its series; with bonds `<name>_bonds.vtp`
-    and `bonds.pvd`; each series at the snapshot's time (meta 'time', s; 0 when absent). One
+    and `bonds.pvd`; `walls.vtp` (the substrate, the plate where the state has one, the box) and
+    `walls.pvd`; each series at the snapshot's time (meta 'time_s', s; 0 when absent). One
     series per kind of dataset: ParaView reads a collection of several files of one time step as
     one multiblock, and a glyph filter scaled by the particles' `diameter` then finds no such
-    array on the bonds block and draws unit spheres."""
+    array on the bonds block and draws unit spheres. Then `open_in_paraview.py`, showing the
+    frames a DEM stage wrote into the folder, or these files (`series_to_show`)."""
     folder = Path(folder)
-    t = float(snap.meta.get("time", 0.0))
+    t = float(snap.meta.get("time_s", 0.0))
     particles = write_particles(folder / f"{name}.vtp", snap)
     written = [particles, write_pvd(folder / "particles.pvd", [(t, particles.name)])]
     if snap.n_bonds:
         bonds = write_bonds(folder / f"{name}_bonds.vtp", snap)
         written += [bonds, write_pvd(folder / "bonds.pvd", [(t, bonds.name)])]
-    return written
+    walls = write_walls(folder / "walls.vtp", snap.box, snap.plate_z)
+    written += [walls, write_pvd(folder / "walls.pvd", [(t, walls.name)])]
+    return written + [write_paraview_script(folder / "open_in_paraview.py", series_to_show(folder))]
+
+
+def series_to_show(folder: str | Path) -> dict[str, str]:
+    """The series a ParaView script in `folder` opens: the frames of the last DEM stage that
+    wrote some there (compaction, else relax; of a series' last run), else the state's own;
+    paths relative to `folder`."""
+    folder = Path(folder)
+    for stage in ("compaction", "relax"):
+        runs = sorted((folder / stage).glob("run_*/particles.pvd"), key=lambda p: int(p.parent.name[4:]))
+        found = runs[-1].parent if runs else folder / stage
+        if (found / "particles.pvd").is_file():
+            break
+    else:
+        found = folder
+    return {name: (found / f"{name}.pvd").relative_to(folder).as_posix() for name in SERIES
+            if (found / f"{name}.pvd").is_file()}
+
+
+_PARAVIEW_SCRIPT = '''"""Open this run in ParaView (5.10 or newer): `pvpython {name}` from this folder (the window stays
+open), or in ParaView Tools > Python Shell > Run Script. Written by taichi-dem's export stage.
+
+Particles: spheres (Glyph, Sphere of radius 0.5 scaled by `diameter`) coloured by `component`;
+bridges: lines coloured by `intact`; walls: the substrate and the plate as quads, the periodic
+box as lines. Lengths are in metres. Press Play to run through a time series.
+"""
+import os
+import sys
+
+from paraview.simple import (ColorBy, GetActiveViewOrCreate, GetAnimationScene, Glyph, Interact, PVDReader,
+                             Render, ResetCamera, Show)
+
+HERE = os.path.dirname(os.path.abspath(__file__)) if "__file__" in globals() else os.getcwd()
+SERIES = {series!r}
+
+view = GetActiveViewOrCreate("RenderView")
+particles = PVDReader(registrationName="particles", FileName=os.path.join(HERE, SERIES["particles"]))
+spheres = Glyph(registrationName="spheres", Input=particles, GlyphType="Sphere")
+spheres.ScaleArray = ["POINTS", "diameter"]
+spheres.ScaleFactor = 1.0
+spheres.GlyphMode = "All Points"
+spheres.GlyphType.Radius = 0.5
+ColorBy(Show(spheres, view), ("POINTS", "component"))
+if "bonds" in SERIES:
+    bonds = PVDReader(registrationName="bonds", FileName=os.path.join(HERE, SERIES["bonds"]))
+    ColorBy(Show(bonds, view), ("CELLS", "intact"))
+walls = PVDReader(registrationName="walls", FileName=os.path.join(HERE, SERIES["walls"]))
+wall_display = Show(walls, view)
+ColorBy(wall_display, ("CELLS", "part"))
+wall_display.Opacity = 0.35
+GetAnimationScene().UpdateAnimationUsingDataTimeSteps()
+view.CameraPosition = [0.5, -3.0, 0.6]
+view.CameraFocalPoint = [0.5, 0.5, 0.4]
+view.CameraViewUp = [0.0, 0.0, 1.0]
+ResetCamera(view)
+Render(view)
+if sys.argv and sys.argv[0].endswith("{name}"):  # run by pvpython: keep the window open
+    Interact(view)
+'''
+
+
+def write_paraview_script(path: str | Path, series: Mapping[str, str]) -> Path:
+    """A ParaView Python script at `path` that shows the series {"particles", "bonds" (optional),
+    "walls"} (paths relative to the script's folder) with glyphs (docs/viewing.md)."""
+    path = Path(path)
+    missing = [f for f in series.values() if not (path.parent / f).is_file()]
+    if missing or not {"particles", "walls"} <= set(series):
+        raise ValueError(f"ParaView script {path}: series {dict(series)} incomplete or missing {missing}")
+    return write_text(path, _PARAVIEW_SCRIPT.format(name=path.name, series=dict(series)))

@@ -478,10 +478,26 @@ class AnalysisSection(Section):
 
 
 class ExportSection(Section):
-    """What the export stage writes."""
+    """What the export stage writes (vtk/particles.pvd, bonds.pvd, walls.pvd and
+    vtk/open_in_paraview.py; state.data with `lammps`), and what the DEM stages show as they run
+    (docs/viewing.md): with `frames_every` (simulated time, e.g. "0.1 ns") or `frames_every_steps`
+    (default neither) the relax and compaction stages write particle, bond and wall frames into
+    vtk/<stage>/ with their .pvd series; with `movie` the compaction stage writes
+    plots/compaction.gif, a side view of up to `movie_frames` frames spread over the run."""
 
     vtk: StrictBool = True
     lammps: StrictBool = False
+    frames_every: Annotated[Time, Field(gt=0)] | None = None
+    frames_every_steps: Annotated[int, Field(ge=1)] | None = None
+    movie: StrictBool = True
+    movie_frames: Annotated[int, Field(ge=2, le=1000)] = 60
+
+    @model_validator(mode="after")
+    def _one_interval(self) -> "ExportSection":
+        if self.frames_every is not None and self.frames_every_steps is not None:
+            raise ValueError("frames_every and frames_every_steps both given: set one (a simulated time or a "
+                             "number of steps)")
+        return self
 
 
 class Config(Section):

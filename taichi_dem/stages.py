@@ -43,6 +43,40 @@ def _save_failure(ctx: RunContext, failure: SceneFailure, records_csv: str) -> N
                               f"{ctx.folder}") from None
 
 
+def _side_views(ctx: RunContext, stage: str, states: list[tuple[str, Snapshot]]) -> Path:
+    """plots/film_side_<stage>.png: the films `states` (title, state) seen from the side, on
+    one height scale."""
+    from taichi_dem.analysis.plots import film_side_views
+    from taichi_dem.analysis.projection import particle_colours, side_view
+    from taichi_dem.measure import film_height
+
+    tops = [float(np.max(s.pos[:, 2] + s.radius)) for _, s in states]
+    plates = [s.plate_z for _, s in states if np.isfinite(s.plate_z)]
+    z_top = 1.05 * max(tops + plates)
+    panels = []
+    for title, s in states:
+        image, extent = side_view(s.pos, s.radius, float(s.box[0]), z_top, particle_colours(s.component, s.aggregate))
+        height = film_height(s.pos * 1e9, s.radius * 1e9, ctx.config.analysis.height_quantile)
+        panels.append((title, image, tuple(v * 1e9 for v in extent), height, s.plate_z * 1e9))
+    return film_side_views(ctx.folder / "plots" / f"film_side_{stage}.png", panels)
+
+
+def _frames(ctx: RunContext, stage: str, snap: Snapshot, runs: int = 1, movie_top: float | None = None,
+            fallback_steps: int = 1000):
+    """The frame sink of a DEM stage ([export] frames_every / frames_every_steps into vtk/<stage>/;
+    with `movie_top` (m, the height it spans) and export.movie, the side-view movie), or None
+    when the stage has nothing to show."""
+    from taichi_dem.analysis.frames import SideMovie, StageFrames
+    from taichi_dem.analysis.projection import particle_colours
+
+    cfg = ctx.config.export
+    movie = SideMovie(ctx.folder / "plots" / f"{stage}_frames", cfg.movie_frames, float(snap.box[0]), movie_top,
+                      particle_colours(snap.component, snap.aggregate)) if movie_top is not None and cfg.movie else None
+    sink = StageFrames(ctx.folder / "vtk" / stage if cfg.vtk else None, cfg.frames_every, cfg.frames_every_steps, runs,
+                       movie, fallback_steps)
+    return sink if sink.writes_vtk or movie is not None else None
+
+
 def particles_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Random polydisperse particle set (config section [particles])."""
     from taichi_dem.generation.random_particles import random_particles
@@ -98,7 +132,6 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
 def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Ballistic deposition of the previous stage's aggregates (config section [film])."""
     from taichi_dem.analysis.contacts import contact_pairs
-    from taichi_dem.analysis.plots import film_side_view
     from taichi_dem.generation.deposition import film_of_aggregates, monte_carlo_porosity
 
     snap = _need(snapshot, "film")
@@ -114,8 +147,7 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
     porosity, porosity_error = monte_carlo_porosity(film.pos * 1e9, film.radius * 1e9, (wx, wy), height,
                                                     cfg.porosity_samples, ctx.config.run.seed)
     contacts = contact_pairs(film, agg_cfg.contact_factor)
-    film_side_view(ctx.folder / "plots" / "film_side.png", film.pos[:, 0] * 1e9, film.pos[:, 2] * 1e9, film.radius * 1e9,
-                   film.aggregate, wx, height)
+    _side_views(ctx, "film", [("as deposited", film)])
     between = film.aggregate[contacts[:, 0]] != film.aggregate[contacts[:, 1]]
     return film, {
         "particles": film.n, "aggregates": used, "aggregates_left_out": offered - used,
@@ -164,14 +196,19 @@ def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, d
 
     snap = _need(snapshot, "relax")
     task = ctx.progress.add_task("relax", total=1.0)
+    frames = _frames(ctx, "relax", snap, fallback_steps=ctx.config.relax.record_every)
     try:
         out, results, records, breaks = relax(snap, ctx.config, checkpoints=ctx.checkpoints("relax"),
                                               progress=lambda f, text: ctx.progress.update(task, completed=f,
-                                                                                           description=text))
+                                                                                           description=text),
+                                              frames=frames)
     except SceneFailure as failure:
         _save_failure(ctx, failure, "relax.csv")
     write_csv(ctx.folder / "relax.csv", records)
     write_csv(ctx.folder / "broken_bridges.csv", breaks)
+    _side_views(ctx, "relax", [("before relax", snap), ("relaxed", out)])
+    if frames is not None:
+        results["frames"] = frames.describe(ctx.folder)
     if not results["relaxed"]:
         log.warning("relax: not at rest after relax.max_time: %s; raise relax.max_time or "
                     "relax.background_damping", _unrest(results))
@@ -192,10 +229,14 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     cfg = ctx.config.compaction
     task = ctx.progress.add_task("compaction (driven plate)" if cfg.control == "displacement" else
                                  f"compaction ({len(cfg.pressures)} pressure(s))", total=1.0)
+    top = float(np.max(snap.pos[:, 2] + snap.radius))
+    plate_start = top + cfg.start_gap if cfg.plate_start is None else cfg.plate_start
+    n_runs = len(cfg.pressures) if cfg.control == "force" else 1
+    frames = _frames(ctx, "compaction", snap, n_runs, 1.05 * max(top, plate_start), cfg.record_every)
     try:
         runs = compact(snap, ctx.config, progress=lambda f, text: ctx.progress.update(task, completed=f,
                                                                                        description=text),
-                       checkpoints=ctx.checkpoints("compaction"))
+                       checkpoints=ctx.checkpoints("compaction"), frames=frames)
     except SceneFailure as failure:
         _save_failure(ctx, failure, "compaction.csv")
     records, breaks = series_columns([r.records for r in runs]), series_columns([r.breaks for r in runs])
@@ -216,11 +257,18 @@ def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
                                         np.array([r.results["pressure_target_Pa"] for r in runs]),
                                         np.array([r.results["broken_bridges"] for r in runs]),
                                         runs[0].results["bridges"], cfg.series)
+    _side_views(ctx, "compaction", [("before compaction", snap)] + [(f"after {label(r)}", r.snapshot) for r in runs])
+    extra = {}
+    if frames is not None:
+        extra["frames"] = frames.describe(ctx.folder)
+        if frames.movie is not None:
+            movie = frames.movie.finish(ctx.folder / "plots" / "compaction.gif")
+            extra["movie"] = movie.relative_to(ctx.folder).as_posix() if movie is not None else None
     for r in runs:
         if not r.results["relaxed"]:
             log.warning("compaction (%s): not at rest after compaction.relax.max_time: %s; raise it or "
                         "compaction.relax.background_damping", label(r), _unrest(r.results))
-    return runs[-1].snapshot, {"series": cfg.series, "runs": [r.results for r in runs]}
+    return runs[-1].snapshot, {"series": cfg.series, "runs": [r.results for r in runs], **extra}
 
 
 def analysis_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
@@ -240,7 +288,9 @@ def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, 
     from taichi_dem.lammps_data import write_data
 
     snap = _need(snapshot, "export")
-    files = [p.relative_to(ctx.folder).as_posix() for p in export_vtk(snap, ctx.folder / "vtk")]
+    files = []
+    if ctx.config.export.vtk:
+        files = [p.relative_to(ctx.folder).as_posix() for p in export_vtk(snap, ctx.folder / "vtk")]
     if ctx.config.export.lammps:
         style = "bpm/sphere" if snap.n_bonds else "sphere"
         density = np.array([v["density"] for v in registry.component_values(ctx.config.contact)])[snap.component]

@@ -68,6 +68,31 @@ def test_resume_from_a_checkpoint_is_bit_identical(uninterrupted, tmp_path, monk
     assert attempts[0]["started_utc"] <= attempts[1]["started_utc"]
 
 
+def test_frames_change_nothing_and_a_resumed_run_writes_the_same_frames(uninterrupted, tmp_path, monkeypatch):
+    """Frames every 300 steps (the records come every 500): the relaxed state and relax.csv are
+    those of the run without frames; stopped at a safe point and resumed, the run ends with the
+    frames and series of an uninterrupted one, file for file."""
+    frames = ["--set", "export.frames_every_steps=300"]
+    whole = tmp_path / "whole"
+    assert run_relax(whole, *frames) == 0
+    a, b = load_snapshot(uninterrupted / "state_relax.npz"), load_snapshot(whole / "state_relax.npz")
+    assert np.array_equal(a.pos, b.pos) and np.array_equal(a.vel, b.vel)
+    assert (whole / "relax.csv").read_text() == (uninterrupted / "relax.csv").read_text()
+    written = sorted(p.name for p in (whole / "vtk" / "relax").iterdir())
+    steps = json.loads((whole / "results.json").read_text())["relax"]["steps"]
+    at = list(range(0, steps + 1, 300)) + ([steps] if steps % 300 else [])  # every 300 steps and the end
+    assert written == sorted([f"{k}.pvd" for k in ("bonds", "particles", "walls")] +
+                             [f"{k}_{step:09d}.vtp" for k in ("bonds", "particles", "walls") for step in at])
+    out = tmp_path / "resumed"
+    signal_at_safe_point(monkeypatch, 3)
+    assert run_relax(out, *frames) == 130
+    monkeypatch.undo()
+    assert run_relax(out, *frames, "--resume") == 0
+    assert sorted(p.name for p in (out / "vtk" / "relax").iterdir()) == written
+    for name in written:
+        assert (out / "vtk" / "relax" / name).read_bytes() == (whole / "vtk" / "relax" / name).read_bytes(), name
+
+
 def test_checkpoint_round_trip_and_config_check(tmp_path):
     arrays = {"sim.state.pos": np.arange(6.0).reshape(2, 3), "records.phase": np.array(["load", "hold"])}
     Checkpoints(tmp_path / "checkpoint_x.npz", 1.0, "abc").write(arrays, {"step": 7})

@@ -16,7 +16,7 @@ CONFIG = """
 [run]
 name = "compaction_test"
 seed = 5
-stages = ["aggregates", "film", "compaction", "analysis"]
+stages = ["aggregates", "film", "compaction", "analysis", "export"]
 
 [aggregates]
 count = 12
@@ -50,7 +50,12 @@ grid_spacing = "2 nm"
 
 [analysis.resistance]
 enabled = false
+
+[export]
+frames_every_steps = 1000
+movie_frames = 20
 """
+FRAME_EVERY = 1000  # steps: every other record
 
 
 @pytest.fixture(scope="module")
@@ -129,6 +134,103 @@ def test_analysis_sees_the_compacted_film(compacted):
     before = results["film"]["porosity"]
     after = results["analysis"]["porosity"]["porosity"]
     assert after < before - 0.02
+
+
+def frame_series(out, name):
+    """(time, step, file) of each dataset of vtk/compaction/<name>.pvd."""
+    import xml.etree.ElementTree as ET
+
+    sets = ET.parse(out / "vtk" / "compaction" / f"{name}.pvd").getroot().findall("./Collection/DataSet")
+    return [(float(d.get("timestep")), int(d.get("file").rsplit("_", 1)[1][:-4]), out / "vtk" / "compaction" / d.get("file"))
+            for d in sets]
+
+
+def test_frames_follow_the_compaction_in_simulated_time(compacted):
+    """vtk/compaction/: a frame every 1000 steps, at the start and at the end, timestep = step x
+    dt; the walls frame has the plate where compaction.csv has it, the bonds frame the intact
+    bridges it counts; every particle frame carries the arrays the README names."""
+    from taichi_dem.analysis.vtk_io import WALL_PARTS, read_polydata
+
+    out, results, records, _ = compacted
+    run = results["compaction"]["runs"][0]
+    dt = run["time_s"] / run["steps"]
+    series = {name: frame_series(out, name) for name in ("particles", "bonds", "walls")}
+    steps = [s for _, s, _ in series["particles"]]
+    assert steps == list(range(0, run["steps"], FRAME_EVERY)) + [run["steps"]]
+    assert all([s for _, s, _ in series[k]] == steps for k in series)
+    np.testing.assert_allclose([t for t, _, _ in series["particles"]], np.array(steps) * dt, rtol=1e-12)
+    assert results["compaction"]["frames"] == {"every_steps": FRAME_EVERY, "frames": {"vtk/compaction": len(steps)}}
+    by_step = {int(r["step"]): r for r in records}  # the last record of a step (phase ends add one)
+    n = load_snapshot(out / "state_film.npz").n
+    checked = 0
+    for (_, step, particles), (_, _, bonds), (_, _, walls) in zip(*series.values()):
+        p = read_polydata(particles)
+        assert len(p["points"]) == n and all(k in p for k in ("diameter", "velocity", "force_magnitude", "coordination",
+                                                                "component", "aggregate"))
+        np.testing.assert_allclose(p["force_magnitude"], np.linalg.norm(p["force"], axis=1))
+        w = read_polydata(walls)
+        plate = w["z_m"][w["part"] == WALL_PARTS["plate"]]
+        if step in by_step:
+            row = by_step[step]
+            assert plate == pytest.approx(float(row["plate_z_m"]), rel=1e-12)
+            assert int(read_polydata(bonds)["intact"].sum()) == int(row["intact_bridges"])
+            checked += 1
+    assert checked >= len(steps) - 2
+
+
+def test_frames_count_contacts_and_bridge_stresses_as_the_model_does(compacted):
+    """The last frame: coordination recounted by brute force from its positions (1.01 rule,
+    periodic in x and y); every intact bridge within its strengths (it would have broken),
+    the tensile ratio (axial + bending) / sigma_c with the config's sigma_c; broken bridges carry
+    no stress and the time broken_bridges.csv logs for them."""
+    from taichi_dem.analysis.vtk_io import read_polydata
+
+    out, results, _, breaks = compacted
+    (_, _, particles), (t_end, _, bonds) = frame_series(out, "particles")[-1], frame_series(out, "bonds")[-1]
+    p, b = read_polydata(particles), read_polydata(bonds)
+    box = load_snapshot(out / "state_film.npz").box
+    d = p["points"][:, None, :] - p["points"][None, :, :]
+    d[..., :2] -= box[:2] * np.round(d[..., :2] / box[:2])
+    touching = np.linalg.norm(d, axis=-1) < 1.01 * (p["radius"][:, None] + p["radius"][None, :])
+    np.fill_diagonal(touching, False)
+    assert np.array_equal(p["coordination"], touching.sum(axis=1)) and p["coordination"].sum() > 0
+    intact = b["intact"] == 1
+    assert (b["tensile_ratio"][intact] <= 1.0).all() and (b["shear_ratio"][intact] <= 1.0).all()
+    fibre = b["axial_stress_Pa"] + b["bending_stress_Pa"]
+    loaded = intact & (np.abs(b["tensile_ratio"]) > 1e-3)
+    assert loaded.sum() > 10
+    np.testing.assert_allclose(fibre[loaded] / b["tensile_ratio"][loaded], 4.2e9, rtol=1e-9)  # the default sigma_c
+    assert np.isnan(b["axial_stress_Pa"][~intact]).all() and np.isnan(b["broken_time_s"][intact]).all()
+    logged = {int(r["bond"]): float(r["time_s"]) for r in breaks}
+    assert sorted(logged) == list(np.flatnonzero(~intact))
+    np.testing.assert_allclose(b["broken_time_s"][~intact], [logged[k] for k in np.flatnonzero(~intact)], rtol=1e-12)
+    assert (b["broken_time_s"][~intact] <= t_end).all()
+
+
+def test_pictures_of_the_compaction(compacted):
+    """plots/film_side_compaction.png (before and after) and plots/compaction.gif: the side view
+    of frames spread over the run, at most 2 x movie_frames (+ the end), the plate coming down;
+    the frame pictures removed once joined; the ParaView script opens the compaction's frames."""
+    from PIL import Image
+
+    from taichi_dem.analysis.frames import PLATE_GREY
+
+    out, results, _, _ = compacted
+    assert_plot(out / "plots" / "film_side_compaction.png", coloured=0.02)
+    assert results["compaction"]["movie"] == "plots/compaction.gif"
+    assert not (out / "plots" / "compaction_frames").exists()
+    movie = Image.open(out / "plots" / "compaction.gif")
+    assert 8 <= movie.n_frames <= 2 * 20 + 1
+    plate_rows = []
+    for k in range(movie.n_frames):
+        movie.seek(k)
+        image = np.asarray(movie.convert("RGB"))
+        grey = (np.abs(image.astype(int) - PLATE_GREY).max(axis=2) <= 2).mean(axis=1) > 0.99
+        plate_rows.append(np.flatnonzero(grey).max())
+    low = int(np.argmax(plate_rows))  # the plate's face, in image rows from the top: lowest at the hold
+    assert plate_rows[low] > plate_rows[0] + 10 and low < movie.n_frames - 1 and plate_rows[-1] < plate_rows[low]
+    script = (out / "vtk" / "open_in_paraview.py").read_text()
+    assert "'particles': 'compaction/particles.pvd'" in script
 
 
 def pressed(snap, mode, steps, speed=0.05):

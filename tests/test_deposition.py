@@ -110,7 +110,7 @@ def test_porosity_in_the_ballistic_range(film):
     assert between.sum() > 0
     assert results["coordination"]["non_bonded"] == pytest.approx(2 * between.sum() / snap.n, rel=1e-12)
     assert results["coordination"]["bonded"] == pytest.approx(2 * snap.n_bonds / snap.n, rel=1e-12)
-    assert_plot(out / "plots" / "film_side.png", coloured=0.05)  # the particles
+    assert_plot(out / "plots" / "film_side_film.png", coloured=0.05)  # the particles
 
 
 def test_monte_carlo_porosity_of_a_known_packing(backend):

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from helpers import assert_plot
 from taichi_dem.cli import main
 from taichi_dem.config import embedded_config_path
 from taichi_dem.snapshot import load_snapshot
@@ -32,6 +33,8 @@ def test_relax_small_film_comes_to_rest(backend, tmp_path):
     assert max(float(r["max_overlap_m"]) for r in rows) < 0.72e-9  # cores never touch
     before, after = load_snapshot(out / "state_film.npz"), load_snapshot(out / "state_relax.npz")
     assert after.n == before.n and np.array_equal(after.bonds, before.bonds)
+    assert_plot(out / "plots" / "film_side_relax.png", coloured=0.05)  # before and after, side by side
+    assert "frames" not in result and not (out / "vtk" / "relax").exists()  # no frames asked for
     assert after.meta["step"] == result["steps"] and after.bond_intact.all()
     # at rest is close to a fixed point: relaxed again, the film is at rest within three checks
     # and moves by a fraction of what it moved to get there (measured: 1,500 steps, 0.30 nm

@@ -4,7 +4,10 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from taichi_dem.analysis.vtk_io import ImageStream, export_vtk, read_image, read_polydata, write_bonds, write_particles
+from pathlib import Path
+
+from taichi_dem.analysis.vtk_io import (WALL_PARTS, ImageStream, export_vtk, read_image, read_polydata, write_bonds,
+                                        write_particles, write_walls)
 from helpers import make_snapshot
 
 
@@ -43,15 +46,95 @@ def test_bonds_read_back(tmp_path):
 
 
 def test_export_writes_a_series_per_kind_of_dataset(tmp_path):
-    s = make_snapshot(n=10, m=2).with_meta(time=2.5e-9)
+    s = make_snapshot(n=10, m=2).with_meta(time_s=2.5e-9)
     files = export_vtk(s, tmp_path / "vtk")
-    assert [f.name for f in files] == ["particles.vtp", "particles.pvd", "particles_bonds.vtp", "bonds.pvd"]
-    for series, member in (("particles.pvd", "particles.vtp"), ("bonds.pvd", "particles_bonds.vtp")):
+    assert [f.name for f in files] == ["particles.vtp", "particles.pvd", "particles_bonds.vtp", "bonds.pvd",
+                                       "walls.vtp", "walls.pvd", "open_in_paraview.py"]
+    for series, member in (("particles.pvd", "particles.vtp"), ("bonds.pvd", "particles_bonds.vtp"),
+                           ("walls.pvd", "walls.vtp")):
         sets = ET.parse(tmp_path / "vtk" / series).getroot().findall("./Collection/DataSet")
         assert [d.get("file") for d in sets] == [member] and float(sets[0].get("timestep")) == 2.5e-9
     assert sorted(p.name for p in (tmp_path / "vtk").iterdir()) == sorted(f.name for f in files)
-    assert [f.name for f in export_vtk(make_snapshot(n=10, m=0), tmp_path / "free")] == ["particles.vtp",
-                                                                                        "particles.pvd"]
+    assert [f.name for f in export_vtk(make_snapshot(n=10, m=0), tmp_path / "free")] == [
+        "particles.vtp", "particles.pvd", "walls.vtp", "walls.pvd", "open_in_paraview.py"]
+
+
+@pytest.mark.parametrize("plate_z", [40e-9, float("nan")])
+def test_walls_are_quads_at_their_heights_and_the_box_is_outlined(tmp_path, plate_z):
+    """The substrate (and the plate) cover the periodic cell at their heights, the box outline
+    is 12 edges of the cell's length, up to the box height or the plate, whichever is higher."""
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+    box = np.array([30e-9, 20e-9, 25e-9])
+    reader = vtkXMLPolyDataReader()
+    reader.SetFileName(str(write_walls(tmp_path / "w.vtp", box, plate_z)))
+    reader.Update()
+    poly = reader.GetOutput()
+    plates = 1 if np.isfinite(plate_z) else 0
+    assert poly.GetNumberOfPolys() == 1 + plates and poly.GetNumberOfLines() == 12
+    data = read_polydata(tmp_path / "w.vtp")
+    points, part = data["points"], data["part"]
+    assert list(part) == [WALL_PARTS["box"]] * 12 + [WALL_PARTS["substrate"]] + [WALL_PARTS["plate"]] * plates
+    top = max(box[2], plate_z) if plates else box[2]
+    for k in range(poly.GetNumberOfCells()):
+        ids = poly.GetCell(k).GetPointIds()
+        corners = points[[ids.GetId(i) for i in range(ids.GetNumberOfIds())]]
+        if k < 12:  # an edge of the box: along one axis, its whole length
+            length = np.abs(corners[1] - corners[0])
+            assert np.count_nonzero(length) == 1 and length.max() in (box[0], box[1], top)
+        else:  # a wall: the cell at one height, a quad of area L_x L_y
+            z = 0.0 if part[k] == WALL_PARTS["substrate"] else plate_z
+            assert np.allclose(corners[:, 2], z) and data["z_m"][k] == z
+            edges = np.roll(corners, -1, axis=0) - corners
+            area = 0.5 * np.linalg.norm(np.cross(corners[2] - corners[0], corners[3] - corners[1]))
+            assert area == pytest.approx(box[0] * box[1]) and np.allclose(np.linalg.norm(edges, axis=1)[[0, 2]], box[0])
+
+
+def test_paraview_script_opens_the_series_with_glyphs_of_the_particles_size(tmp_path, monkeypatch):
+    """vtk/open_in_paraview.py run against a stand-in for paraview.simple that records what it
+    is asked: it opens files that exist, glyphs spheres of radius 0.5 scaled by `diameter` at
+    factor 1 (the particle: test_glyphs_scaled_by_diameter...), colours by component, shows
+    the bonds and the walls. ParaView itself is not installed here."""
+    import runpy
+    import sys
+    import types
+
+    calls = []
+
+    class Proxy(types.SimpleNamespace):
+        def __init__(self, kind, **kw):
+            if "GlyphType" in kw:  # ParaView makes the named glyph source a proxy of its own
+                kw["GlyphType"] = Proxy(kw["GlyphType"])
+            super().__init__(kind=kind, **kw)
+            calls.append(self)
+
+        def __getattr__(self, name):  # sub-proxies (GlyphType.Radius), display properties, methods
+            value = Proxy(name)
+            object.__setattr__(self, name, value)
+            return value
+
+        def __call__(self, *args, **kw):
+            calls.append((self.kind, args))
+
+    simple = types.ModuleType("paraview.simple")
+    for name in ("PVDReader", "Glyph", "Show", "GetActiveViewOrCreate", "GetAnimationScene"):
+        setattr(simple, name, lambda *a, _n=name, **kw: Proxy(_n, args=a, **kw))
+    for name in ("ColorBy", "Render", "ResetCamera", "Interact"):
+        setattr(simple, name, lambda *a, _n=name, **kw: calls.append((_n, a)))
+    monkeypatch.setitem(sys.modules, "paraview", types.ModuleType("paraview"))
+    monkeypatch.setitem(sys.modules, "paraview.simple", simple)
+    folder = tmp_path / "vtk"
+    script = [f for f in export_vtk(make_snapshot(n=10, m=2), folder) if f.suffix == ".py"][0]
+    runpy.run_path(str(script))
+    readers = [c for c in calls if isinstance(c, Proxy) and c.kind == "PVDReader"]
+    assert sorted(r.registrationName for r in readers) == ["bonds", "particles", "walls"]
+    assert all((folder / r.FileName).is_file() and Path(r.FileName).parent == folder for r in readers)
+    glyph = next(c for c in calls if isinstance(c, Proxy) and c.kind == "Glyph")
+    assert glyph.Input.registrationName == "particles"
+    assert glyph.GlyphType.kind == "Sphere" and glyph.GlyphType.Radius == 0.5
+    assert glyph.ScaleArray == ["POINTS", "diameter"] and glyph.ScaleFactor == 1.0 and glyph.GlyphMode == "All Points"
+    colours = [c[1][1] for c in calls if isinstance(c, tuple) and c[0] == "ColorBy"]
+    assert colours == [("POINTS", "component"), ("CELLS", "intact"), ("CELLS", "part")]
 
 
 def test_glyphs_scaled_by_diameter_span_the_film_not_unit_spheres(tmp_path):

@@ -34,6 +34,7 @@ from taichi_dem.config import Config
 from taichi_dem.dem import InstabilityError, Simulation, simulation_for, viscous_drag
 from taichi_dem.physics.walls import Plate
 from taichi_dem.scenes import SceneFailure, failed_snapshot
+from taichi_dem.scenes.frames import CONTACT_FACTOR, Frame, FrameSink, advance
 from taichi_dem.scenes.relax import at_rest
 from taichi_dem.snapshot import Snapshot, snapshot_arrays, snapshot_from_arrays
 from taichi_dem.units import Dim, to_kernel, to_si
@@ -41,7 +42,6 @@ from taichi_dem.units import Dim, to_kernel, to_si
 RECORD_COLUMNS = ("run", "pressure_target_Pa", "phase", "step", "time_s", "plate_z_m", "plate_stress_Pa",
                   "substrate_stress_Pa", "film_height_m", "extent_z_m", "kinetic_energy_J", "bridge_energy_J",
                   "intact_bridges", "broken_bridges", "contacts")
-CONTACT_FACTOR = 1.01  # the contact rule of the analysis (docs/analysis.md)
 SERVO_GAIN = 0.5  # proportional part of the plate servo: the fraction of the stiffness-cancelling move
 PHASES = ("load", "hold", "unload", "relax")
 Progress = Callable[[float, str], None]  # (fraction done, what is happening)
@@ -63,9 +63,10 @@ class CompactionResult:
 
 
 def compact(snap: Snapshot, config: Config, progress: Progress | None = None,
-            checkpoints: Checkpoints | None = None) -> list[CompactionResult]:
+            checkpoints: Checkpoints | None = None, frames: FrameSink | None = None) -> list[CompactionResult]:
     """Run the protocol for every pressure of compaction.pressures (a series), from the stage's
-    checkpoint when `checkpoints` holds one, writing checkpoints as it goes."""
+    checkpoint when `checkpoints` holds one, writing checkpoints as it goes; `frames` gets the
+    film at its intervals, at the start and at the end of each pressure (`scenes.frames`)."""
     cfg = config.compaction
     targets = cfg.pressures if cfg.control == "force" else (math.nan,)
     saved = checkpoints.load() if checkpoints is not None else None
@@ -77,7 +78,7 @@ def compact(snap: Snapshot, config: Config, progress: Progress | None = None,
             def part(fraction: float, text: str, k: int = k) -> None:
                 if progress is not None:
                     progress((k + fraction) / len(targets), text)
-            protocol = _Protocol(start, config, k, targets[k], part, checkpoints, out)
+            protocol = _Protocol(start, config, k, targets[k], part, checkpoints, out, frames)
             try:
                 out.append(protocol.run(saved if saved is not None and saved[1]["index"] == k else None))
             except (InstabilityError, CompactionError) as exc:
@@ -116,6 +117,7 @@ class _Protocol:
     progress: Progress
     checkpoints: Checkpoints | None
     done: list[CompactionResult]
+    frames: FrameSink | None = None
     records: dict[str, list] = field(default_factory=lambda: {c: [] for c in RECORD_COLUMNS})
 
     def run(self, saved: tuple[dict[str, np.ndarray], dict] | None = None) -> CompactionResult:
@@ -125,6 +127,7 @@ class _Protocol:
         setup_s = time.perf_counter() - t0
         if saved is None:
             self._record()
+            self._frame()
         else:
             self._restore(*saved)
         driven = self.config.compaction.control == "displacement"
@@ -132,6 +135,8 @@ class _Protocol:
             self.sim.viscous = viscous_drag(self.config, phase)
             getattr(self, f"_{phase}_driven" if driven and phase in ("load", "hold") else f"_{phase}")()
             self.fresh = True
+        if self.frames is not None and self.sim.steps % self.frame_every:
+            self._frame()  # the end, when it is not a multiple of the interval
         wall_s = time.perf_counter() - t0
         sim, snap = self.sim, self.snap
         out = sim.snapshot(meta={**snap.meta, "scene": "compaction", "pressure_Pa": self.pressure})
@@ -166,6 +171,7 @@ class _Protocol:
         self.withdraw_speed = self.speed if cfg.withdraw_speed is None else to_kernel(cfg.withdraw_speed, Dim.VELOCITY)
         self.sim, self.step = simulation_for(snap, self.config, plate=self.plate,
                                              background_damping=to_kernel(cfg.loading_damping, Dim.ANGULAR_VELOCITY))
+        self.frame_every = self.frames.every(to_si(self.sim.dt, Dim.TIME)) if self.frames is not None else 0
         # the loop state of the phases: all of it goes into a checkpoint
         self.phase, self.phase_start, self.fresh = "load", 0.0, True
         self.plate_mass = self.target * to_kernel(cfg.servo_time, Dim.TIME) / self.speed
@@ -405,16 +411,21 @@ class _Protocol:
             self._safe_point()
 
     def _advance(self, steps: int) -> None:
-        """Run `steps` steps, recording whenever a multiple of compaction.record_every is passed."""
+        """Run `steps` steps, recording whenever a multiple of compaction.record_every is passed
+        and handing the frames their multiples of the frame interval."""
         every = self.config.compaction.record_every
-        sim = self.sim
-        while steps > 0:
-            chunk = min(steps, every - sim.steps % every)
-            sim.run(chunk, check=False)
-            steps -= chunk
-            if sim.steps % every == 0:
-                sim.check()
+
+        def stop() -> None:
+            if self.sim.steps % every == 0:
+                self.sim.check()
                 self._record()
+            if self.frame_every and self.sim.steps % self.frame_every == 0:
+                self._frame()
+        advance(self.sim, steps, (every, self.frame_every), stop, check=False)
+
+    def _frame(self) -> None:
+        if self.frames is not None:
+            self.frames(Frame(self.sim, "compaction", self.phase, self.index))
 
     def _limit(self, what: str, state: str, advice: str) -> None:
         if self.sim.time - self.phase_start > self.max_time:

@@ -17,6 +17,7 @@ from taichi_dem.config import Config, RelaxSection
 from taichi_dem.dem import InstabilityError, simulation_for, viscous_drag
 from taichi_dem.physics.walls import Plate
 from taichi_dem.scenes import SceneFailure, failed_snapshot
+from taichi_dem.scenes.frames import Frame, FrameSink, advance
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
 
@@ -29,10 +30,11 @@ def at_rest(energy: float, threshold: float, balance: dict, cfg: RelaxSection) -
 
 
 def relax(snap: Snapshot, config: Config, progress: Callable[[float, str], None] | None = None,
-          checkpoints: Checkpoints | None = None
+          checkpoints: Checkpoints | None = None, frames: FrameSink | None = None
           ) -> tuple[Snapshot, dict, dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Relax `snap` (from the stage's checkpoint when `checkpoints` holds one, writing
-    checkpoints as it goes); returns the relaxed snapshot, a results dict, the records (columns
+    checkpoints as it goes; `frames` gets the state at its intervals, at the start and at the
+    end, `scenes.frames`); returns the relaxed snapshot, a results dict, the records (columns
     of relax.csv, SI) taken every relax.record_every steps and the bridge breaks (columns of
     broken_bridges.csv)."""
     cfg = config.relax
@@ -50,6 +52,13 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float, str], None]
     if saved is not None:
         sim.restore_state(unprefixed("sim", saved[0]))
         records = {k: v.tolist() for k, v in unprefixed("records", saved[0]).items()}
+    every = frames.every(to_si(sim.dt, Dim.TIME)) if frames is not None else 0
+
+    def frame() -> None:
+        if frames is not None:
+            frames(Frame(sim, "relax", "relax"))
+    if saved is None:
+        frame()
 
     def payload() -> tuple[dict[str, np.ndarray], dict]:
         return {**prefixed("sim", sim.save_state()), **prefixed("records", records)}, \
@@ -57,7 +66,7 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float, str], None]
     with interrupts.deferred():
         while True:
             try:
-                sim.run(cfg.record_every)
+                overlap = advance(sim, cfg.record_every, (every,), frame)
             except InstabilityError as exc:
                 raise SceneFailure(exc, failed_snapshot(sim, {**snap.meta, "scene": "relax"}), sim.steps,
                                    {k: np.asarray(v) for k, v in records.items()}, sim.breaks()) from None
@@ -65,7 +74,7 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float, str], None]
             records["step"].append(sim.steps)
             records["time_s"].append(to_si(sim.time, Dim.TIME))
             records["kinetic_energy_J"].append(to_si(energy, Dim.ENERGY))
-            records["max_overlap_m"].append(to_si(sim.max_overlap_seen(), Dim.LENGTH))
+            records["max_overlap_m"].append(to_si(overlap, Dim.LENGTH))
             records["substrate_force_N"].append(balance["substrate_force_N"])
             records["force_ratio"].append(balance["force_ratio"])
             records["wall_imbalance"].append(balance["wall_imbalance"])
@@ -76,6 +85,8 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float, str], None]
             if relaxed or sim.time >= max_time:
                 break
             safe_point(checkpoints, payload)
+    if frames is not None and sim.steps % every:
+        frame()  # the end, when it is not a multiple of the interval
     wall_s = time.perf_counter() - t0
     out = sim.snapshot(meta={**snap.meta, "scene": "relax"})
     results = {

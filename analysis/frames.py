@@ -1,0 +1,186 @@
+"""Sinks for the frames of a DEM stage (`taichi_dem.scenes.frames`; docs/viewing.md).
+
+`VtkFrames` writes every frame as `particles_<step>.vtp`, `bonds_<step>.vtp` and
+`walls_<step>.vtp` into a folder with their series `particles.pvd`, `bonds.pvd`, `walls.pvd`
+(timestep = the scene's simulated time, s), rewritten after each frame so that a killed run
+leaves series that open. `SideMovie` keeps side views of the film spread over the run (at most
+2 x `frames` of them: when there are more, every other one is dropped and the spacing doubles)
+as PNG files and joins them into a GIF at the end. `StageFrames` hands each frame to both.
+
+A resumed stage starts again at its checkpoint's step: each sink drops what it holds from that
+step on (frames of the killed run's future), so a resumed stage ends with the frames of an
+uninterrupted one.
+"""
+from __future__ import annotations
+
+import json
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from taichi_dem.analysis.projection import side_view
+from taichi_dem.analysis.vtk_io import SERIES, write_bonds, write_particles, write_pvd, write_walls
+from taichi_dem.files import atomic_path, write_text
+from taichi_dem.scenes.frames import Frame
+
+PLATE_GREY = (120, 120, 120)
+
+
+class VtkFrames:
+    """Frames of one run into `folder` (module docstring)."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        self.entries: dict[str, list[tuple[float, str, int]]] | None = None  # series: (time, file, step)
+
+    def _existing(self) -> dict[str, list[tuple[float, str, int]]]:
+        """The entries of the series a killed run left (none for a fresh folder)."""
+        out: dict[str, list[tuple[float, str, int]]] = {}
+        for name in SERIES:
+            path = self.folder / f"{name}.pvd"
+            sets = ET.parse(path).getroot().findall("./Collection/DataSet") if path.is_file() else []
+            out[name] = [(float(d.get("timestep")), d.get("file"), int(d.get("file").rsplit("_", 1)[1].split(".")[0]))
+                         for d in sets]
+        return out
+
+    def __call__(self, frame: Frame) -> None:
+        if self.entries is None:
+            self.entries = self._existing()
+        snap = frame.snapshot
+        force = frame.force_N
+        files = {"particles": write_particles(self.folder / f"particles_{frame.step:09d}.vtp", snap, {
+            "force": force, "force_magnitude": np.linalg.norm(force, axis=1), "coordination": frame.coordination})}
+        if snap.n_bonds:
+            files["bonds"] = write_bonds(self.folder / f"bonds_{frame.step:09d}.vtp", snap, frame.bond_stresses)
+        files["walls"] = write_walls(self.folder / f"walls_{frame.step:09d}.vtp", snap.box, frame.plate_z_m)
+        for name in SERIES:
+            kept = [e for e in self.entries[name] if e[2] < frame.step]
+            if name in files:
+                kept.append((frame.time_s, files[name].name, frame.step))
+            self.entries[name] = kept
+            if kept:
+                write_pvd(self.folder / f"{name}.pvd", [(t, f) for t, f, _ in kept])
+
+
+class SideMovie:
+    """Side views (along +y) of the frames of a stage, at most 2 x `frames` spread over the run,
+    in `folder` (PNG files, the spacing in `movie.json`), joined by `finish` into a GIF.
+    `z_top` (m): the height the pictures span (the plate's start); colours: (N, 3) per particle;
+    `max_pixels`: the pictures' longer side."""
+
+    def __init__(self, folder: str | Path, frames: int, width: float, z_top: float, colours: np.ndarray,
+                 max_pixels: int = 480):
+        self.folder, self.frames = Path(folder), int(frames)
+        self.width, self.z_top, self.colours, self.max_pixels = float(width), float(z_top), colours, max_pixels
+        self.every: int | None = None  # steps between the frames offered (set by StageFrames)
+        self.state: dict | None = None
+
+    def _load(self, run: int, step: int) -> dict:
+        path = self.folder / "movie.json"
+        state = json.loads(path.read_text()) if path.is_file() else {"stride": 1}
+        for png in self._pictures():
+            if self._key(png) >= (run, step):  # the future of a killed run
+                png.unlink()
+        return state
+
+    def _pictures(self) -> list[Path]:
+        return sorted(self.folder.glob("frame_*.png"), key=self._key)
+
+    @staticmethod
+    def _key(path: Path) -> tuple[int, int]:
+        run, step = path.stem.split("_")[1:]
+        return int(run), int(step)
+
+    def __call__(self, frame: Frame) -> None:
+        if self.state is None:
+            self.state = self._load(frame.run, frame.step)
+        spacing = self.every * self.state["stride"]
+        if frame.step % self.every == 0 and frame.step % spacing:  # between the kept ones
+            return
+        self._picture(frame)
+        multiples = [p for p in self._pictures() if self._key(p)[1] % self.every == 0]
+        if len(multiples) > 2 * self.frames:  # thin out: every other one, twice the spacing
+            self.state["stride"] *= 2
+            for png in multiples:
+                if self._key(png)[1] % (self.every * self.state["stride"]):
+                    png.unlink()
+            write_text(self.folder / "movie.json", json.dumps(self.state))
+
+    def _picture(self, frame: Frame) -> None:
+        from PIL import Image, ImageDraw
+
+        sim = frame.sim
+        pos = sim.state.positions() * 1e-9
+        radius = sim.state.radius.to_numpy()[: sim.state.n].astype(np.float64) * 1e-9
+        image, (_, _, z0, z1) = side_view(pos, radius, self.width, self.z_top, self.colours, self.max_pixels)
+        if math.isfinite(frame.plate_z_m):  # the plate: a grey band from its face up
+            face = image.shape[0] - int(round((frame.plate_z_m - z0) / (z1 - z0) * image.shape[0]))
+            image[max(face - max(image.shape[0] // 25, 2), 0):max(face, 0)] = PLATE_GREY
+        picture = Image.fromarray(image)
+        ImageDraw.Draw(picture).text((3, 2), f"{frame.time_s * 1e9:.3f} ns  {frame.phase}", fill=(0, 0, 0))
+        with atomic_path(self.folder / f"frame_{frame.run:03d}_{frame.step:09d}.png") as tmp:
+            picture.save(tmp, format="png")
+
+    def finish(self, path: str | Path, seconds: float = 6.0) -> Path | None:
+        """Join the pictures into the GIF `path` (about `seconds` long) and remove them; None when
+        there were fewer than two."""
+        from PIL import Image
+
+        pictures = self._pictures()
+        if len(pictures) < 2:
+            return None
+        images = [Image.open(p).convert("P", palette=Image.Palette.ADAPTIVE) for p in pictures]
+        with atomic_path(path) as tmp:
+            images[0].save(tmp, format="gif", save_all=True, append_images=images[1:], loop=0,
+                           duration=max(int(1000 * seconds / len(images)), 40))
+        for p in pictures:
+            p.unlink()
+        (self.folder / "movie.json").unlink(missing_ok=True)
+        if not any(self.folder.iterdir()):
+            self.folder.rmdir()
+        return Path(path)
+
+
+class StageFrames:
+    """The frame sink of a DEM stage: VTK frames every `every_s` seconds or `every_steps` steps
+    into `vtk_folder` (per run `run_<k>/` when the stage has several runs), and a `movie`;
+    without a VTK interval the frames come every `fallback_steps` (for the movie only)."""
+
+    def __init__(self, vtk_folder: Path | None, every_s: float | None, every_steps: int | None, runs: int = 1,
+                 movie: SideMovie | None = None, fallback_steps: int = 1000):
+        self.vtk_folder, self.every_s, self.every_steps = vtk_folder, every_s, every_steps
+        self.runs, self.movie, self.fallback = runs, movie, fallback_steps
+        self.vtk: dict[int, VtkFrames] = {}
+        self.interval: int | None = None
+
+    @property
+    def writes_vtk(self) -> bool:
+        return self.vtk_folder is not None and (self.every_s is not None or self.every_steps is not None)
+
+    def every(self, dt_s: float) -> int:
+        if self.every_steps is not None:
+            self.interval = self.every_steps
+        elif self.every_s is not None:
+            self.interval = max(int(round(self.every_s / dt_s)), 1)
+        else:
+            self.interval = self.fallback
+        if self.movie is not None:
+            self.movie.every = self.interval
+        return self.interval
+
+    def __call__(self, frame: Frame) -> None:
+        if self.writes_vtk:
+            folder = self.vtk_folder if self.runs == 1 else self.vtk_folder / f"run_{frame.run}"
+            self.vtk.setdefault(frame.run, VtkFrames(folder))(frame)
+        if self.movie is not None:
+            self.movie(frame)
+
+    def describe(self, root: Path) -> dict:
+        """For results.json: the VTK frames per folder (relative to `root`) and their interval."""
+        if not self.writes_vtk:
+            return {}
+        return {"every_steps": self.interval,
+                "frames": {v.folder.relative_to(root).as_posix(): len(v.entries["particles"]) for v in self.vtk.values()
+                           if v.entries is not None}}
