@@ -40,6 +40,18 @@ def make_film(peers: Path) -> Path:
     return path
 
 
+def film_snapshot(path: str | Path):
+    """The reference film as a state: radii scaled to SCALE_NM, bridges of the usual radius."""
+    from taichi_dem.physics.sinter_bridge import bridge_radius
+    from taichi_dem.snapshot import Snapshot
+
+    film = np.load(path)
+    radius = film["radius"] * SCALE_NM * 1e-9
+    bonds = np.sort(film["bonds"], axis=1)
+    return Snapshot(pos=film["pos"] * SCALE_NM * 1e-9, radius=radius, box=film["box"] * SCALE_NM * 1e-9,
+                    bonds=bonds, bond_r=bridge_radius(radius[bonds[:, 0]], radius[bonds[:, 1]]))
+
+
 def lammps(python: str, peers: Path, film: Path, steps: int) -> dict | None:
     """atom-steps/s of the LAMMPS reference, or None (with the reason printed) when it cannot run."""
     try:
@@ -80,17 +92,12 @@ def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
     from taichi_dem.config import ContactSection, DemSection, SinterBridgeSection
     from taichi_dem.dem import Simulation, dem_state
     from taichi_dem.model import ContactModel
-    from taichi_dem.physics.sinter_bridge import BridgeModel, bridge_radius
-    from taichi_dem.snapshot import Snapshot
+    from taichi_dem.physics.sinter_bridge import BridgeModel
     from taichi_dem.state import BondTable
     from taichi_dem.time_step import bond_geometry, time_step_for
 
     backend = init_backend(arch, precision)
-    film = np.load(film_path)
-    radius = film["radius"] * SCALE_NM * 1e-9
-    bonds = np.sort(film["bonds"], axis=1)
-    snap = Snapshot(pos=film["pos"] * SCALE_NM * 1e-9, radius=radius, box=film["box"] * SCALE_NM * 1e-9,
-                    bonds=bonds, bond_r=bridge_radius(radius[bonds[:, 0]], radius[bonds[:, 1]]))
+    snap = film_snapshot(film_path)
     radii = snap.radius * 1e9
     material = BridgeModel.from_config(SinterBridgeSection())
     rows = []
