@@ -29,10 +29,11 @@ PLATE_GREY = (120, 120, 120)
 
 
 class VtkFrames:
-    """Frames of one run into `folder` (module docstring)."""
+    """Frames of one run into `folder` (module docstring); the walls as their `meshes` where the
+    config gives some (`write_walls`)."""
 
-    def __init__(self, folder: str | Path):
-        self.folder = Path(folder)
+    def __init__(self, folder: str | Path, meshes: dict | None = None):
+        self.folder, self.meshes = Path(folder), meshes
         self.entries: dict[str, list[tuple[float, str, int]]] | None = None  # series: (time, file, step)
 
     def _existing(self) -> dict[str, list[tuple[float, str, int]]]:
@@ -54,7 +55,8 @@ class VtkFrames:
             "force": force, "force_magnitude": np.linalg.norm(force, axis=1), "coordination": frame.coordination})}
         if snap.n_bonds:
             files["bonds"] = write_bonds(self.folder / f"bonds_{frame.step:09d}.vtp", snap, frame.bond_stresses)
-        files["walls"] = write_walls(self.folder / f"walls_{frame.step:09d}.vtp", snap.box, frame.plate_z_m)
+        files["walls"] = write_walls(self.folder / f"walls_{frame.step:09d}.vtp", snap.box, frame.plate_z_m,
+                                     self.meshes)
         for name in SERIES:
             kept = [e for e in self.entries[name] if e[2] < frame.step]
             if name in files:
@@ -145,12 +147,13 @@ class SideMovie:
 
 class StageFrames:
     """The frame sink of a DEM stage: VTK frames every `every_s` seconds or `every_steps` steps
-    into `vtk_folder` (per run `run_<k>/` when the stage has several runs), and a `movie`;
-    without a VTK interval the frames come every `fallback_steps` (for the movie only)."""
+    into `vtk_folder` (per run `run_<k>/` when the stage has several runs; the walls as their
+    `meshes` where given), and a `movie`; without a VTK interval the frames come every
+    `fallback_steps` (for the movie only)."""
 
     def __init__(self, vtk_folder: Path | None, every_s: float | None, every_steps: int | None, runs: int = 1,
-                 movie: SideMovie | None = None, fallback_steps: int = 1000):
-        self.vtk_folder, self.every_s, self.every_steps = vtk_folder, every_s, every_steps
+                 movie: SideMovie | None = None, fallback_steps: int = 1000, meshes: dict | None = None):
+        self.vtk_folder, self.every_s, self.every_steps, self.meshes = vtk_folder, every_s, every_steps, meshes
         self.runs, self.movie, self.fallback = runs, movie, fallback_steps
         self.vtk: dict[int, VtkFrames] = {}
         self.interval: int | None = None
@@ -173,7 +176,7 @@ class StageFrames:
     def __call__(self, frame: Frame) -> None:
         if self.writes_vtk:
             folder = self.vtk_folder if self.runs == 1 else self.vtk_folder / f"run_{frame.run}"
-            self.vtk.setdefault(frame.run, VtkFrames(folder))(frame)
+            self.vtk.setdefault(frame.run, VtkFrames(folder, self.meshes))(frame)
         if self.movie is not None:
             self.movie(frame)
 

@@ -116,25 +116,43 @@ WALL_PARTS = {"substrate": 0, "plate": 1, "box": 2}
 _BOX_EDGES = np.array([[0, 1], [1, 3], [3, 2], [2, 0], [4, 5], [5, 7], [7, 6], [6, 4], [0, 4], [1, 5], [2, 6], [3, 7]])
 
 
-def write_walls(path: str | Path, box: np.ndarray, plate_z: float = float("nan")) -> Path:
+def write_walls(path: str | Path, box: np.ndarray, plate_z: float = float("nan"), meshes: Mapping | None = None
+                ) -> Path:
     """The substrate (z = 0) and, when plate_z is finite, the plate as quads over the periodic
-    cell [0, L_x] x [0, L_y], and the box outline up to max(box height, plate) as 12 lines (m);
-    cell data `part` (WALL_PARTS) and `z_m`."""
+    cell [0, L_x] x [0, L_y], or as their meshes where `meshes` has one ({"substrate"/"plate":
+    `wall_mesh.WallMesh` in the scene's frame}; the plate's moved so its face is at plate_z), and
+    the box outline up to max(box height, plate) as 12 lines (m); cell data `part` (WALL_PARTS)
+    and `z_m` (the face's height; NaN for the box)."""
     lx, ly, lz = (float(v) for v in box)
-    heights = [0.0] + ([float(plate_z)] if np.isfinite(plate_z) else [])
-    top = max([lz] + heights)
+    meshes = meshes or {}
+    walls = [("substrate", 0.0)] + ([("plate", float(plate_z))] if np.isfinite(plate_z) else [])
     corners = np.array([[x, y] for y in (0.0, ly) for x in (0.0, lx)])  # 0 (0,0), 1 (x,0), 2 (0,y), 3 (x,y)
-    quads = np.concatenate([np.column_stack([corners, np.full(4, z)]) for z in heights])
+    points, polys, part, z_m = [], [], [], []
+    for name, z in walls:
+        start = sum(len(p) for p in points)
+        if name in meshes:
+            mesh = meshes[name]
+            points.append(mesh.points + [0.0, 0.0, z - mesh.face_z])
+            polys.append(mesh.triangles + start)
+        else:
+            points.append(np.column_stack([corners, np.full(4, z)]))
+            polys.append(np.array([[0, 1, 3, 2]]) + start)
+        part += [WALL_PARTS[name]] * len(polys[-1])
+        z_m += [z] * len(polys[-1])
+    top = max([lz] + [z for _, z in walls])
     cube = np.concatenate([np.column_stack([corners, np.full(4, z)]) for z in (0.0, top)])
+    offset = sum(len(p) for p in points)
     poly = vtkPolyData()
-    poly.SetPoints(_points(np.concatenate([quads, cube])))
-    poly.SetPolys(_cells(np.arange(4 * len(heights)).reshape(-1, 4)[:, [0, 1, 3, 2]]))
-    poly.SetLines(_cells(_BOX_EDGES + len(quads)))
+    poly.SetPoints(_points(np.concatenate(points + [cube])))
+    cells = vtkCellArray()
+    for block in polys:  # quads and triangles in one cell array
+        for cell in block:
+            cells.InsertNextCell(len(cell), [int(v) for v in cell])
+    poly.SetPolys(cells)
+    poly.SetLines(_cells(_BOX_EDGES + offset))
     # VTK orders the cells of a polydata verts, lines, polys, strips: the box edges come first
-    part = np.concatenate([np.full(12, WALL_PARTS["box"]), [WALL_PARTS["substrate"], WALL_PARTS["plate"]][:len(heights)]])
-    z = np.concatenate([np.full(12, np.nan), heights])
-    poly.GetCellData().AddArray(_array("part", part.astype(np.int32)))
-    poly.GetCellData().AddArray(_array("z_m", z))
+    poly.GetCellData().AddArray(_array("part", np.concatenate([np.full(12, WALL_PARTS["box"]), part]).astype(np.int32)))
+    poly.GetCellData().AddArray(_array("z_m", np.concatenate([np.full(12, np.nan), z_m])))
     return _write(poly, Path(path))
 
 
@@ -262,10 +280,11 @@ def read_polydata(path: str | Path) -> dict[str, np.ndarray]:
     return out
 
 
-def export_vtk(snap: Snapshot, folder: str | Path, name: str = "particles") -> list[Path]:
+def export_vtk(snap: Snapshot, folder: str | Path, name: str = "particles", meshes: Mapping | None = None
+               ) -> list[Path]:
     """`<name>.vtp` (particles) and `particles.pvd`, its series; with bonds `<name>_bonds.vtp`
     and `bonds.pvd`; `walls.vtp` (the substrate, the plate where the state has one, the box) and
-    `walls.pvd`; each series at the snapshot's time (meta 'time_s', s; 0 when absent). One
+    `walls.pvd` (the walls' `meshes` where given, `write_walls`); each series at the snapshot's time (meta 'time_s', s; 0 when absent). One
     series per kind of dataset: ParaView reads a collection of several files of one time step as
     one multiblock, and a glyph filter scaled by the particles' `diameter` then finds no such
     array on the bonds block and draws unit spheres. Then `open_in_paraview.py`, showing the
@@ -277,7 +296,7 @@ def export_vtk(snap: Snapshot, folder: str | Path, name: str = "particles") -> l
     if snap.n_bonds:
         bonds = write_bonds(folder / f"{name}_bonds.vtp", snap)
         written += [bonds, write_pvd(folder / "bonds.pvd", [(t, bonds.name)])]
-    walls = write_walls(folder / "walls.vtp", snap.box, snap.plate_z)
+    walls = write_walls(folder / "walls.vtp", snap.box, snap.plate_z, meshes)
     written += [walls, write_pvd(folder / "walls.pvd", [(t, walls.name)])]
     return written + [write_paraview_script(folder / "open_in_paraview.py", series_to_show(folder))]
 

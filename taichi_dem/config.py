@@ -546,12 +546,13 @@ def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] 
 
 
 def _input_beside(raw: dict[str, Any], folder: Path) -> None:
-    """A relative `run.input` of a config file is relative to the file's folder (an override's to
-    the working directory: it is applied after this)."""
-    run = raw.get("run")
-    given = run.get("input") if isinstance(run, dict) else None
-    if isinstance(given, str) and given and not Path(given).is_absolute():
-        run["input"] = str((folder / given).resolve())
+    """A relative `run.input` or `walls.<wall>.mesh` of a config file is relative to the file's
+    folder (an override's to the working directory: it is applied after this)."""
+    walls = raw.get("walls") if isinstance(raw.get("walls"), dict) else {}
+    for table, key in [(raw.get("run"), "input")] + [(walls.get(w), "mesh") for w in ("substrate", "plate")]:
+        given = table.get(key) if isinstance(table, dict) else None
+        if isinstance(given, str) and given and not Path(given).is_absolute():
+            table[key] = str((folder / given).resolve())
 
 
 def validate_config(raw: dict[str, Any], source: str = "<dict>", overrides: typing.Sequence[str] = ()) -> Config:
@@ -564,9 +565,15 @@ def validate_config(raw: dict[str, Any], source: str = "<dict>", overrides: typi
     if non_finite:
         raise ConfigError(source, non_finite)
     try:
-        return Config.model_validate(raw)
+        cfg = Config.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(source, error_lines(exc.errors())) from None
+    from taichi_dem.wall_mesh import WallMeshError, resolved
+
+    try:
+        return resolved(cfg)
+    except WallMeshError as exc:
+        raise ConfigError(source, [str(exc)]) from None
 
 
 PRESETS = typing.get_args(typing.get_args(RunSection.model_fields["preset"].annotation)[0])

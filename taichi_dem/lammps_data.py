@@ -174,7 +174,7 @@ def read_data(path: str | Path, units: str = "si", atom_style: str | None = None
                     component=component, aggregate=np.where(molecule > 0, molecule - 1, -1).astype(np.int32),
                     bonds=pairs, bond_r=bridge_ratio * np.minimum(radius_m[pairs[:, 0]], radius_m[pairs[:, 1]]),
                     meta={"source": str(path), "atom_style": style, "units": units, "radius": radius,
-                          "substrate_z_m": float(origin[2]),
+                          "substrate_z_m": float(origin[2]), "origin_m": origin.tolist(),
                           "bonds_from": bonds, "types": {str(t): "AB"[component[k]] for t, k in
                                                          zip(*np.unique(atom_types, return_index=True))},
                           "density_kg_m3": {"min": float(density.min()), "max": float(density.max())}})

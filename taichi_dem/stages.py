@@ -68,12 +68,13 @@ def _frames(ctx: RunContext, stage: str, snap: Snapshot, runs: int = 1, movie_to
     when the stage has nothing to show."""
     from taichi_dem.analysis.frames import SideMovie, StageFrames
     from taichi_dem.analysis.projection import particle_colours
+    from taichi_dem.wall_mesh import scene_meshes
 
     cfg = ctx.config.export
     movie = SideMovie(ctx.folder / "plots" / f"{stage}_frames", cfg.movie_frames, float(snap.box[0]), movie_top,
                       particle_colours(snap.component, snap.aggregate)) if movie_top is not None and cfg.movie else None
     sink = StageFrames(ctx.folder / "vtk" / stage if cfg.vtk else None, cfg.frames_every, cfg.frames_every_steps, runs,
-                       movie, fallback_steps)
+                       movie, fallback_steps, scene_meshes(ctx.config, snap))
     return sink if sink.writes_vtk or movie is not None else None
 
 
@@ -286,11 +287,13 @@ def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, 
     """VTK files for ParaView (and a LAMMPS data file when export.lammps)."""
     from taichi_dem.analysis.vtk_io import export_vtk
     from taichi_dem.lammps_data import write_data
+    from taichi_dem.wall_mesh import scene_meshes
 
     snap = _need(snapshot, "export")
     files = []
     if ctx.config.export.vtk:
-        files = [p.relative_to(ctx.folder).as_posix() for p in export_vtk(snap, ctx.folder / "vtk")]
+        files = [p.relative_to(ctx.folder).as_posix()
+                 for p in export_vtk(snap, ctx.folder / "vtk", meshes=scene_meshes(ctx.config, snap))]
     if ctx.config.export.lammps:
         style = "bpm/sphere" if snap.n_bonds else "sphere"
         density = np.array([v["density"] for v in registry.component_values(ctx.config.contact)])[snap.component]

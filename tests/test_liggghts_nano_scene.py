@@ -3,6 +3,7 @@ its particles, bonds, bridge material, walls and protocol against the example's 
 (tests/data/liggghts_nano/data.aggregate and the numbers of its include.bonds,
 include.potential_params* and in.liggghts, quoted here), and a shortened run of it, deterministic."""
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -115,6 +116,115 @@ def shortened_run(out: Path) -> subprocess.CompletedProcess:
     argv = [sys.executable, "-m", "taichi_dem", "run", str(SCENE), "--out", str(out), "--threads", "1"]
     return subprocess.run(argv + [a for s in sets for a in ("--set", s)], capture_output=True, text=True,
                           timeout=900)
+
+
+WALL = ROOT / "tests" / "data" / "liggghts_nano" / "wall.stl"
+CAD2_MOVE = 8.872e-8  # in.liggghts: fix cad2 ... file wall.stl ... move 0.0 0.0 8.872e-08
+
+
+def mesh_scene(folder, **extra):
+    """The shipped scene reading the example's own files: data.aggregate in its frame, the walls
+    from wall.stl as in.liggghts places them (cad1 where it is, cad2 moved up), no hand-computed
+    substrate_z or plate_start; `extra` lines replace keys."""
+    text = SCENE.read_text()
+    for old, new in [('input = "liggghts_nano_aggregate.data"', f'input = "{EXAMPLE}"'),
+                     ('plate_start = "71.776 nm"', ''),
+                     ('[walls.substrate]', f'[walls.substrate]\nmesh = "{WALL.name}"'),
+                     ('[walls.plate]', f'[walls.plate]\nmesh = "{WALL.name}"\nmesh_move = [0, 0, {CAD2_MOVE!r}]'),
+                     *extra.items()]:
+        assert old in text
+        text = text.replace(old, new, 1)
+    text += ('\n[run.import]\natom_style = "hybrid granular molecular"\ntypes = {"1-13" = "A"}\n'
+             'radius = "contact"\nbonds = "molecules"\n')
+    (folder / WALL.name).write_bytes(WALL.read_bytes())
+    (folder / "scene.toml").write_text(text)
+    return folder / "scene.toml"
+
+
+def test_the_examples_wall_mesh_gives_the_heights_of_its_input(scene, tmp_path):
+    """wall.stl, a slab from z = 0 to 16.944 nm: as the substrate its top face (data.aggregate's
+    atoms sit on it), as the plate moved up 88.72 nm its bottom face; the scene read from the
+    example's own files resolves to the substrate height and plate start the shipped scene states
+    by hand, and its input to the shipped, converted state."""
+    from taichi_dem.wall_mesh import read_wall_mesh
+
+    substrate = read_wall_mesh(WALL, "walls.substrate.mesh", "substrate")
+    plate = read_wall_mesh(WALL, "walls.plate.mesh", "plate", move=(0.0, 0.0, CAD2_MOVE))
+    assert substrate.face_z == SUBSTRATE_FACE and plate.face_z == CAD2_MOVE
+    assert substrate.face_area == pytest.approx((2 * 8.472e-8) ** 2, rel=1e-12)
+    meshed = load_config(mesh_scene(tmp_path))
+    assert meshed.run.import_.substrate_z == SUBSTRATE_FACE
+    assert meshed.compaction.plate_start == pytest.approx(scene.compaction.plate_start, rel=1e-12)
+    state, shipped = load_input(meshed), load_input(scene)
+    assert np.allclose(state.pos, shipped.pos, rtol=0, atol=1e-20) and np.array_equal(state.bonds, shipped.bonds)
+    assert state.meta["origin_m"] == [-8.472e-8, -8.472e-8, SUBSTRATE_FACE]
+
+
+def test_the_wall_meshes_are_exported_where_the_walls_are(scene, tmp_path):
+    """vtk/walls.vtp of the meshed scene: the substrate's 12 triangles with their top face at
+    z = 0 and the plate's with its bottom face at the plate's height, both over the periodic cell."""
+    from taichi_dem.analysis.vtk_io import WALL_PARTS, export_vtk, read_polydata
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+    from taichi_dem.wall_mesh import scene_meshes
+
+    meshed = load_config(mesh_scene(tmp_path))
+    snap = dataclasses.replace(load_input(meshed), plate_z=40e-9)
+    export_vtk(snap, tmp_path / "vtk", meshes=scene_meshes(meshed, snap))
+    reader = vtkXMLPolyDataReader()
+    reader.SetFileName(str(tmp_path / "vtk" / "walls.vtp"))
+    reader.Update()
+    poly, data = reader.GetOutput(), read_polydata(tmp_path / "vtk" / "walls.vtp")
+    for part, face in (("substrate", 0.0), ("plate", 40e-9)):
+        cells = np.flatnonzero(data["part"] == WALL_PARTS[part])
+        assert len(cells) == 12
+        ids = [[poly.GetCell(int(k)).GetPointId(j) for j in range(3)] for k in cells]  # GetCell reuses its cell
+        corners = data["points"][np.array(ids)]
+        z = corners[..., 2]
+        assert (z.max() if part == "substrate" else z.min()) == pytest.approx(face, abs=1e-20)
+        assert np.ptp(z) == pytest.approx(SUBSTRATE_FACE, rel=1e-12)  # the slab, its thickness
+        xy = corners[..., :2].reshape(-1, 2)
+        assert np.allclose(xy.min(axis=0), 0.0, atol=1e-20) and np.allclose(xy.max(axis=0), snap.box[:2], rtol=1e-12)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({'mesh_move = [0, 0, 8.872e-08]': 'mesh_move = [0, 0, 0]'}, "must start above it"),
+    ({'control = "displacement"': 'control = "force"', 'travel = "45 nm"': ''}, "compaction.control"),
+    ({'[run.import]': '[run.import]\nsubstrate_z = "17 nm"'}, "disagrees with walls.substrate.mesh"),
+])
+def test_wall_meshes_that_do_not_fit_the_scene_are_refused(tmp_path, change, message):
+    from taichi_dem.config import ConfigError
+
+    path = mesh_scene(tmp_path, **{k: v for k, v in change.items() if k != '[run.import]'})
+    if '[run.import]' in change:
+        path.write_text(path.read_text().replace('[run.import]', change['[run.import]']))
+    with pytest.raises(ConfigError, match=message):
+        load_config(path)
+
+
+@pytest.mark.parametrize("facets, message", [
+    ([[(0, 0, 0), (1, 0, 0.2), (0, 1, 0)]], "inclined"),  # a tilted plane
+    ([[(0, 0, 0), (1, 0, 0), (1, 0, 1)]], "no horizontal facet"),  # a vertical plane only
+])
+def test_a_mesh_that_is_not_a_plane_wall_is_refused(tmp_path, facets, message):
+    from taichi_dem.wall_mesh import WallMeshError, read_wall_mesh
+
+    import meshio
+
+    points = np.array([p for f in facets for p in f], float) * 1e-7
+    meshio.write(tmp_path / "w.stl", meshio.Mesh(points, [("triangle", np.arange(len(points)).reshape(-1, 3))]))
+    with pytest.raises(WallMeshError, match=f"walls.substrate.mesh = .*{message}"):
+        read_wall_mesh(tmp_path / "w.stl", "walls.substrate.mesh", "substrate")
+    with pytest.raises(WallMeshError, match="no such file"):
+        read_wall_mesh(tmp_path / "none.stl", "walls.substrate.mesh", "substrate")
+
+
+def test_a_mesh_smaller_than_the_periodic_cell_is_refused(tmp_path):
+    from taichi_dem.wall_mesh import WallMeshError, check_covers, read_wall_mesh
+
+    mesh = read_wall_mesh(WALL, "walls.substrate.mesh", "substrate", scale=0.5)  # 84.72 nm wide
+    check_covers(mesh.moved((4.236e-8, 4.236e-8, 0)), "walls.substrate.mesh", (8.472e-8, 8.472e-8))
+    with pytest.raises(WallMeshError, match="not the periodic cell"):
+        check_covers(mesh.moved((4.236e-8, 4.236e-8, 0)), "walls.substrate.mesh", (1.6944e-7, 1.6944e-7))
 
 
 @pytest.mark.slow  # two CLI runs, each with its own set-up (about a minute)

@@ -28,7 +28,7 @@ from typing import Annotated, Literal
 import taichi as ti
 from pydantic import Field, StrictBool
 
-from taichi_dem.quantity import Pressure, Section
+from taichi_dem.quantity import Length, Pressure, Section
 from taichi_dem.units import Dim, to_kernel
 
 PAIR, HERTZ = 0, 1  # wall models, a compile-time switch of the gather kernel
@@ -42,7 +42,10 @@ class WallSection(Section):
     infinite radius with the particles' shells) or "hertz" (this section's material: Young's
     modulus, Poisson ratio, restitution coefficient, friction coefficient, rolling friction
     coefficient of LIGGGHTS's epsd2 model, 0: none); `adhesion`: the surface forces of [contact]
-    (capillary, solvation, van der Waals, electrostatic) act on the wall's contacts."""
+    (capillary, solvation, van der Waals, electrostatic) act on the wall's contacts. `mesh`: the
+    wall as a mesh file (an STL of a LIGGGHTS scene; a relative path is relative to the config
+    file) in the frame of the scene's input, its points x `mesh_scale` + `mesh_move` (LIGGGHTS's
+    `scale` and `move`): its face gives the wall's height (`taichi_dem.wall_mesh`)."""
 
     model: Literal["pair", "hertz"] = "pair"
     adhesion: StrictBool = True
@@ -51,6 +54,9 @@ class WallSection(Section):
     restitution: Annotated[float, Field(gt=0.0, le=1.0)] = 0.1
     friction: Annotated[float, Field(ge=0.0)] = 0.2
     rolling_friction: Annotated[float, Field(ge=0.0)] = 0.0
+    mesh: Annotated[str, Field(min_length=1)] | None = None
+    mesh_scale: Annotated[float, Field(gt=0.0)] = 1.0
+    mesh_move: tuple[Length, Length, Length] = (0.0, 0.0, 0.0)
 
 
 class PlateWallSection(WallSection):
