@@ -21,25 +21,32 @@ from pathlib import Path
 import numpy as np
 
 from taichi_dem.analysis.projection import side_view
-from taichi_dem.analysis.vtk_io import SERIES, write_bonds, write_particles, write_pvd, write_walls
+from taichi_dem.analysis.vtk_io import (SERIES, bond_lines, particle_arrays, write_bonds, write_particles, write_pvd,
+                                        write_walls)
 from taichi_dem.files import atomic_path, write_text
 from taichi_dem.scenes.frames import Frame
 
 PLATE_GREY = (120, 120, 120)
 
 
-class VtkFrames:
-    """Frames of one run into `folder` (module docstring); the walls as their `meshes` where the
-    config gives some (`write_walls`)."""
+def frame_point_data(frame: Frame) -> dict[str, np.ndarray]:
+    """What a frame adds to the particles' point data: `force` (N), `force_magnitude`, `coordination`."""
+    force = frame.force_N
+    return {"force": force, "force_magnitude": np.linalg.norm(force, axis=1), "coordination": frame.coordination}
 
-    def __init__(self, folder: str | Path, meshes: dict | None = None):
-        self.folder, self.meshes = Path(folder), meshes
+
+class VtkFrames:
+    """Frames of one run into `folder` (module docstring): the `series` named (all three by
+    default), the walls as their `meshes` where the config gives some (`write_walls`)."""
+
+    def __init__(self, folder: str | Path, meshes: dict | None = None, series: tuple[str, ...] = SERIES):
+        self.folder, self.meshes, self.series = Path(folder), meshes, series
         self.entries: dict[str, list[tuple[float, str, int]]] | None = None  # series: (time, file, step)
 
     def _existing(self) -> dict[str, list[tuple[float, str, int]]]:
         """The entries of the series a killed run left (none for a fresh folder)."""
         out: dict[str, list[tuple[float, str, int]]] = {}
-        for name in SERIES:
+        for name in self.series:
             path = self.folder / f"{name}.pvd"
             sets = ET.parse(path).getroot().findall("./Collection/DataSet") if path.is_file() else []
             out[name] = [(float(d.get("timestep")), d.get("file"), int(d.get("file").rsplit("_", 1)[1].split(".")[0]))
@@ -49,21 +56,130 @@ class VtkFrames:
     def __call__(self, frame: Frame) -> None:
         if self.entries is None:
             self.entries = self._existing()
-        snap = frame.snapshot
-        force = frame.force_N
-        files = {"particles": write_particles(self.folder / f"particles_{frame.step:09d}.vtp", snap, {
-            "force": force, "force_magnitude": np.linalg.norm(force, axis=1), "coordination": frame.coordination})}
-        if snap.n_bonds:
+        snap, files = frame.snapshot, {}
+        if "particles" in self.series:
+            files["particles"] = write_particles(self.folder / f"particles_{frame.step:09d}.vtp", snap,
+                                                 frame_point_data(frame))
+        if "bonds" in self.series and snap.n_bonds:
             files["bonds"] = write_bonds(self.folder / f"bonds_{frame.step:09d}.vtp", snap, frame.bond_stresses)
-        files["walls"] = write_walls(self.folder / f"walls_{frame.step:09d}.vtp", snap.box, frame.plate_z_m,
-                                     self.meshes)
-        for name in SERIES:
+        if "walls" in self.series:
+            files["walls"] = write_walls(self.folder / f"walls_{frame.step:09d}.vtp", snap.box, frame.plate_z_m,
+                                         self.meshes)
+        for name in self.series:
             kept = [e for e in self.entries[name] if e[2] < frame.step]
             if name in files:
                 kept.append((frame.time_s, files[name].name, frame.step))
             self.entries[name] = kept
             if kept:
                 write_pvd(self.folder / f"{name}.pvd", [(t, f) for t, f, _ in kept])
+
+    @property
+    def count(self) -> int:
+        """Frames written (those of the first series)."""
+        return len(self.entries[self.series[0]]) if self.entries else 0
+
+
+class XdmfFrames:
+    """Frames of one run into `folder` as one HDF5 file, `frames.h5`, and an XDMF 2 file per
+    series, `particles.xdmf` and `bonds.xdmf`: a temporal collection of grids, each with its own
+    geometry (the particles move), rewritten after each frame. In the HDF5 file a group per
+    series and frame (/particles/<step>/points and one dataset per array, the frame's time as the
+    group's `time_s`), the cells once per size (/cells/particles_<n>). The walls go as `.vtp`
+    frames with `walls.pvd` (VtkFrames). One series per file, as with the .pvd: a file of both
+    would open as one multiblock. ParaView opens the .xdmf files with its XDMF reader."""
+
+    H5 = "frames.h5"
+
+    def __init__(self, folder: str | Path, meshes: dict | None = None):
+        self.folder = Path(folder)
+        self.walls = VtkFrames(folder, meshes, ("walls",))
+        self.grids: dict[str, dict[int, str]] | None = None  # series: {step: its <Grid> element}
+
+    def __call__(self, frame: Frame) -> None:
+        import h5py
+
+        snap = frame.snapshot
+        series = {"particles": (snap.pos, particle_arrays(snap, frame_point_data(frame)))}
+        if snap.n_bonds:
+            series["bonds"] = bond_lines(snap, frame.bond_stresses)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        with h5py.File(self.folder / self.H5, "a") as h5:
+            if self.grids is None:  # a fresh file, or the one a killed run left: its past kept
+                self.grids = {}
+                for name in ("particles", "bonds"):
+                    group = h5.require_group(name)
+                    for old in [k for k in group if int(k) >= frame.step]:
+                        del group[old]
+                    self.grids[name] = {int(k): _grid(name, h5, k, self.H5) for k in group}
+            for name, (points, arrays) in series.items():
+                key = self._write(h5, name, frame, points, arrays)
+                self.grids[name][frame.step] = _grid(name, h5, key, self.H5)
+        for name, grids in self.grids.items():
+            if grids:
+                write_text(self.folder / f"{name}.xdmf", _xdmf(name, [grids[k] for k in sorted(grids)]))
+        self.walls(frame)
+
+    @staticmethod
+    def _write(h5, name: str, frame: Frame, points: np.ndarray, arrays: dict[str, np.ndarray]) -> str:
+        """The frame's group of series `name`; returns its key."""
+        key = f"{frame.step:09d}"
+        step = h5[name].create_group(key)
+        step.attrs["time_s"] = frame.time_s
+        step.create_dataset("points", data=np.ascontiguousarray(points, dtype=np.float64))
+        for array, values in arrays.items():
+            values = np.asarray(values)
+            step.create_dataset(array, data=values.astype(np.uint8) if values.dtype == np.bool_ else values)
+        cells = _cells_key(name, len(points))
+        if cells not in h5:
+            n = len(points)
+            h5.create_dataset(cells, data=np.arange(n).reshape(-1, 1) if name == "particles" else
+                              np.stack([np.arange(n // 2), np.arange(n // 2, n)], axis=1))  # `bond_lines`
+        return key
+
+    @property
+    def count(self) -> int:
+        return self.walls.count
+
+
+def _cells_key(name: str, points: int) -> str:
+    return f"cells/{name}_{points}"
+
+
+_XDMF_TYPES = {"f": "Float", "i": "Int", "u": "UInt"}
+
+
+def _grid(name: str, h5, key: str, h5_name: str) -> str:
+    """The XDMF 2 <Grid> of frame `key` of series `name`: particles as Polyvertex cells of 1 node,
+    bonds as Polyline cells of 2, its geometry and arrays pointing into the HDF5 file."""
+    nodes, topology = (1, "Polyvertex") if name == "particles" else (2, "Polyline")
+    center = "Node" if name == "particles" else "Cell"
+    step = h5[name][key]
+    count = len(step["points"])
+    items = [f'      <Topology TopologyType="{topology}" NumberOfElements="{count // nodes}" NodesPerElement="{nodes}">',
+             _data_item(h5[_cells_key(name, count)], h5_name), "      </Topology>",
+             '      <Geometry GeometryType="XYZ">', _data_item(step["points"], h5_name), "      </Geometry>"]
+    for array in step:
+        if array != "points":
+            data = step[array]
+            kind = "Vector" if data.ndim == 2 and data.shape[1] == 3 else "Scalar"
+            items += [f'      <Attribute Name="{array}" AttributeType="{kind}" Center="{center}">',
+                      _data_item(data, h5_name), "      </Attribute>"]
+    return (f'    <Grid Name="{name}_{key}" GridType="Uniform">\n'
+            f'      <Time Value="{step.attrs["time_s"]:.17g}"/>\n' + "\n".join(items) + "\n    </Grid>")
+
+
+def _xdmf(name: str, grids: list[str]) -> str:
+    """An XDMF 2 file of one series: a temporal collection of its frames' grids."""
+    return ('<?xml version="1.0"?>\n<Xdmf Version="2.0">\n  <Domain>\n'
+            f'  <Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n'
+            + "\n".join(grids) + "\n  </Grid>\n  </Domain>\n</Xdmf>\n")
+
+
+def _data_item(data, h5_name: str) -> str:
+    """An XDMF DataItem pointing at the HDF5 dataset `data`."""
+    shape = " ".join(str(v) for v in data.shape)
+    return (f'        <DataItem Dimensions="{shape}" NumberType="{_XDMF_TYPES[data.dtype.kind]}" '
+            f'Precision="{data.dtype.itemsize}" Format="HDF">{h5_name}:{data.name}</DataItem>')
 
 
 class SideMovie:
@@ -148,14 +264,16 @@ class SideMovie:
 class StageFrames:
     """The frame sink of a DEM stage: VTK frames every `every_s` seconds or `every_steps` steps
     into `vtk_folder` (per run `run_<k>/` when the stage has several runs; the walls as their
-    `meshes` where given), and a `movie`; without a VTK interval the frames come every
+    `meshes` where given; as .vtp files or, `series_format` "xdmf", XDMF + HDF5), and a `movie`; without a VTK interval the frames come every
     `fallback_steps` (for the movie only)."""
 
     def __init__(self, vtk_folder: Path | None, every_s: float | None, every_steps: int | None, runs: int = 1,
-                 movie: SideMovie | None = None, fallback_steps: int = 1000, meshes: dict | None = None):
+                 movie: SideMovie | None = None, fallback_steps: int = 1000, meshes: dict | None = None,
+                 series_format: str = "vtp"):
         self.vtk_folder, self.every_s, self.every_steps, self.meshes = vtk_folder, every_s, every_steps, meshes
+        self.writer = {"vtp": VtkFrames, "xdmf": XdmfFrames}[series_format]
         self.runs, self.movie, self.fallback = runs, movie, fallback_steps
-        self.vtk: dict[int, VtkFrames] = {}
+        self.vtk: dict[int, VtkFrames | XdmfFrames] = {}
         self.interval: int | None = None
 
     @property
@@ -176,7 +294,9 @@ class StageFrames:
     def __call__(self, frame: Frame) -> None:
         if self.writes_vtk:
             folder = self.vtk_folder if self.runs == 1 else self.vtk_folder / f"run_{frame.run}"
-            self.vtk.setdefault(frame.run, VtkFrames(folder, self.meshes))(frame)
+            if frame.run not in self.vtk:
+                self.vtk[frame.run] = self.writer(folder, self.meshes)
+            self.vtk[frame.run](frame)
         if self.movie is not None:
             self.movie(frame)
 
@@ -185,5 +305,4 @@ class StageFrames:
         if not self.writes_vtk:
             return {}
         return {"every_steps": self.interval,
-                "frames": {v.folder.relative_to(root).as_posix(): len(v.entries["particles"]) for v in self.vtk.values()
-                           if v.entries is not None}}
+                "frames": {v.folder.relative_to(root).as_posix(): v.count for v in self.vtk.values()}}

@@ -71,42 +71,53 @@ def _write(poly: vtkPolyData, path: Path) -> Path:
     return path
 
 
-def particle_arrays(snap: Snapshot) -> dict[str, np.ndarray]:
-    """The standard per-particle point data of a snapshot."""
-    return {"radius": snap.radius, "diameter": 2.0 * snap.radius, "component": snap.component,
-            "aggregate": snap.aggregate, "cluster": snap.cluster, "velocity": snap.vel, "omega": snap.omega,
-            "id": np.arange(snap.n, dtype=np.int64)}
+def particle_arrays(snap: Snapshot, point_data: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """The standard per-particle point data of a snapshot and `point_data` (one row per particle)."""
+    arrays = {"radius": snap.radius, "diameter": 2.0 * snap.radius, "component": snap.component,
+              "aggregate": snap.aggregate, "cluster": snap.cluster, "velocity": snap.vel, "omega": snap.omega,
+              "id": np.arange(snap.n, dtype=np.int64), **(point_data or {})}
+    for name, values in arrays.items():
+        if len(values) != snap.n:
+            raise ValueError(f"point data {name!r} has {len(values)} rows for {snap.n} particles")
+    return arrays
 
 
 def write_particles(path: str | Path, snap: Snapshot,
                     point_data: Mapping[str, np.ndarray] | None = None) -> Path:
-    """Particles as vertices with the standard point data and `point_data` (one row per particle)."""
+    """Particles as vertices with the point data of `particle_arrays`."""
     poly = vtkPolyData()
     poly.SetPoints(_points(snap.pos))
     poly.SetVerts(_cells(np.arange(snap.n).reshape(-1, 1)))
-    for name, values in {**particle_arrays(snap), **(point_data or {})}.items():
-        if len(values) != snap.n:
-            raise ValueError(f"point data {name!r} has {len(values)} rows for {snap.n} particles")
+    for name, values in particle_arrays(snap, point_data).items():
         poly.GetPointData().AddArray(_array(name, values))
     return _write(poly, Path(path))
 
 
-def write_bonds(path: str | Path, snap: Snapshot, cell_data: Mapping[str, np.ndarray] | None = None) -> Path:
-    """Bonds as lines between particle centres, cell data `intact`, `radius` and `cell_data`.
-    A bond across the periodic boundary is drawn to the minimum image of its second particle
-    (that end point is an extra point, so the line is short, not a box-wide streak)."""
+def bond_lines(snap: Snapshot, cell_data: Mapping[str, np.ndarray] | None = None
+               ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The bonds as lines: end points (2M, 3), line k from point k to point M + k, and the cell
+    data `intact`, `radius`, `particle_i`, `particle_j` and `cell_data`. A bond across the
+    periodic boundary is drawn to the minimum image of its second particle (that end point is an
+    extra point, so the line is short, not a box-wide streak)."""
     i, j = snap.bonds[:, 0], snap.bonds[:, 1]
     d = minimum_image(snap.pos[j] - snap.pos[i], snap.box)
     pts = np.concatenate([snap.pos[i], snap.pos[i] + d]) if snap.n_bonds else np.zeros((0, 3))
+    arrays = {"intact": snap.bond_intact, "radius": snap.bond_r, "particle_i": i, "particle_j": j,
+              **(cell_data or {})}
+    for name, values in arrays.items():
+        if len(values) != snap.n_bonds:
+            raise ValueError(f"cell data {name!r} has {len(values)} rows for {snap.n_bonds} bonds")
+    return pts, arrays
+
+
+def write_bonds(path: str | Path, snap: Snapshot, cell_data: Mapping[str, np.ndarray] | None = None) -> Path:
+    """Bonds as lines between particle centres (`bond_lines`)."""
+    pts, arrays = bond_lines(snap, cell_data)
     m = snap.n_bonds
     poly = vtkPolyData()
     poly.SetPoints(_points(pts))
     poly.SetLines(_cells(np.stack([np.arange(m), np.arange(m, 2 * m)], axis=1)))
-    arrays = {"intact": snap.bond_intact, "radius": snap.bond_r, "particle_i": i, "particle_j": j,
-              **(cell_data or {})}
     for name, values in arrays.items():
-        if len(values) != m:
-            raise ValueError(f"cell data {name!r} has {len(values)} rows for {m} bonds")
         poly.GetCellData().AddArray(_array(name, values))
     return _write(poly, Path(path))
 
@@ -303,18 +314,23 @@ def export_vtk(snap: Snapshot, folder: str | Path, name: str = "particles", mesh
 
 def series_to_show(folder: str | Path) -> dict[str, str]:
     """The series a ParaView script in `folder` opens: the frames of the last DEM stage that
-    wrote some there (compaction, else relax; of a series' last run), else the state's own;
-    paths relative to `folder`."""
+    wrote some there (compaction, else relax; of a series' last run; .xdmf where written), else
+    the state's own; paths relative to `folder`."""
+    def files(where: Path) -> dict[str, str]:
+        out = {}
+        for name in SERIES:
+            found = [where / f"{name}{ext}" for ext in (".xdmf", ".pvd") if (where / f"{name}{ext}").is_file()]
+            if found:
+                out[name] = found[0].relative_to(folder).as_posix()
+        return out
+
     folder = Path(folder)
     for stage in ("compaction", "relax"):
-        runs = sorted((folder / stage).glob("run_*/particles.pvd"), key=lambda p: int(p.parent.name[4:]))
-        found = runs[-1].parent if runs else folder / stage
-        if (found / "particles.pvd").is_file():
-            break
-    else:
-        found = folder
-    return {name: (found / f"{name}.pvd").relative_to(folder).as_posix() for name in SERIES
-            if (found / f"{name}.pvd").is_file()}
+        runs = sorted((folder / stage).glob("run_*/walls.pvd"), key=lambda p: int(p.parent.name[4:]))
+        shown = files(runs[-1].parent if runs else folder / stage)
+        if "particles" in shown:
+            return shown
+    return files(folder)
 
 
 _PARAVIEW_SCRIPT = '''"""Open this run in ParaView (5.10 or newer): `pvpython {name}` from this folder (the window stays
@@ -328,13 +344,21 @@ import os
 import sys
 
 from paraview.simple import (ColorBy, GetActiveViewOrCreate, GetAnimationScene, Glyph, Interact, PVDReader,
-                             Render, ResetCamera, Show)
+                             Render, ResetCamera, Show, XDMFReader)
 
 HERE = os.path.dirname(os.path.abspath(__file__)) if "__file__" in globals() else os.getcwd()
 SERIES = {series!r}
 
+
+def reader(name):
+    path = os.path.join(HERE, SERIES[name])
+    if path.endswith(".xdmf"):  # the frames as XDMF + HDF5 ([export] series_format = "xdmf")
+        return XDMFReader(registrationName=name, FileNames=[path])
+    return PVDReader(registrationName=name, FileName=path)
+
+
 view = GetActiveViewOrCreate("RenderView")
-particles = PVDReader(registrationName="particles", FileName=os.path.join(HERE, SERIES["particles"]))
+particles = reader("particles")
 spheres = Glyph(registrationName="spheres", Input=particles, GlyphType="Sphere")
 spheres.ScaleArray = ["POINTS", "diameter"]
 spheres.ScaleFactor = 1.0
@@ -342,9 +366,9 @@ spheres.GlyphMode = "All Points"
 spheres.GlyphType.Radius = 0.5
 ColorBy(Show(spheres, view), ("POINTS", "component"))
 if "bonds" in SERIES:
-    bonds = PVDReader(registrationName="bonds", FileName=os.path.join(HERE, SERIES["bonds"]))
+    bonds = reader("bonds")
     ColorBy(Show(bonds, view), ("CELLS", "intact"))
-walls = PVDReader(registrationName="walls", FileName=os.path.join(HERE, SERIES["walls"]))
+walls = reader("walls")
 wall_display = Show(walls, view)
 ColorBy(wall_display, ("CELLS", "part"))
 wall_display.Opacity = 0.35

@@ -482,13 +482,15 @@ class ExportSection(Section):
     vtk/open_in_paraview.py; state.data with `lammps`), and what the DEM stages show as they run
     (docs/viewing.md): with `frames_every` (simulated time, e.g. "0.1 ns") or `frames_every_steps`
     (default neither) the relax and compaction stages write particle, bond and wall frames into
-    vtk/<stage>/ with their .pvd series; with `movie` the compaction stage writes
-    plots/compaction.gif, a side view of up to `movie_frames` frames spread over the run."""
+    vtk/<stage>/ with their .pvd series (`series_format = "xdmf"`: the particles and bonds as
+    XDMF + one HDF5 file instead, for 10^5-10^6 particles); with `movie` the compaction stage
+    writes plots/compaction.gif, a side view of up to `movie_frames` frames spread over the run."""
 
     vtk: StrictBool = True
     lammps: StrictBool = False
     frames_every: Annotated[Time, Field(gt=0)] | None = None
     frames_every_steps: Annotated[int, Field(ge=1)] | None = None
+    series_format: Literal["vtp", "xdmf"] = "vtp"
     movie: StrictBool = True
     movie_frames: Annotated[int, Field(ge=2, le=1000)] = 60
 

@@ -74,7 +74,7 @@ def _frames(ctx: RunContext, stage: str, snap: Snapshot, runs: int = 1, movie_to
     movie = SideMovie(ctx.folder / "plots" / f"{stage}_frames", cfg.movie_frames, float(snap.box[0]), movie_top,
                       particle_colours(snap.component, snap.aggregate)) if movie_top is not None and cfg.movie else None
     sink = StageFrames(ctx.folder / "vtk" / stage if cfg.vtk else None, cfg.frames_every, cfg.frames_every_steps, runs,
-                       movie, fallback_steps, scene_meshes(ctx.config, snap))
+                       movie, fallback_steps, scene_meshes(ctx.config, snap), cfg.series_format)
     return sink if sink.writes_vtk or movie is not None else None
 
 

@@ -68,13 +68,22 @@ def test_resume_from_a_checkpoint_is_bit_identical(uninterrupted, tmp_path, monk
     assert attempts[0]["started_utc"] <= attempts[1]["started_utc"]
 
 
-def test_frames_change_nothing_and_a_resumed_run_writes_the_same_frames(uninterrupted, tmp_path, monkeypatch):
-    """Frames every 300 steps (the records come every 500): the relaxed state and relax.csv are
-    those of the run without frames; stopped at a safe point and resumed, the run ends with the
-    frames and series of an uninterrupted one, file for file."""
-    frames = ["--set", "export.frames_every_steps=300"]
-    whole = tmp_path / "whole"
-    assert run_relax(whole, *frames) == 0
+FRAMES = ["--set", "export.frames_every_steps=300"]  # the records come every 500 steps
+
+
+@pytest.fixture(scope="module")
+def framed(backend, tmp_path_factory):
+    """The relax of `uninterrupted` with frames."""
+    out = tmp_path_factory.mktemp("relax") / "framed"
+    assert run_relax(out, *FRAMES) == 0
+    return out
+
+
+def test_frames_change_nothing_and_a_resumed_run_writes_the_same_frames(uninterrupted, framed, tmp_path, monkeypatch):
+    """Frames every 300 steps: the relaxed state and relax.csv are those of the run without
+    frames; stopped at a safe point and resumed, the run ends with the frames and series of an
+    uninterrupted one, file for file."""
+    frames, whole = FRAMES, framed
     a, b = load_snapshot(uninterrupted / "state_relax.npz"), load_snapshot(whole / "state_relax.npz")
     assert np.array_equal(a.pos, b.pos) and np.array_equal(a.vel, b.vel)
     assert (whole / "relax.csv").read_text() == (uninterrupted / "relax.csv").read_text()
@@ -91,6 +100,40 @@ def test_frames_change_nothing_and_a_resumed_run_writes_the_same_frames(uninterr
     assert sorted(p.name for p in (out / "vtk" / "relax").iterdir()) == written
     for name in written:
         assert (out / "vtk" / "relax" / name).read_bytes() == (whole / "vtk" / "relax" / name).read_bytes(), name
+
+
+def test_xdmf_frames_of_a_run_are_its_vtp_frames(framed, tmp_path):
+    """series_format = "xdmf": one HDF5 file and an .xdmf per series whose every frame VTK's XDMF
+    reader reads back as the .vtp frame of the same run; results.json counts them; the ParaView
+    script opens the .xdmf."""
+    from test_frames import read_xdmf
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+
+    from taichi_dem.analysis.vtk_io import read_polydata
+
+    out = tmp_path / "xdmf"
+    assert run_relax(out, *FRAMES, "--set", "export.series_format='xdmf'", "--set", "run.stages=['aggregates', "
+                     "'film', 'relax', 'export']") == 0
+    folder, vtp = out / "vtk" / "relax", framed / "vtk" / "relax"
+    assert (folder / "frames.h5").is_file() and not list(folder.glob("particles_*.vtp"))
+    steps = sorted(int(p.stem.split("_")[1]) for p in vtp.glob("particles_*.vtp"))
+    results = json.loads((out / "results.json").read_text())["relax"]["frames"]
+    assert results == {"every_steps": 300, "frames": {"vtk/relax": len(steps)}}
+    for step in steps[:: max(len(steps) // 4, 1)] + steps[-1:]:
+        frame = read_polydata(vtp / f"particles_{step:09d}.vtp")
+        grid, times = read_xdmf(folder / "particles.xdmf", times_of(vtp)[step])
+        assert len(times) == len(steps)
+        assert np.array_equal(vtk_to_numpy(grid.GetPoints().GetData()), frame["points"])
+        assert np.array_equal(vtk_to_numpy(grid.GetPointData().GetArray("force")), frame["force"])
+    assert "'particles': 'relax/particles.xdmf'" in (out / "vtk" / "open_in_paraview.py").read_text()
+
+
+def times_of(folder):
+    """{step: time} of folder/particles.pvd."""
+    import xml.etree.ElementTree as ET
+
+    sets = ET.parse(folder / "particles.pvd").getroot().findall("./Collection/DataSet")
+    return {int(d.get("file").split("_")[1][:-4]): float(d.get("timestep")) for d in sets}
 
 
 def test_checkpoint_round_trip_and_config_check(tmp_path):

@@ -77,3 +77,77 @@ def test_the_plate_is_drawn_where_the_frame_has_it(backend, tmp_path):
     grey = np.flatnonzero((np.abs(image.astype(int) - PLATE_GREY).max(axis=2) == 0).all(axis=1))
     face_row = grey.max() + 1  # the first row below the band: z = 120 nm of the picture's 0-130 nm
     assert face_row == pytest.approx(image.shape[0] * (1 - 120 / 130), abs=1)
+
+
+def fake_vtk_frame(step):
+    """What the VTK and XDMF writers read of a Frame: a 40-particle state with 6 bonds moved by
+    0.1 nm a step, its forces, coordination and bond stresses."""
+    import dataclasses
+
+    from helpers import make_snapshot
+
+    snap = make_snapshot(n=40, m=6)
+    snap = dataclasses.replace(snap, pos=snap.pos + step * 1e-10)
+    return types.SimpleNamespace(snapshot=snap, force_N=np.full((40, 3), float(step)), coordination=np.arange(40) % 4,
+                                 bond_stresses={"tensile_ratio": np.linspace(0, 1, 6) * step}, time_s=step * 1e-12,
+                                 step=step, plate_z_m=3e-8, run=0)
+
+
+def read_xdmf(path, time):
+    """The dataset of an XDMF file at `time`, read by VTK's XDMF reader, and its time steps."""
+    from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline
+    from vtkmodules.vtkIOXdmf2 import vtkXdmfReader
+
+    reader = vtkXdmfReader()
+    reader.SetFileName(str(path))
+    reader.UpdateInformation()
+    times = reader.GetOutputInformation(0).Get(vtkStreamingDemandDrivenPipeline.TIME_STEPS())
+    reader.UpdateTimeStep(time)
+    return reader.GetOutputDataObject(0), times
+
+
+def test_xdmf_frames_read_back_as_the_vtp_frames(tmp_path):
+    """The same frames through both writers: VTK's XDMF reader finds the times of the .pvd,
+    every frame's points and point and cell arrays equal to the .vtp's; one HDF5 file."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+
+    from taichi_dem.analysis.frames import VtkFrames, XdmfFrames
+    from taichi_dem.analysis.vtk_io import read_polydata
+
+    steps = (0, 10, 20)
+    for writer, folder in ((VtkFrames, tmp_path / "vtp"), (XdmfFrames, tmp_path / "xdmf")):
+        sink = writer(folder)
+        for step in steps:
+            sink(fake_vtk_frame(step))
+        assert sink.count == len(steps)
+    assert sorted(p.name for p in (tmp_path / "xdmf").iterdir() if not p.name.startswith("walls_")) == [
+        "bonds.xdmf", "frames.h5", "particles.xdmf", "walls.pvd"]
+    for series, data in (("particles", "GetPointData"), ("bonds", "GetCellData")):
+        for step in steps:
+            grid, times = read_xdmf(tmp_path / "xdmf" / f"{series}.xdmf", step * 1e-12)
+            assert times == tuple(s * 1e-12 for s in steps)
+            vtp = read_polydata(tmp_path / "vtp" / f"{series}_{step:09d}.vtp")
+            assert np.array_equal(vtk_to_numpy(grid.GetPoints().GetData()), vtp["points"])
+            arrays = getattr(grid, data)()
+            names = [arrays.GetArrayName(k) for k in range(arrays.GetNumberOfArrays())]
+            assert names and all(np.array_equal(vtk_to_numpy(arrays.GetArray(k)), vtp[k]) for k in names), series
+            assert grid.GetNumberOfCells() == (40 if series == "particles" else 6)
+
+
+def test_a_resumed_xdmf_series_drops_the_future_of_the_killed_run(tmp_path):
+    from taichi_dem.analysis.frames import XdmfFrames
+
+    import h5py
+
+    whole, killed = XdmfFrames(tmp_path / "whole"), XdmfFrames(tmp_path / "killed")
+    for step in (0, 10, 20, 30):
+        whole(fake_vtk_frame(step))
+    for step in (0, 10, 20, 30, 40):  # killed after 40, its checkpoint at 15
+        killed(fake_vtk_frame(step))
+    resumed = XdmfFrames(tmp_path / "killed")
+    for step in (20, 30):
+        resumed(fake_vtk_frame(step))
+    with h5py.File(tmp_path / "whole" / "frames.h5") as a, h5py.File(tmp_path / "killed" / "frames.h5") as b:
+        assert sorted(a["particles"]) == sorted(b["particles"]) == [f"{s:09d}" for s in (0, 10, 20, 30)]
+    assert (tmp_path / "whole" / "particles.xdmf").read_text() == (tmp_path / "killed" / "particles.xdmf").read_text()
+    assert (tmp_path / "whole" / "walls.pvd").read_text() == (tmp_path / "killed" / "walls.pvd").read_text()

@@ -117,7 +117,7 @@ def test_paraview_script_opens_the_series_with_glyphs_of_the_particles_size(tmp_
             calls.append((self.kind, args))
 
     simple = types.ModuleType("paraview.simple")
-    for name in ("PVDReader", "Glyph", "Show", "GetActiveViewOrCreate", "GetAnimationScene"):
+    for name in ("PVDReader", "XDMFReader", "Glyph", "Show", "GetActiveViewOrCreate", "GetAnimationScene"):
         setattr(simple, name, lambda *a, _n=name, **kw: Proxy(_n, args=a, **kw))
     for name in ("ColorBy", "Render", "ResetCamera", "Interact"):
         setattr(simple, name, lambda *a, _n=name, **kw: calls.append((_n, a)))
