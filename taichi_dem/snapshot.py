@@ -101,6 +101,18 @@ class Snapshot:
         """Copy with entries added to `meta`."""
         return replace(self, meta={**self.meta, **meta})
 
+    def subset(self, keep: np.ndarray) -> "Snapshot":
+        """The particles where `keep` (a bool mask) is true, with the bonds between them
+        (renumbered), the same box and meta."""
+        keep = np.asarray(keep, dtype=bool)
+        index = np.full(self.n, -1, np.int64)
+        index[keep] = np.arange(int(keep.sum()))
+        bonded = keep[self.bonds[:, 0]] & keep[self.bonds[:, 1]] if self.n_bonds else np.zeros(0, bool)
+        particles = {k: getattr(self, k)[keep] for k in _PARTICLE_ARRAYS}
+        bonds = {k: getattr(self, k)[bonded] for k in _BOND_ARRAYS}
+        bonds["bonds"] = index[bonds["bonds"]].astype(np.int32).reshape(-1, 2)
+        return replace(self, **particles, **bonds)
+
 
 def _check_consistent(s: Snapshot) -> None:
     n, m = len(s.radius), len(s.bonds)

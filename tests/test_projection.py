@@ -74,7 +74,7 @@ def test_a_larger_sphere_in_front_of_a_small_one(backend):
 
 def test_periodic_film_wraps_across_the_edge(backend):
     width = 20 * A
-    proj = project(np.array([[0.3 * A, 0, 2 * A]]), np.array([A]), bounds=(0, width, 0, 4 * A), period_u=width,
+    proj = project(np.array([[0.3 * A, 0, 2 * A]]), np.array([A]), bounds=(0, width, 0, 4 * A), period=(width, 0),
                    pixel=PIXEL)
     assert proj.extent[1] == pytest.approx(width) and proj.label.shape[1] * proj.pixel == pytest.approx(width)
     assert abs(areas(proj, 1)[0] - math.pi * A**2) < 2 * math.pi * A * PIXEL
@@ -105,3 +105,78 @@ def test_shaded_image_is_the_particle_colour_lit_from_the_viewer(backend):
     assert extent == pytest.approx((0, 10e-9, 0, 20e-9)) and picture.shape[0] == 2 * picture.shape[1]
     rows = np.flatnonzero((picture[..., 1] < 200).any(axis=1))  # row 0 is the top: the particle in the lower half
     assert rows.min() > picture.shape[0] * 0.6
+
+
+def test_visibility_psi_and_2d_contacts_of_simple_scenes(backend):
+    """Two spheres stacked along the view: one visible, one invisible; a partly hidden sphere's
+    visible fraction is its disc less the lens over its disc; psi = 0 keeps every visible
+    particle, psi = 1 only the fully visible ones; two touching spheres side by side make one 2D
+    contact, heterogeneous when their components differ."""
+    from taichi_dem.analysis.projection import accessible, measure_2d
+
+    stacked = project(np.array([[0, 5 * A, 0], [0, 0, 0.0]]), np.array([A, A]), pixel=PIXEL)
+    assert list(stacked.visible > 0) == [False, True] and stacked.visible_fraction[1] == 1.0
+    d = 1.0 * A
+    partly = project(np.array([[0, 0, 0], [d, 3 * A, 0.0], [5 * A, 0, 0]]), np.array([A, A, A]), pixel=PIXEL)
+    fraction = partly.visible_fraction
+    assert abs(fraction[1] - (1 - lens(d, A) / (math.pi * A**2))) < 4 * 2 / (A / PIXEL)  # the rims, in disc units
+    assert list(fraction[[0, 2]]) == [1.0, 1.0]
+    assert list(accessible(partly, 0.0)) == [True, True, True]
+    assert list(accessible(partly, 1.0)) == [True, False, True]
+    assert list(accessible(partly, float(fraction[1]) + 1e-6)) == [True, False, True]
+    assert list(accessible(partly, float(fraction[1]))) == [True, True, True]
+    with pytest.raises(ValueError, match="between 0 and 1"):
+        accessible(partly, 1.5)
+    beside = project(np.array([[0, 0, 0], [2 * A, 0, 0.0]]), np.array([A, A]), pixel=PIXEL)
+    both = measure_2d(beside.centres, beside.radius, np.array([0, 1]))
+    assert both["contacts"] == 1 and both["heterogeneous_contacts"] == 1 and both["coordination"] == 1.0
+    assert both["c_het"] == 1.0 and both["c_het_normalised"] == 1.0 and both["clusters"] == 2
+    apart = measure_2d(np.array([[0, 0], [2.05 * A, 0]]), np.array([A, A]), np.array([0, 0]))
+    assert apart["contacts"] == 0 and apart["clusters"] == 2 and apart["cluster_size"] == 1.0
+
+
+def test_2d_contacts_and_clusters_against_brute_force(backend):
+    """Random discs, some across a periodic edge: the contacts of measure_2d are the pairs whose
+    minimum-image distance is within 1.01 (r_i + r_j), counted pair by pair; the clusters are the
+    connected groups of one component, found here by a union-find of its own."""
+    from taichi_dem.analysis.projection import measure_2d
+
+    rng = np.random.default_rng(5)
+    n, period = 300, np.array([200e-9, 150e-9])
+    centres = rng.random((n, 2)) * period
+    radius = rng.uniform(2e-9, 8e-9, n)
+    component = rng.integers(0, 2, n)
+    got = measure_2d(centres, radius, component, period=tuple(period))
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+    contacts = het = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = centres[j] - centres[i]
+            d -= period * np.round(d / period)
+            if np.hypot(*d) <= 1.01 * (radius[i] + radius[j]):
+                contacts += 1
+                het += component[i] != component[j]
+                if component[i] == component[j]:
+                    parent[root(i)] = root(j)
+    clusters = len({root(i) for i in range(n)})
+    assert (got["contacts"], got["heterogeneous_contacts"], got["clusters"]) == (contacts, het, clusters)
+    assert got["c_het"] == pytest.approx(2 * het / n) and got["cluster_size"] == pytest.approx(n / clusters)
+
+
+def test_tem_image_is_beer_lambert_of_the_thickness(backend):
+    """Through a sphere's centre the chord is 2a: the TEM-like pixel there is exp(-2a / lambda);
+    the thickness image integrates to the sphere's volume."""
+    from taichi_dem.analysis.projection import tem_image
+
+    proj = project(np.zeros((1, 3)), np.array([A]), pixel=PIXEL, bounds=(-1.2 * A, 1.2 * A, -1.2 * A, 1.2 * A))
+    centre = proj.label.shape[0] // 2, proj.label.shape[1] // 2
+    assert proj.thickness[centre] == pytest.approx(2 * A, rel=1e-3)
+    assert proj.thickness.sum() * PIXEL**2 == pytest.approx(4 / 3 * math.pi * A**3, rel=1e-3)
+    image = tem_image(proj, 50e-9)
+    assert image[image.shape[0] - 1 - centre[0], centre[1]] == round(255 * math.exp(-2 * A / 50e-9))
+    assert image[0, 0] == 255

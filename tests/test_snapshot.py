@@ -89,3 +89,15 @@ def test_inconsistent_arrays():
         Snapshot(pos=np.zeros((3, 3)), radius=np.ones(3), box=[1, 1, 1], bonds=[[0, 3]])
     with pytest.raises(StateFileError, match="positive"):
         Snapshot(pos=np.zeros((3, 3)), radius=np.array([1.0, 0.0, 1.0]), box=[1, 1, 1])
+
+
+def test_subset_keeps_the_particles_and_the_bonds_between_them():
+    from helpers import make_snapshot
+
+    s = make_snapshot(n=20, m=5)
+    keep = np.arange(20) % 2 == 0
+    t = s.subset(keep)
+    assert t.n == 10 and np.array_equal(t.pos, s.pos[keep]) and np.array_equal(t.radius, s.radius[keep])
+    inside = keep[s.bonds[:, 0]] & keep[s.bonds[:, 1]]
+    assert np.array_equal(t.pos[t.bonds], s.pos[s.bonds[inside]])  # the same pairs, renumbered
+    assert np.array_equal(t.bond_r, s.bond_r[inside]) and np.array_equal(t.box, s.box)
