@@ -157,3 +157,32 @@ def series_against_axis(path: str | Path, x_label: str, y_label: str,
     ax.set_ylabel(y_label)
     ax.legend(fontsize=7)
     return _save(fig, path)
+
+
+def c_het_figures(folder: str | Path, n_pc: np.ndarray, mean: list[float], sem: list[float], predicted: list[float],
+                  c_het_3d: np.ndarray, c_het_2d: np.ndarray, fit: dict) -> list[Path]:
+    """The mixing study's figures in `folder`: c_het_3d_vs_n_pc.png (the measured 3D c_Het per
+    cluster size N_pc, mean and standard error, with the analytic prediction dashed) and
+    c_het_2d_vs_3d.png (per projection the 2D c_Het / c_2D against the aggregate's 3D c_Het, with
+    the fitted curve and the 95 % band of single projections)."""
+    folder = Path(folder)
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.errorbar(n_pc, mean, yerr=sem, fmt="o-", ms=4, capsize=3, label="aggregates (3D)")
+    ax.plot(n_pc, predicted, "k--", label="prediction 4 x_A x_B (N_c - 1) / N_p")
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("PCA cluster size N_pc")
+    ax.set_ylabel("3D heterogeneous coordination c_Het")
+    ax.legend(fontsize=8)
+    first = _save(fig, folder / "c_het_3d_vs_n_pc.png")
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.plot(c_het_3d, c_het_2d, ".", ms=2, alpha=0.3, label="projections")
+    x = np.linspace(*fit["x_range"], 50)
+    c = fit["coefficients"]
+    line = np.polyval(c[::-1], x)
+    spread = 1.96 * np.maximum(fit["spread"][0] + fit["spread"][1] * x, 0.1 * fit["residual_rms"])
+    ax.plot(line, x, "r-", label=f"fit c_Het,3D = {c[0]:.3f} + {c[1]:.3f} x + {c[2]:.3f} x^2, x = c_Het,2D / c_2D")
+    ax.fill_betweenx(x, line - spread, line + spread, color="r", alpha=0.15, label="95 % of single projections")
+    ax.set_xlabel("3D c_Het of the aggregate")
+    ax.set_ylabel("2D c_Het / c_2D of its projection")
+    ax.legend(fontsize=7)
+    return [first, _save(fig, folder / "c_het_2d_vs_3d.png")]

@@ -115,6 +115,26 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--radius", choices=["nominal", "contact"], default="nominal",
                      help="write nominal diameters, or contact ones 2 (R + contact_shell) as LIGGGHTS-NANO reads")
 
+    prj = sub.add_parser("project", help="what a microscope sees of a state (or a run's last state): 2D images, "
+                         "visible particles, 2D contacts and mixing")
+    prj.add_argument("state", help="state .npz or run folder")
+    prj.add_argument("--direction", default="0,0,-1", help="view direction x,y,z (default 0,0,-1: the top view)")
+    prj.add_argument("--pixel", default="0.5 nm", help="pixel size (default 0.5 nm)")
+    prj.add_argument("--psi", type=float, default=0.5,
+                     help="visible fraction a particle needs to be measured (default 0.5)")
+    prj.add_argument("--out", type=Path, help="folder (default: RUN/projection or STATE_projection)")
+    _add_backend_options(prj)
+
+    mix = sub.add_parser("mixing", help="the 2D-to-3D mixing estimator (docs/mixing.md)")
+    mix_sub = mix.add_subparsers(dest="mixing_command", required=True)
+    cal = mix_sub.add_parser("calibrate", help="fit the estimator on a mixing study (configs/studies/mixing.toml)")
+    cal.add_argument("study", type=Path, help="the study's sweep folder")
+    cal.add_argument("--seeds", type=int, nargs="+", help="the seeds to fit on (default: all; keep some back to test)")
+    est = mix_sub.add_parser("estimate", help="3D c_Het and N_pc from particles measured on an image")
+    est.add_argument("measured", type=Path, help="CSV: x, y, radius (m; or x_nm, y_nm, radius_nm), component")
+    est.add_argument("--calibration", type=Path, required=True,
+                     help="a calibrated study folder (or its mixing_calibration.json)")
+
     imp = sub.add_parser("import", help="read a LAMMPS/LIGGGHTS data file into a state .npz")
     imp.add_argument("data", type=Path, help="LAMMPS data file")
     imp.add_argument("--out", type=Path, required=True, help="state .npz to write")
@@ -153,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
 
     handlers = {"run": cmd_run, "validate": cmd_validate, "analyze": cmd_analyze, "export": cmd_export,
                 "import": cmd_import, "sweep": cmd_sweep, "sweep-report": cmd_sweep_report,
+                "project": cmd_project, "mixing": cmd_mixing,
                 "info": cmd_info, "bench": cmd_bench}
     if getattr(args, "preset", None):
         args.overrides.append(f"run.preset={json.dumps(args.preset)}")
@@ -293,6 +314,55 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.lammps is not None:
         print(write_data(snap, args.lammps, atom_style=args.atom_style, units=args.units, density=args.density,
                          radius=args.radius, contact_shell=ContactSection().contact_shell))
+    return 0
+
+
+def cmd_project(args: argparse.Namespace) -> int:
+    """`analysis.mixing.project_state` of a state along --direction, into --out."""
+    from taichi_dem.analysis.mixing import project_state
+    from taichi_dem.backend import init_backend
+    from taichi_dem.config import BackendSection, ConfigError, ProjectionSection
+    from taichi_dem.files import write_json
+    from taichi_dem.pipeline import latest_state
+    from taichi_dem.snapshot import load_snapshot
+
+    from pydantic import ValidationError
+
+    try:
+        direction = tuple(float(v) for v in args.direction.split(","))
+        section = ProjectionSection(target="state", direction=direction, pixel=args.pixel, psi=args.psi)
+    except (ValueError, ValidationError, TypeError) as exc:
+        errors = exc.errors() if isinstance(exc, ValidationError) else []
+        lines = [f"--{'.'.join(map(str, e['loc'])) or 'direction'}: {e['msg']}" for e in errors] or \
+            [f"--direction {args.direction!r}: expected three numbers x,y,z"]
+        raise ConfigError("command line", lines) from None
+    source = Path(args.state)
+    state = latest_state(source)
+    snap = load_snapshot(state)
+    out = args.out or (source / "projection" if source.is_dir() else state.with_name(f"{state.stem}_projection"))
+    b = BackendSection()
+    init_backend(args.arch or b.arch, args.precision or b.precision, args.threads if args.threads is not None
+                 else b.threads, b.offline_cache, b.cache_dir)
+    results = project_state(snap, out, direction=section.direction, pixel=section.pixel, psi=section.psi,
+                            contact_factor=section.contact_factor, attenuation_length=section.attenuation_length)
+    write_json(out / "results.json", {"state": str(state), **results})
+    print(f"{out}: {results['particles']} of {snap.n} particles accessible (psi {section.psi:g}), 2D coordination "
+          f"{results['coordination']:.3f}, 2D c_Het {results['c_het']:.3f} ({results['c_het_normalised']:.3f} of it)")
+    return 0
+
+
+def cmd_mixing(args: argparse.Namespace) -> int:
+    """`analysis.mixing.calibrate` a study, or `estimate` from measured particles."""
+    from taichi_dem.analysis.mixing import calibrate, estimate
+
+    if args.mixing_command == "calibrate":
+        fit = calibrate(args.study, args.seeds)["c_het_3d"]
+        c, rms = fit["coefficients"], fit["residual_rms"]
+        print(f"{args.study / 'mixing_calibration.json'}: c_Het,3D = {c[0]:.4f} + {c[1]:.4f} x + {c[2]:.4f} x^2, "
+              f"x = c_Het,2D / c_2D ({fit['points']} projections, residual {rms:.3f})")
+        return 0
+    result = estimate(args.measured, args.calibration)
+    print(json.dumps(result, indent=2))
     return 0
 
 

@@ -28,7 +28,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-StageName = Literal["particles", "aggregates", "film", "neighbors", "relax", "compaction", "analysis", "export"]
+StageName = Literal["particles", "aggregates", "film", "neighbors", "relax", "compaction", "analysis", "projections",
+                    "export"]
 Arch = Literal["cpu", "gpu", "cuda", "vulkan", "metal"]
 Precision = Literal["f64", "f32", "mixed"]
 
@@ -477,6 +478,31 @@ class AnalysisSection(Section):
     resistance: ResistanceSection = ResistanceSection()
 
 
+class ProjectionSection(Section):
+    """The projections stage (docs/mixing.md, "2D"): what a microscope sees. target "aggregates":
+    each aggregate alone, along `orientations` random directions (uniform on the sphere, from
+    run.seed); "state": the whole state along `direction` (default the top view; a film wraps
+    with its periodic cell). `pixel`: the image's pixel; `psi`: the visible fraction a particle
+    needs to be measured (accessible); 2D contacts within `contact_factor` x (r_i + r_j);
+    `attenuation_length` of the TEM-like image; `images`: how many projections also write their
+    pictures (component colours, TEM-like grey, the label image)."""
+
+    target: Literal["aggregates", "state"] = "aggregates"
+    orientations: Annotated[int, Field(ge=1, le=10_000)] = 8
+    direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    pixel: Annotated[Length, Field(gt=0)] = 0.5e-9
+    psi: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
+    contact_factor: Annotated[float, Field(ge=1.0, le=2.0)] = 1.01
+    attenuation_length: Annotated[Length, Field(gt=0)] = 50e-9
+    images: Annotated[int, Field(ge=0, le=1000)] = 2
+
+    @model_validator(mode="after")
+    def _direction(self) -> "ProjectionSection":
+        if not sum(v * v for v in self.direction) > 0:
+            raise ValueError(f"direction {list(self.direction)}: the view direction needs a length (not all zero)")
+        return self
+
+
 class ExportSection(Section):
     """What the export stage writes (vtk/particles.pvd, bonds.pvd, walls.pvd and
     vtk/open_in_paraview.py; state.data with `lammps`), and what the DEM stages show as they run
@@ -519,6 +545,7 @@ class Config(Section):
     relax: RelaxSection = RelaxSection()
     compaction: CompactionSection = CompactionSection()
     analysis: AnalysisSection = AnalysisSection()
+    projection: ProjectionSection = ProjectionSection()
     export: ExportSection = ExportSection()
 
 

@@ -283,6 +283,30 @@ def analysis_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot
                          lambda f: ctx.progress.update(task, completed=f))
 
 
+def projections_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
+    """What a microscope sees (config section [projection]; docs/mixing.md, "2D"): each aggregate
+    along random directions into projections.csv (target "aggregates"), or the whole state
+    (target "state"); pictures in projections/."""
+    from taichi_dem.analysis.mixing import project_aggregates, project_state
+    from taichi_dem.files import write_csv
+
+    snap = _need(snapshot, "projections")
+    cfg = ctx.config.projection
+    common = {"pixel": cfg.pixel, "psi": cfg.psi, "contact_factor": cfg.contact_factor,
+              "attenuation_length": cfg.attenuation_length}
+    folder = ctx.folder / "projections"
+    if cfg.target == "state":
+        return snap, project_state(snap, folder, direction=cfg.direction, **common)
+    if (snap.aggregate < 0).all():
+        raise ValueError("stage 'projections' with projection.target = 'aggregates' projects each aggregate: the "
+                         "state has none (list 'aggregates' before it, or set projection.target = 'state')")
+    columns, summary = project_aggregates(snap, folder, orientations=cfg.orientations, images=cfg.images,
+                                          seed=ctx.config.run.seed, **common)
+    n_pc = ctx.config.aggregates.cluster_size if ctx.config.aggregates.components == 2 else 0
+    write_csv(ctx.folder / "projections.csv", {**columns, "n_pc": np.full(len(columns["aggregate"]), n_pc)})
+    return snap, {**summary, "n_pc": n_pc}
+
+
 def export_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """VTK files for ParaView (and a LAMMPS data file when export.lammps)."""
     from taichi_dem.analysis.vtk_io import export_vtk
@@ -310,6 +334,7 @@ STAGES: dict[str, StageFn] = {
     "relax": relax_stage,
     "compaction": compaction_stage,
     "analysis": analysis_stage,
+    "projections": projections_stage,
     "export": export_stage,
 }
 
