@@ -6,10 +6,12 @@ milliseconds per frame and the fraction of the run they cost; target: 100 frames
 the run. The benchmark's run is short (a frame every 50 steps); a compaction runs far longer
 (compaction_small's protocol: 49,966 steps, set by the plate's travel and the time step, not by
 the particle count), so the table also gives the fraction of a --compaction-steps run.
-Writes benchmarks/results/frames.json.
+Then the series formats (`[export] series_format`): the write time and size of a frame as .vtp
+files and as XDMF + HDF5 for the film and for it tiled --tiles x --tiles times (6: 720,000
+particles, the size of the thesis film). Writes benchmarks/results/frames.json.
 
 usage: python benchmarks/frames.py [--arch cpu] [--precision f64] [--steps 5000] [--frames 100]
-                                   [--compaction-steps 50000] [--peers DIR]
+                                   [--compaction-steps 50000] [--tiles 6] [--peers DIR]
 """
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, run_worker, write_results  # noqa: E402
@@ -81,6 +85,53 @@ def worker(arch: str, precision: str, film_path: str, steps: int, frames: int, c
     return rows
 
 
+def tiled_xy(snap, copies_x: int, copies_y: int):
+    """`snap` repeated copies_x x copies_y times side by side in x and y (its bonds with it): a
+    larger periodic film for the writers and the projection (no DEM runs on it)."""
+    import dataclasses
+
+    shifts = [(a * snap.box[0], b * snap.box[1]) for a in range(copies_x) for b in range(copies_y)]
+    pos = np.concatenate([snap.pos + [dx, dy, 0.0] for dx, dy in shifts])
+    bonds = np.concatenate([snap.bonds + k * snap.n for k in range(len(shifts))])
+    box = np.array([copies_x * snap.box[0], copies_y * snap.box[1], snap.box[2]])
+    return dataclasses.replace(snap, pos=pos, radius=np.tile(snap.radius, len(shifts)), box=box, vel=None, omega=None,
+                               component=None, aggregate=None, cluster=None, bonds=bonds,
+                               bond_intact=np.ones(len(bonds), bool), bond_r=np.tile(snap.bond_r, len(shifts)),
+                               bond_length0=None)
+
+
+def formats(film_path: str, copies: int, frames: int) -> list[dict]:
+    """Write cost and size per frame of the .vtp and XDMF + HDF5 series (`[export]
+    series_format`) for the 20k film tiled copies x copies times (no DEM: the frames' values
+    are the state's and random stresses)."""
+    import types
+
+    from taichi_dem.analysis.frames import VtkFrames, XdmfFrames
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for k in sorted({1, copies}):
+        snap = tiled_xy(film_snapshot(film_path), k, k)
+        frame = types.SimpleNamespace(snapshot=snap, force_N=rng.normal(size=(snap.n, 3)) * 1e-9,
+                                      coordination=rng.integers(0, 8, snap.n).astype(np.int32),
+                                      bond_stresses={key: rng.random(snap.n_bonds) for key in (
+                                          "axial_stress_Pa", "bending_stress_Pa", "shear_stress_Pa", "tensile_ratio",
+                                          "shear_ratio", "broken_time_s")}, plate_z_m=float(snap.box[2]), run=0)
+        for name, writer in (("vtp", VtkFrames), ("xdmf", XdmfFrames)):
+            with tempfile.TemporaryDirectory() as folder:
+                sink, times = writer(Path(folder)), []
+                for step in range(frames):
+                    frame.step, frame.time_s = step, step * 1e-12
+                    t0 = time.perf_counter()
+                    sink(frame)
+                    times.append(time.perf_counter() - t0)
+                size = sum(p.stat().st_size for p in Path(folder).rglob("*") if p.is_file())
+            rows.append({"series_format": name, "particles": snap.n, "bridges": snap.n_bonds, "frames": frames,
+                         "ms_per_frame": 1e3 * float(np.median(times)), "mb_per_frame": size / frames / 1e6,
+                         "machine": machine()})
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--arch", default="cpu")
@@ -88,6 +139,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--compaction-steps", type=int, default=50_000)
+    parser.add_argument("--tiles", type=int, default=6, help="the series-format rows: the film tiled N x N times")
     parser.add_argument("--peers", type=Path, default=ROOT.parent / "shared" / "peers")
     parser.add_argument("--worker", nargs=6, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -106,7 +158,13 @@ def main() -> None:
         print(f"{r['frames_kind']:<10} {r['frames']:>6} {r['wall_s']:>8.2f} {r['ms_per_frame']:>9.1f} "
               f"{100 * r['fraction_of_run']:>7.1f}% {100 * r['fraction_of_compaction']:>13.1f}% "
               f"{r['bytes_on_disk'] / 1e6:>7.1f}")
-    write_results("frames", rows)
+    series = formats(str(film), args.tiles, 5)
+    print(f"\n# series formats: one frame written (median of 5), film tiled {args.tiles} x {args.tiles}")
+    print(f"{'format':<8} {'particles':>10} {'bridges':>10} {'ms/frame':>9} {'MB/frame':>9}")
+    for r in series:
+        print(f"{r['series_format']:<8} {r['particles']:>10} {r['bridges']:>10} {r['ms_per_frame']:>9.1f} "
+              f"{r['mb_per_frame']:>9.1f}")
+    write_results("frames", rows + series)
 
 
 if __name__ == "__main__":
