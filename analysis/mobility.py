@@ -213,3 +213,18 @@ def aggregate_mobility(pos: np.ndarray, radius: np.ndarray, gas: Gas = Gas(), or
     r_m = mobility_radius(friction, gas)
     return AggregateMobility(r_pa, 0.5 * r_pa * area_error / area, r_h, r_h_error, friction,
                              float(diffusion_coefficient(friction, gas)), r_m, gas.mean_free_path / r_m)
+
+
+def mobility_fractal_fit(n, r_m, a) -> dict:
+    """The mobility fractal law N = k_fm (R_m / a)^D_fm fitted over aggregates (particle counts
+    `n`, mobility radii `r_m` and mean primary radii `a`, m): least squares of ln N on
+    ln(R_m / a), D_fm and k_fm with their standard errors and the RMS of the residual in ln N."""
+    x, y = np.log(np.asarray(r_m, dtype=np.float64) / np.asarray(a, dtype=np.float64)), np.log(np.asarray(n, float))
+    design = np.column_stack([np.ones_like(x), x])
+    coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+    residual = y - design @ coef
+    dof = max(len(x) - 2, 1)
+    covariance = float(residual @ residual) / dof * np.linalg.inv(design.T @ design)
+    return {"fractal_dimension": float(coef[1]), "fractal_dimension_error": float(np.sqrt(covariance[1, 1])),
+            "prefactor": float(np.exp(coef[0])), "prefactor_log_error": float(np.sqrt(covariance[0, 0])),
+            "residual_log_rms": float(np.sqrt(np.mean(residual**2))), "aggregates": int(len(x))}

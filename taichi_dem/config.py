@@ -169,6 +169,39 @@ class CountMonodisperse(Section):
     value: Annotated[int, Field(ge=1, le=100_000)]
 
 
+CAI_SORENSEN = (1 / 0.43, 0.99 ** (-1 / 0.43))  # R_m = 0.99 a N^0.43 (Cai & Sorensen 1994) as (D_fm, k_fm)
+
+
+class CountMobility(Section):
+    """Particles per aggregate from mobility diameters d_m as a DMA / SMPS measures them
+    (docs/mobility.md, "Sizes"): rows of kind `mobility_diameter_nm` of a CSV (`table`, the size
+    table format kind,value,probability), or a lognormal (`geometric_mean`, `sigma_g`, truncated
+    to [`d_min`, `d_max`]), converted by the mobility fractal law N = k_fm (r_m / a)^D_fm, r_m =
+    d_m / 2, a = `primary_radius` (default: the mean of aggregates.radius), rounded and clipped to
+    [`min`, `max`] particles. The defaults D_fm = 2.33, k_fm = 1.02 are Cai & Sorensen's (1994)
+    R_m = 0.99 a N^0.43, measured on flame aggregates of Df = 1.8 in the free-molecular regime."""
+
+    kind: Literal["mobility"]
+    table: str | None = None
+    geometric_mean: Annotated[Length, Field(gt=0)] | None = None
+    sigma_g: Annotated[float, Field(ge=1.0, le=5.0)] | None = None
+    d_min: Annotated[Length, Field(ge=0)] = 0.0
+    d_max: Annotated[Length, Field(gt=0)] | None = None
+    fractal_dimension: Annotated[float, Field(gt=1.0, le=3.0)] = CAI_SORENSEN[0]
+    prefactor: Annotated[float, Field(gt=0.0)] = CAI_SORENSEN[1]
+    primary_radius: Annotated[Length, Field(gt=0)] | None = None
+    min: Annotated[int, Field(ge=1)] = 1
+    max: Annotated[int, Field(ge=1)] | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> "CountMobility":
+        lognormal = self.geometric_mean is not None or self.sigma_g is not None
+        if (self.table is not None) == lognormal or (lognormal and None in (self.geometric_mean, self.sigma_g)):
+            raise ValueError("mobility diameters come from a table (table = \"smps.csv\") or a lognormal "
+                             "(geometric_mean and sigma_g): give one of them")
+        return self
+
+
 def _kind(value: Any) -> str:
     """The `kind` of a distribution table; a table without one is "tabulated" (its default)."""
     return value.get("kind", "tabulated") if isinstance(value, dict) else getattr(value, "kind", "tabulated")
@@ -179,7 +212,22 @@ RadiusDistribution = Annotated[Union[Annotated[RadiusTabulated, Tag("tabulated")
                                      Annotated[RadiusMonodisperse, Tag("monodisperse")]], Discriminator(_kind)]
 CountDistribution = Annotated[Union[Annotated[CountTabulated, Tag("tabulated")],
                                     Annotated[CountLognormal, Tag("lognormal")],
-                                    Annotated[CountMonodisperse, Tag("monodisperse")]], Discriminator(_kind)]
+                                    Annotated[CountMonodisperse, Tag("monodisperse")],
+                                    Annotated[CountMobility, Tag("mobility")]], Discriminator(_kind)]
+
+
+class MobilitySection(Section):
+    """The aggregates' aerosol mobility (docs/mobility.md), when `enabled`: per aggregate its
+    projected-area radius over `orientations` random directions, its hydrodynamic radius from
+    `walkers` random walkers, its mobility radius and diffusion coefficient in a gas at
+    `temperature` (K) and `pressure` (air); the mobility fractal law N = k_fm (R_m / a)^D_fm
+    fitted over them."""
+
+    enabled: StrictBool = False
+    orientations: Annotated[int, Field(ge=1, le=1000)] = 16
+    walkers: Annotated[int, Field(ge=100, le=10_000_000)] = 4000
+    temperature: Annotated[float, Field(gt=0.0, le=5000.0)] = 293.15
+    pressure: Annotated[Pressure, Field(gt=0)] = 101325.0
 
 
 class DiffusiveSection(Section):
@@ -215,6 +263,7 @@ class AggregatesSection(Section):
     mixing: Literal["clusters", "blend"] = "clusters"
     radius_b: RadiusDistribution | None = None
     diffusive: DiffusiveSection = DiffusiveSection()
+    mobility: MobilitySection = MobilitySection()
     trials: Annotated[int, Field(ge=1, le=4096)] = 32
     max_rounds: Annotated[int, Field(ge=1, le=100_000)] = 64
     max_restarts: Annotated[int, Field(ge=0, le=100_000)] = 20

@@ -104,7 +104,7 @@ def _radius_range(cfg: Config) -> tuple[tuple[float, float] | None, list[str]]:
     if "aggregates" in cfg.run.stages:
         found = []
         try:
-            count_distribution(cfg.aggregates.size)
+            count_distribution(cfg.aggregates.size, cfg.aggregates.radius)
         except SizeTableError as exc:
             found.append(f"aggregates.size.table: {exc}")
         try:

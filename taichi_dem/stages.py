@@ -112,7 +112,7 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     radius_panel = ("primary-particle radius (nm)", snap.radius * 1e9,
                     radius_distribution(cfg.radius).sample(reference, 100_000))
     size_panel = ("particles per aggregate", table["n"].astype(float),
-                  count_distribution(cfg.size).sample(reference, 100_000))
+                  count_distribution(cfg.size, cfg.radius).sample(reference, 100_000))
     # the diffusive method has no target aggregate size: its sizes are an output
     histograms_against_targets(plots / "aggregates_sizes.png",
                                [size_panel, radius_panel] if cfg.method == "tunable" else [radius_panel])
@@ -127,7 +127,54 @@ def aggregates_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapsh
     if cfg.components == 2:
         results["c_het_predicted"] = 0.0 if cfg.mixing == "blend" else \
             predicted_c_het(table["n"], cfg.cluster_size, cfg.fraction_a)
+    if cfg.size.kind == "mobility":
+        results["size_from_mobility"] = _mobility_sizes(ctx, table["n"], count_distribution(cfg.size, cfg.radius),
+                                                        reference)
+    if cfg.mobility.enabled:
+        results["mobility"] = _mobility(ctx, snap, table)
     return snap, results
+
+
+def _mobility_sizes(ctx: RunContext, sizes: np.ndarray, law, reference) -> dict[str, Any]:
+    """What a mobility-diameter size input became: the law and the counts, and
+    plots/aggregates_mobility_sizes.png (the input diameters against those of the grown
+    aggregates by the law, the converted counts against the grown sizes)."""
+    from taichi_dem.analysis.plots import histograms_against_targets
+
+    target = law.diameters.sample(reference, 100_000)
+    histograms_against_targets(ctx.folder / "plots" / "aggregates_mobility_sizes.png", [
+        ("mobility diameter (nm)", law.diameters_of(sizes) * 1e9, target * 1e9),
+        ("particles per aggregate (converted)", sizes.astype(float), law.counts(target))])
+    return {"fractal_dimension": law.fractal_dimension, "prefactor": law.prefactor,
+            "primary_radius_m": law.primary_radius,
+            "law": "N = k_fm (d_m / 2a)^D_fm; defaults: R_m = 0.99 a N^0.43, Cai & Sorensen (1994)",
+            "input_diameter_median_m": float(np.median(target)),
+            "counts": {"mean": float(sizes.mean()), "median": float(np.median(sizes)), "min": int(sizes.min()),
+                       "max": int(sizes.max())}}
+
+
+def _mobility(ctx: RunContext, snap: Snapshot, table: dict) -> dict[str, Any]:
+    """Per aggregate its mobility (`analysis.mobility.aggregate_mobility`) into
+    aggregates_mobility.csv, and the mobility fractal law fitted over them."""
+    from taichi_dem.analysis.mobility import Gas, aggregate_mobility, mobility_fractal_fit
+    from taichi_dem.files import write_csv
+
+    cfg = ctx.config.aggregates.mobility
+    gas = Gas(temperature=cfg.temperature, pressure=cfg.pressure)
+    task = ctx.progress.add_task("aggregate mobilities", total=len(table["n"]))
+    rows = []
+    for k, a in enumerate(np.unique(snap.aggregate[snap.aggregate >= 0])):
+        keep = snap.aggregate == a
+        rows.append(aggregate_mobility(snap.pos[keep], snap.radius[keep], gas, cfg.orientations,
+                                       walkers=cfg.walkers, seed=ctx.config.run.seed * 100_003 + int(a)))
+        ctx.progress.update(task, completed=k + 1)
+    columns = {name: np.array([getattr(r, name) for r in rows]) for name in rows[0].__dataclass_fields__}
+    write_csv(ctx.folder / "aggregates_mobility.csv", {"aggregate": np.arange(len(rows)), "n": table["n"],
+                                                        "a_m": table["a"], **columns})
+    fit = mobility_fractal_fit(table["n"], columns["r_m"], table["a"])
+    return {"gas": {"temperature_K": gas.temperature, "pressure_Pa": gas.pressure, "mean_free_path_m":
+                    gas.mean_free_path, "viscosity_Pa_s": gas.viscosity}, **fit,
+            "orientations": cfg.orientations, "walkers": cfg.walkers}
 
 
 def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:

@@ -98,3 +98,55 @@ def test_projected_area_of_dlca_like_aggregates_follows_the_published_relation(b
     assert abs(exponent - 1 / (2 * 1.09)) < 0.02
     published = (np.array(sizes) / 1.15) ** (1 / (2 * 1.09))
     assert np.all(np.abs(np.array(radii) / published - 1) < 0.06)
+
+
+def test_a_monodisperse_mobility_diameter_gives_the_laws_count(tmp_path):
+    """One mobility diameter (a table of one row, as an SMPS bin): every aggregate has the
+    law's N = k_fm (d_m / 2a)^D_fm, rounded; a lognormal's median N is the law at its median
+    diameter; the defaults are Cai & Sorensen's R_m = 0.99 a N^0.43."""
+    from taichi_dem.config import validate_config
+    from taichi_dem.generation.aggregates import count_distribution
+
+    (tmp_path / "smps.csv").write_text("kind,value,probability\nmobility_diameter_nm,60,1\n")
+    size = validate_config({"aggregates": {"size": {"kind": "mobility", "table": str(tmp_path / "smps.csv"),
+                                                    "primary_radius": "5 nm"}}}).aggregates.size
+    law = count_distribution(size)
+    assert law.fractal_dimension == pytest.approx(1 / 0.43) and law.prefactor == pytest.approx(0.99 ** (-1 / 0.43))
+    expected = round(0.99 ** (-1 / 0.43) * (30 / 5) ** (1 / 0.43))
+    assert set(law.sample(np.random.default_rng(1), 500)) == {expected}
+    assert law.diameters_of(np.array([expected]))[0] == pytest.approx(60e-9, rel=0.01)
+    lognormal = validate_config({"aggregates": {"size": {"kind": "mobility", "geometric_mean": "40 nm", "sigma_g": 1.5,
+                                                         "primary_radius": "5 nm"}}}).aggregates.size
+    sizes = count_distribution(lognormal).sample(np.random.default_rng(2), 20_001)
+    assert np.median(sizes) == pytest.approx(0.99 ** (-1 / 0.43) * 4 ** (1 / 0.43), abs=1.0)
+
+
+def test_mobility_sizes_and_the_aggregates_mobility_round_trip(backend, tmp_path):
+    """The aggregates stage with sizes from lognormal mobility diameters and the mobility on:
+    the sizes follow the conversion (results, plot); each grown aggregate's mobility radius by
+    the project's own calculation, put back through the mobility law fitted over them, gives its
+    particle count within 3 x the fit's residual; D_fm and k_fm reported."""
+    import csv
+    import json
+
+    from helpers import assert_plot
+    from taichi_dem.cli import main
+
+    (tmp_path / "c.toml").write_text(
+        '[run]\nstages = ["aggregates"]\nseed = 4\n[aggregates]\ncount = 10\n[aggregates.size]\nkind = "mobility"\n'
+        'geometric_mean = "40 nm"\nsigma_g = 1.5\nmax = 150\n[aggregates.mobility]\nenabled = true\norientations = 4\n'
+        'walkers = 1000\n')
+    assert main(["run", str(tmp_path / "c.toml"), "--out", str(tmp_path / "run")]) == 0
+    results = json.loads((tmp_path / "run" / "results.json").read_text())["aggregates"]
+    sizes = results["size_from_mobility"]
+    assert sizes["fractal_dimension"] == pytest.approx(1 / 0.43) and 1 <= sizes["counts"]["min"] <= sizes["counts"][
+        "max"] <= 150
+    assert_plot(tmp_path / "run" / "plots" / "aggregates_mobility_sizes.png")
+    fit = results["mobility"]
+    assert 1.5 < fit["fractal_dimension"] < 3.0 and fit["aggregates"] == 10
+    with open(tmp_path / "run" / "aggregates_mobility.csv") as f:
+        rows = list(csv.DictReader(f))
+    n = np.array([float(r["n"]) for r in rows])
+    back = fit["prefactor"] * (np.array([float(r["r_m"]) / float(r["a_m"]) for r in rows])) ** fit["fractal_dimension"]
+    assert np.all(np.abs(np.log(back / n)) <= 3 * fit["residual_log_rms"] + 1e-12)
+    assert fit["residual_log_rms"] < 0.1

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from taichi_dem.config import AggregatesSection, CountLognormal, CountMonodisperse, RadiusLognormal, \
+from taichi_dem.config import AggregatesSection, CountLognormal, CountMobility, CountMonodisperse, RadiusLognormal, \
     RadiusMonodisperse
-from taichi_dem.generation.sizes import Distribution, Lognormal, Monodisperse, read_table
+from taichi_dem.generation.sizes import Distribution, Lognormal, MobilityCounts, Monodisperse, read_table
 from taichi_dem.generation.tunable import GrowthParams, grow_aggregates, split_clusters
 from taichi_dem.physics.sinter_bridge import bridge_radius
 from taichi_dem.snapshot import Snapshot
@@ -28,14 +28,30 @@ def radius_distribution(cfg) -> Distribution:
     return read_table(cfg.table, "primary_radius_nm")
 
 
-def count_distribution(cfg) -> Distribution:
-    """Particles-per-aggregate distribution."""
+def count_distribution(cfg, radius_cfg=None) -> Distribution:
+    """Particles-per-aggregate distribution (`radius_cfg`, the primary-particle radius section:
+    the mean radius a mobility distribution converts with when it names none)."""
+    if isinstance(cfg, CountMobility):
+        diameters = read_table(cfg.table, "mobility_diameter_nm").scaled(NM) if cfg.table is not None else \
+            Lognormal(cfg.geometric_mean, cfg.sigma_g, cfg.d_min, float("inf") if cfg.d_max is None else cfg.d_max)
+        a = cfg.primary_radius if cfg.primary_radius is not None else mean_radius(radius_cfg)
+        return MobilityCounts(diameters, cfg.fractal_dimension, cfg.prefactor, a, float(cfg.min),
+                              float("inf") if cfg.max is None else float(cfg.max))
     if isinstance(cfg, CountLognormal):
         return Lognormal(cfg.geometric_mean, cfg.sigma_g, cfg.min,
                          float("inf") if cfg.max is None else cfg.max, integer=True)
     if isinstance(cfg, CountMonodisperse):
         return Monodisperse(cfg.value)
     return read_table(cfg.table, "aggregate_size")
+
+
+def mean_radius(cfg) -> float:
+    """The mean primary-particle radius (m) of a radius section (a large fixed sample for the
+    lognormal kind; None: the thesis table)."""
+    from taichi_dem.config import RadiusTabulated
+
+    dist = radius_distribution(cfg if cfg is not None else RadiusTabulated())
+    return float(dist.sample(np.random.default_rng(0), 200_000).mean()) * NM
 
 
 def _streams(seed: int) -> dict[str, np.random.Generator]:
@@ -46,7 +62,7 @@ def _streams(seed: int) -> dict[str, np.random.Generator]:
 def plan(cfg: AggregatesSection, seed: int):
     """Sizes, per-cluster sizes and components, per-particle radii (nm) and components."""
     rng = _streams(seed)
-    sizes = count_distribution(cfg.size).sample(rng["sizes"], cfg.count).astype(np.int64)
+    sizes = count_distribution(cfg.size, cfg.radius).sample(rng["sizes"], cfg.count).astype(np.int64)
     clusters = [split_clusters(int(n), cfg.cluster_size) for n in sizes]
     n_clusters = np.array([len(c) for c in clusters])
     cluster_sizes = np.concatenate(clusters)

@@ -6,7 +6,8 @@ Three kinds, each sampled by inverse CDF from a numpy Generator (the run's seed)
   `taichi_dem/data/size_distributions.csv`, kinds ``primary_radius_nm`` and ``aggregate_size``);
 - `Lognormal`: geometric mean x_g and geometric standard deviation sigma_g, truncated to
   [lo, hi]; ``integer=True`` rounds to whole numbers (particles per aggregate);
-- `Monodisperse`: one value.
+- `Monodisperse`: one value;
+- `MobilityCounts`: particles per aggregate from a distribution of mobility diameters.
 
 Values are in the unit the caller chooses (SI metres for radii, counts for sizes).
 """
@@ -109,7 +110,34 @@ class Monodisperse:
         return np.full(n, float(self.value))
 
 
-Distribution = Tabulated | Lognormal | Monodisperse
+@dataclass(frozen=True)
+class MobilityCounts:
+    """Particles per aggregate from a distribution of mobility diameters d_m (m, `diameters`)
+    by the mobility fractal law N = k_fm (r_m / a)^D_fm, r_m = d_m / 2, a the primary-particle
+    radius (m); rounded, clipped to [lo, hi] (docs/mobility.md, "Sizes")."""
+
+    diameters: "Distribution"
+    fractal_dimension: float
+    prefactor: float
+    primary_radius: float
+    lo: float = 1.0
+    hi: float = float("inf")
+
+    def counts(self, diameters: np.ndarray) -> np.ndarray:
+        """N of mobility diameters d_m (m)."""
+        n = self.prefactor * (0.5 * np.asarray(diameters, dtype=np.float64) / self.primary_radius) ** self.fractal_dimension
+        return np.clip(np.maximum(np.rint(n), 1.0), self.lo, self.hi)
+
+    def diameters_of(self, counts: np.ndarray) -> np.ndarray:
+        """The law inverted: d_m = 2 a (N / k_fm)^(1 / D_fm), m."""
+        return 2.0 * self.primary_radius * (np.asarray(counts, dtype=np.float64) / self.prefactor) ** (
+            1.0 / self.fractal_dimension)
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return self.counts(self.diameters.sample(rng, n))
+
+
+Distribution = Tabulated | Lognormal | Monodisperse | MobilityCounts
 
 
 def read_table(path: str | Path | None, kind: str) -> Tabulated:
