@@ -205,7 +205,7 @@ def aggregate_mobility(pos: np.ndarray, radius: np.ndarray, gas: Gas = Gas(), or
     from taichi_dem.analysis.mixing import random_directions
 
     radius = np.asarray(radius, dtype=np.float64)
-    pixel = float(radius.min()) / 20.0 if pixel is None else pixel
+    pixel = float(radius.mean()) / 20.0 if pixel is None else pixel
     area, area_error = projected_area(pos, radius, random_directions(orientations, seed), pixel)
     r_pa = math.sqrt(area / math.pi)
     r_h, r_h_error = capacitance_radius(pos, radius, walkers, seed)
