@@ -43,19 +43,20 @@ class VtkFrames:
         self.folder, self.meshes, self.series = Path(folder), meshes, series
         self.entries: dict[str, list[tuple[float, str, int]]] | None = None  # series: (time, file, step)
 
-    def _existing(self) -> dict[str, list[tuple[float, str, int]]]:
-        """The entries of the series a killed run left (none for a fresh folder)."""
+    def _existing(self, step: int) -> dict[str, list[tuple[float, str, int]]]:
+        """The entries before `step` of the series a killed run left (none for a fresh folder)."""
         out: dict[str, list[tuple[float, str, int]]] = {}
         for name in self.series:
             path = self.folder / f"{name}.pvd"
             sets = ET.parse(path).getroot().findall("./Collection/DataSet") if path.is_file() else []
-            out[name] = [(float(d.get("timestep")), d.get("file"), int(d.get("file").rsplit("_", 1)[1].split(".")[0]))
-                         for d in sets]
+            entries = [(float(d.get("timestep")), d.get("file"), int(d.get("file").rsplit("_", 1)[1].split(".")[0]))
+                       for d in sets]
+            out[name] = [e for e in entries if e[2] < step]
         return out
 
     def __call__(self, frame: Frame) -> None:
         if self.entries is None:
-            self.entries = self._existing()
+            self.entries = self._existing(frame.step)
         snap, files = frame.snapshot, {}
         if "particles" in self.series:
             files["particles"] = write_particles(self.folder / f"particles_{frame.step:09d}.vtp", snap,
@@ -66,10 +67,9 @@ class VtkFrames:
             files["walls"] = write_walls(self.folder / f"walls_{frame.step:09d}.vtp", snap.box, frame.plate_z_m,
                                          self.meshes)
         for name in self.series:
-            kept = [e for e in self.entries[name] if e[2] < frame.step]
+            kept = self.entries[name]
             if name in files:
                 kept.append((frame.time_s, files[name].name, frame.step))
-            self.entries[name] = kept
             if kept:
                 write_pvd(self.folder / f"{name}.pvd", [(t, f) for t, f, _ in kept])
 
@@ -194,22 +194,23 @@ class SideMovie:
         self.width, self.z_top, self.colours, self.max_pixels = float(width), float(z_top), colours, max_pixels
         self.every: int | None = None  # steps between the frames offered (set by StageFrames)
         self.state: dict | None = None
+        self.kept: list[tuple[int, int]] = []  # (run, step) of the pictures on disk, in order
 
     def _load(self, run: int, step: int) -> dict:
+        """The spacing and the pictures a killed run left before (run, step); its future removed."""
         path = self.folder / "movie.json"
         state = json.loads(path.read_text()) if path.is_file() else {"stride": 1}
-        for png in self._pictures():
-            if self._key(png) >= (run, step):  # the future of a killed run
+        for png in self.folder.glob("frame_*.png"):
+            run_k, step_k = (int(v) for v in png.stem.split("_")[1:])
+            if (run_k, step_k) >= (run, step):
                 png.unlink()
+            else:
+                self.kept.append((run_k, step_k))
+        self.kept.sort()
         return state
 
-    def _pictures(self) -> list[Path]:
-        return sorted(self.folder.glob("frame_*.png"), key=self._key)
-
-    @staticmethod
-    def _key(path: Path) -> tuple[int, int]:
-        run, step = path.stem.split("_")[1:]
-        return int(run), int(step)
+    def _path(self, key: tuple[int, int]) -> Path:
+        return self.folder / f"frame_{key[0]:03d}_{key[1]:09d}.png"
 
     def __call__(self, frame: Frame) -> None:
         if self.state is None:
@@ -218,27 +219,27 @@ class SideMovie:
         if frame.step % self.every == 0 and frame.step % spacing:  # between the kept ones
             return
         self._picture(frame)
-        multiples = [p for p in self._pictures() if self._key(p)[1] % self.every == 0]
+        self.kept.append((frame.run, frame.step))
+        multiples = [k for k in self.kept if k[1] % self.every == 0]
         if len(multiples) > 2 * self.frames:  # thin out: every other one, twice the spacing
             self.state["stride"] *= 2
-            for png in multiples:
-                if self._key(png)[1] % (self.every * self.state["stride"]):
-                    png.unlink()
+            dropped = {k for k in multiples if k[1] % (self.every * self.state["stride"])}
+            for key in dropped:
+                self._path(key).unlink()
+            self.kept = [k for k in self.kept if k not in dropped]
             write_text(self.folder / "movie.json", json.dumps(self.state))
 
     def _picture(self, frame: Frame) -> None:
         from PIL import Image, ImageDraw
 
-        sim = frame.sim
-        pos = sim.state.positions() * 1e-9
-        radius = sim.state.radius.to_numpy()[: sim.state.n].astype(np.float64) * 1e-9
-        image, (_, _, z0, z1) = side_view(pos, radius, self.width, self.z_top, self.colours, self.max_pixels)
+        image, (_, _, z0, z1) = side_view(frame.pos_m, frame.radius_m, self.width, self.z_top, self.colours,
+                                          self.max_pixels)
         if math.isfinite(frame.plate_z_m):  # the plate: a grey band from its face up
             face = image.shape[0] - int(round((frame.plate_z_m - z0) / (z1 - z0) * image.shape[0]))
             image[max(face - max(image.shape[0] // 25, 2), 0):max(face, 0)] = PLATE_GREY
         picture = Image.fromarray(image)
         ImageDraw.Draw(picture).text((3, 2), f"{frame.time_s * 1e9:.3f} ns  {frame.phase}", fill=(0, 0, 0))
-        with atomic_path(self.folder / f"frame_{frame.run:03d}_{frame.step:09d}.png") as tmp:
+        with atomic_path(self._path((frame.run, frame.step))) as tmp:
             picture.save(tmp, format="png")
 
     def finish(self, path: str | Path, seconds: float = 6.0) -> Path | None:
@@ -246,7 +247,7 @@ class SideMovie:
         there were fewer than two."""
         from PIL import Image
 
-        pictures = self._pictures()
+        pictures = [self._path(k) for k in self.kept]
         if len(pictures) < 2:
             return None
         images = [Image.open(p).convert("P", palette=Image.Palette.ADAPTIVE) for p in pictures]
@@ -264,8 +265,8 @@ class SideMovie:
 class StageFrames:
     """The frame sink of a DEM stage: VTK frames every `every_s` seconds or `every_steps` steps
     into `vtk_folder` (per run `run_<k>/` when the stage has several runs; the walls as their
-    `meshes` where given; as .vtp files or, `series_format` "xdmf", XDMF + HDF5), and a `movie`; without a VTK interval the frames come every
-    `fallback_steps` (for the movie only)."""
+    `meshes` where given; as .vtp files or, `series_format` "xdmf", XDMF + HDF5), and a `movie`;
+    without a VTK interval the frames come every `fallback_steps` (for the movie only)."""
 
     def __init__(self, vtk_folder: Path | None, every_s: float | None, every_steps: int | None, runs: int = 1,
                  movie: SideMovie | None = None, fallback_steps: int = 1000, meshes: dict | None = None,

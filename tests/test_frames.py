@@ -12,13 +12,11 @@ EVERY = 10  # steps between the frames offered
 
 
 def fake_frame(step, run=0, n=30):
-    """What SideMovie reads of a Frame: the positions (nm) and radii of a few particles falling
+    """What SideMovie reads of a Frame: the positions and radii (m) of a few particles falling
     by 0.01 nm a step, the plate above them, step, run, phase, time."""
     rng = np.random.default_rng(0)
-    pos = rng.random((n, 3)) * [100.0, 100.0, 50.0] + [0, 0, 60.0 - 0.01 * step]
-    state = types.SimpleNamespace(n=n, positions=lambda: pos,
-                                  radius=types.SimpleNamespace(to_numpy=lambda: np.full(n, 4.0)))
-    return types.SimpleNamespace(sim=types.SimpleNamespace(state=state), step=step, run=run, phase="load",
+    pos = (rng.random((n, 3)) * [100.0, 100.0, 50.0] + [0, 0, 60.0 - 0.01 * step]) * 1e-9
+    return types.SimpleNamespace(pos_m=pos, radius_m=np.full(n, 4e-9), step=step, run=run, phase="load",
                                  time_s=step * 1e-13, plate_z_m=(120.0 - 0.02 * step) * 1e-9)
 
 

@@ -40,6 +40,16 @@ class Frame:
         return self.sim.snapshot(meta={"scene": self.scene, "phase": self.phase})
 
     @cached_property
+    def pos_m(self) -> np.ndarray:
+        """(N, 3) positions, m (without the rest of `snapshot`)."""
+        return to_si(self.sim.state.positions(), Dim.LENGTH)
+
+    @cached_property
+    def radius_m(self) -> np.ndarray:
+        """(N,) radii, m."""
+        return to_si(self.sim.state.radius.to_numpy()[: self.sim.state.n].astype(np.float64), Dim.LENGTH)
+
+    @cached_property
     def force_N(self) -> np.ndarray:
         """(N, 3) net force on each particle from contacts, bridges and walls, N."""
         return to_si(self.sim.force.to_numpy()[: self.sim.state.n].astype(np.float64), Dim.FORCE)
