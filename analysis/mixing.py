@@ -128,7 +128,7 @@ def project_state(snap: Snapshot, folder: str | Path, *, direction, pixel: float
 LEVEL = 0.95  # the estimator's intervals: 95 % (its stated uncertainty)
 
 
-def _poly(x: np.ndarray, y: np.ndarray, degree: int) -> dict:
+def polynomial_fit(x: np.ndarray, y: np.ndarray, degree: int) -> dict:
     """Least squares y = sum_k c_k x^k (k = 0..degree) with the constants' 95 % confidence
     intervals, and the spread of single cases as a line in x, s(x) = s0 + s1 x (fitted to
     sqrt(pi/2) |residual|): the scatter of c_Het is not the same at every mixing, and the
@@ -175,8 +175,9 @@ def fit_calibration(table: dict[str, np.ndarray]) -> dict:
     n_pc = np.asarray(table["n_pc"], dtype=np.float64)
     ok = np.isfinite(x) & np.isfinite(y)
     sized = np.isfinite(size) & (size > 0) & (n_pc >= 1)
-    return {"c_het_3d": {"from": "c_het_normalised", **_poly(x[ok], y[ok], 2)},
-            "log_n_pc": {"from": "log_cluster_size", **_poly(np.log(size[sized]), np.log(n_pc[sized]), 1)},
+    return {"c_het_3d": {"from": "c_het_normalised", **polynomial_fit(x[ok], y[ok], 2)},
+            "log_n_pc": {"from": "log_cluster_size",
+                         **polynomial_fit(np.log(size[sized]), np.log(n_pc[sized]), 1)},
             "n_pc_values": sorted({int(v) for v in n_pc[sized]}), "level": LEVEL}
 
 

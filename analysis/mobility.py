@@ -24,7 +24,7 @@ import numpy as np
 import taichi as ti
 
 BOLTZMANN = 1.380649e-23  # J/K
-AMU = 1.66053906660e-27  # kg
+AVOGADRO = 6.02214076e23  # 1/mol
 CUNNINGHAM = (1.142, 0.558, 0.999)  # Allen & Raabe (1985), Kn = lambda / r
 
 
@@ -49,7 +49,7 @@ class Gas:
     @property
     def mean_free_path(self) -> float:
         """lambda = (mu / p) sqrt(pi k T / (2 m)), m."""
-        mass = self.molar_mass / 6.02214076e23
+        mass = self.molar_mass / AVOGADRO
         return self.viscosity / self.pressure * math.sqrt(math.pi * BOLTZMANN * self.temperature / (2.0 * mass))
 
 
@@ -201,7 +201,7 @@ class AggregateMobility:
 
 def aggregate_mobility(pos: np.ndarray, radius: np.ndarray, gas: Gas = Gas(), orientations: int = 32,
                        pixel: float | None = None, walkers: int = 20_000, seed: int = 0) -> AggregateMobility:
-    """`aggregate_radii` and the transport they give in `gas` (module docstring)."""
+    """An aggregate's two radii and the transport they give in `gas` (module docstring)."""
     from taichi_dem.analysis.mixing import random_directions
 
     radius = np.asarray(radius, dtype=np.float64)
@@ -218,13 +218,13 @@ def aggregate_mobility(pos: np.ndarray, radius: np.ndarray, gas: Gas = Gas(), or
 def mobility_fractal_fit(n, r_m, a) -> dict:
     """The mobility fractal law N = k_fm (R_m / a)^D_fm fitted over aggregates (particle counts
     `n`, mobility radii `r_m` and mean primary radii `a`, m): least squares of ln N on
-    ln(R_m / a), D_fm and k_fm with their standard errors and the RMS of the residual in ln N."""
+    ln(R_m / a) (`mixing.polynomial_fit`), D_fm and k_fm with their standard errors and the RMS
+    of the residual in ln N."""
+    from taichi_dem.analysis.mixing import polynomial_fit
+
     x, y = np.log(np.asarray(r_m, dtype=np.float64) / np.asarray(a, dtype=np.float64)), np.log(np.asarray(n, float))
-    design = np.column_stack([np.ones_like(x), x])
-    coef, *_ = np.linalg.lstsq(design, y, rcond=None)
-    residual = y - design @ coef
-    dof = max(len(x) - 2, 1)
-    covariance = float(residual @ residual) / dof * np.linalg.inv(design.T @ design)
-    return {"fractal_dimension": float(coef[1]), "fractal_dimension_error": float(np.sqrt(covariance[1, 1])),
-            "prefactor": float(np.exp(coef[0])), "prefactor_log_error": float(np.sqrt(covariance[0, 0])),
-            "residual_log_rms": float(np.sqrt(np.mean(residual**2))), "aggregates": int(len(x))}
+    fit = polynomial_fit(x, y, 1)
+    (log_k, d_fm), covariance = fit["coefficients"], np.asarray(fit["covariance"])
+    return {"fractal_dimension": float(d_fm), "fractal_dimension_error": float(np.sqrt(covariance[1, 1])),
+            "prefactor": float(np.exp(log_k)), "prefactor_log_error": float(np.sqrt(covariance[0, 0])),
+            "residual_log_rms": fit["residual_rms"], "aggregates": int(len(x))}
