@@ -219,7 +219,8 @@ def calibrate(study: str | Path, seeds=None) -> dict:
     per = [table["c_het_3d"][n_pc == v] for v in values]
     # the prediction from the aggregates' own sizes: one row per aggregate and orientation, so per aggregate
     sizes = [table["particles_3d"][(n_pc == v) & (table["orientation"] == 0)] for v in values]
-    predicted = [predicted_c_het(s.astype(int), int(v), 0.5) for s, v in zip(sizes, values)]
+    fraction_a = [float(np.mean(table["fraction_a"][n_pc == v])) if "fraction_a" in table else 0.5 for v in values]
+    predicted = [predicted_c_het(s.astype(int), int(v), x) for s, v, x in zip(sizes, values, fraction_a)]
     c_het_figures(study / "plots", np.array(values), [float(p.mean()) for p in per],
                   [float(p.std(ddof=1) / np.sqrt(len(p))) if len(p) > 1 else 0.0 for p in per], predicted,
                   table["c_het_3d"], table["c_het_normalised"], calibration["c_het_3d"])

@@ -350,7 +350,9 @@ def projections_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snaps
     columns, summary = project_aggregates(snap, folder, orientations=cfg.orientations, images=cfg.images,
                                           seed=ctx.config.run.seed, **common)
     n_pc = ctx.config.aggregates.cluster_size if ctx.config.aggregates.components == 2 else 0
-    write_csv(ctx.folder / "projections.csv", {**columns, "n_pc": np.full(len(columns["aggregate"]), n_pc)})
+    rows = len(columns["aggregate"])
+    write_csv(ctx.folder / "projections.csv", {**columns, "n_pc": np.full(rows, n_pc),
+                                               "fraction_a": np.full(rows, ctx.config.aggregates.fraction_a)})
     return snap, {**summary, "n_pc": n_pc}
 
 
