@@ -23,9 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-BOLTZMANN = 1.380649e-23  # J/K
+from taichi_dem.units import BOLTZMANN
+
 AVOGADRO = 6.02214076e23  # 1/mol
 CUNNINGHAM = (1.142, 0.558, 0.999)  # Allen & Raabe (1985), Kn = lambda / r
+GAS_CONSTANT = BOLTZMANN * AVOGADRO  # J/(mol K)
+ACCOMMODATION = 0.9  # thermal accommodation of gas molecules on TiO2 (Waldmann's coefficient 0.55)
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,16 @@ class Gas:
         """lambda = (mu / p) sqrt(pi k T / (2 m)), m."""
         mass = self.molar_mass / AVOGADRO
         return self.viscosity / self.pressure * math.sqrt(math.pi * BOLTZMANN * self.temperature / (2.0 * mass))
+
+
+def thermophoretic_velocity(gas: Gas, gradient: float) -> float:
+    """Free-molecular thermophoretic speed down a temperature gradient (K/m), m/s: Waldmann's
+    v = 3 / (4 (1 + pi alpha / 8)) nu |grad T| / T = 0.55 nu |grad T| / T (alpha = 0.9), nu = mu / rho the
+    gas's kinematic viscosity, rho = p M / (R T). In the free-molecular regime an aggregate drifts as fast
+    as its primary particles (Rosner, Mackowski & Garcia-Ybarra 1991)."""
+    rho = gas.pressure * gas.molar_mass / (GAS_CONSTANT * gas.temperature)
+    coefficient = 3.0 / (4.0 * (1.0 + math.pi * ACCOMMODATION / 8.0))
+    return coefficient * gas.viscosity / rho * abs(gradient) / gas.temperature
 
 
 def cunningham(knudsen):

@@ -288,16 +288,62 @@ class AggregatesSection(Section):
         return 0.5 * (self.overlap_factor + self.contact_factor)
 
 
+class LangevinSection(Section):
+    """How aggregates travel to the film when film.transport = "langevin"
+    (docs/deposition.md): rigid bodies under a drift toward the substrate and
+    Brownian motion in a gas (air) at `temperature` (K) and `pressure`. The drift is one of
+    `peclet` (the drift speed that gives the median aggregate Pe = v r_m / D), `velocity`, or
+    `temperature_gradient` (K/m: thermophoresis, v = 0.55 nu |grad T| / T). Friction from the
+    mobility radius r_m = a (N / k_fm)^(1 / D_fm) (`mobility = "law"`, defaults Cai & Sorensen) or
+    from each aggregate's own computed mobility (`"computed"`: projected area and walkers of
+    [aggregates.mobility]). Near the film a step moves a particle by `step` smallest radii (RMS);
+    aggregates enter `gap` above the film (default: the largest aggregate diameter), `batch` of
+    them in the gas at once (default: as many as cover 5 % of the film's area with their median
+    bounding disc), stepped `steps_per_launch` steps per kernel launch; one not arrived after
+    `max_steps` steps is an error."""
+
+    temperature: Annotated[float, Field(gt=0.0, le=5000.0)] = 293.15
+    pressure: Annotated[Pressure, Field(gt=0)] = 101325.0
+    peclet: Annotated[float, Field(gt=0.0, le=1e9)] | None = None
+    velocity: Annotated[Velocity, Field(gt=0, le=1000)] | None = None
+    temperature_gradient: Annotated[float, Field(gt=0.0, le=1e9)] | None = None
+    mobility: Literal["law", "computed"] = "law"
+    fractal_dimension: Annotated[float, Field(gt=1.0, le=3.0)] = CAI_SORENSEN[0]
+    prefactor: Annotated[float, Field(gt=0.0)] = CAI_SORENSEN[1]
+    step: Annotated[float, Field(gt=0.0, le=1.0)] = 0.25
+    gap: Annotated[Length, Field(gt=0)] | None = None
+    batch: Annotated[int, Field(ge=1, le=1_000_000)] | None = None
+    steps_per_launch: Annotated[int, Field(ge=1, le=10_000_000)] = 2000
+    max_steps: Annotated[int, Field(ge=1, le=2_000_000_000)] = 100_000_000
+
+    @property
+    def drift(self) -> tuple[str, float] | None:
+        """(key, value) of the drift given, or None."""
+        given = [(k, getattr(self, k)) for k in ("peclet", "velocity", "temperature_gradient")
+                 if getattr(self, k) is not None]
+        return given[0] if len(given) == 1 else None
+
+
 class FilmSection(Section):
-    """Ballistic deposition of the aggregates of the previous stage into a film, periodic in x
-    and y: all of them (the particle count is set by aggregates.count), or until a particle top
-    reaches `max_height`. Film height: the `height_quantile` of the particle tops z + R;
-    porosity by `porosity_samples` random points between the substrate and that height."""
+    """Deposition of the aggregates of the previous stage into a film, periodic in x and y: all
+    of them (the particle count is set by aggregates.count), or until a particle top reaches
+    `max_height`. `transport`: "ballistic" (straight down, hit and stick) or "langevin" (drift and
+    Brownian motion, [film.langevin]). Film height: the `height_quantile` of the particle tops
+    z + R; porosity by `porosity_samples` random points between the substrate and that height."""
 
     width: tuple[Annotated[Length, Field(gt=0)], Annotated[Length, Field(gt=0)]] = (2000e-9, 2000e-9)
     max_height: Annotated[Length, Field(gt=0)] | None = None
     height_quantile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.99
     porosity_samples: Annotated[int, Field(ge=100, le=100_000_000)] = 200_000
+    transport: Literal["ballistic", "langevin"] = "ballistic"
+    langevin: LangevinSection = LangevinSection()
+
+    @model_validator(mode="after")
+    def _one_drift(self) -> "FilmSection":
+        if self.transport == "langevin" and self.langevin.drift is None:
+            raise ValueError("film.transport = \"langevin\" needs exactly one drift in [film.langevin]: peclet "
+                             "(e.g. 10), velocity (e.g. \"0.01 m/s\") or temperature_gradient (K/m, e.g. 1e5)")
+        return self
 
 
 class NeighborsSection(Section):

@@ -178,9 +178,10 @@ def _mobility(ctx: RunContext, snap: Snapshot, table: dict) -> dict[str, Any]:
 
 
 def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
-    """Ballistic deposition of the previous stage's aggregates (config section [film])."""
+    """Deposition of the previous stage's aggregates (config section [film]): ballistic, or by
+    Langevin transport ([film.langevin]; film_transport.csv per aggregate)."""
     from taichi_dem.analysis.contacts import contact_pairs
-    from taichi_dem.generation.deposition import film_of_aggregates, monte_carlo_porosity
+    from taichi_dem.generation.deposition import ballistic, film_of_aggregates, monte_carlo_porosity
 
     snap = _need(snapshot, "film")
     if (snap.aggregate < 0).any():
@@ -188,10 +189,13 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
                          "run.input whose every particle has an aggregate (molecule ID > 0)")
     cfg, agg_cfg = ctx.config.film, ctx.config.aggregates
     wx, wy = (w * 1e9 for w in cfg.width)
+    transport_report: dict[str, Any] = {"kind": cfg.transport}
+    transport = ballistic if cfg.transport == "ballistic" else _langevin(ctx, snap, transport_report)
     task = ctx.progress.add_task("aggregates deposited", total=int(np.unique(snap.aggregate).size))
     film, height, used, offered = film_of_aggregates(
         snap, (wx, wy), agg_cfg.placement_factor, ctx.config.run.seed, cfg.height_quantile,
-        None if cfg.max_height is None else cfg.max_height * 1e9, lambda k: ctx.progress.update(task, completed=k))
+        None if cfg.max_height is None else cfg.max_height * 1e9, lambda k: ctx.progress.update(task, completed=k),
+        transport=transport)
     porosity, porosity_error = monte_carlo_porosity(film.pos * 1e9, film.radius * 1e9, (wx, wy), height,
                                                     cfg.porosity_samples, ctx.config.run.seed)
     contacts = contact_pairs(film, agg_cfg.contact_factor)
@@ -204,7 +208,78 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
         "film_height_definition": f"{cfg.height_quantile:g} quantile of the particle tops z + R",
         "porosity": porosity, "porosity_error": porosity_error, "porosity_samples": cfg.porosity_samples,
         "coordination": {"bonded": 2.0 * film.n_bonds / film.n, "non_bonded": 2.0 * float(between.sum()) / film.n},
+        "transport": transport_report,
     }
+
+
+def _langevin(ctx: RunContext, snap: Snapshot, report: dict[str, Any]):
+    """The film stage's Langevin transport (`generation.langevin.deposit_langevin`) of `snap`'s
+    aggregates: each one's friction from its mobility radius (the law of [film.langevin] or its own
+    computed mobility), its mass and moment of inertia from the contact densities, the drift;
+    fills `report` and writes film_transport.csv once the film is deposited."""
+    from taichi_dem.analysis.mobility import (Gas, aggregate_mobility, cunningham, diffusion_coefficient,
+                                              sphere_friction, thermophoretic_velocity)
+    from taichi_dem.files import write_csv
+    from taichi_dem.generation.deposition import aggregate_pieces
+    from taichi_dem.generation.langevin import Transport, deposit_langevin
+    from taichi_dem.generation.sizes import mobility_radius_of
+
+    cfg = ctx.config.film.langevin
+    gas = Gas(temperature=cfg.temperature, pressure=cfg.pressure)
+    order, pieces = aggregate_pieces(snap)
+    density = np.array([v["density"] for v in registry.component_values(ctx.config.contact)])
+    counts = np.array([len(r) for _, r in pieces])
+    particle_mass = np.split(density[snap.component[order]] * 4.0 / 3.0 * np.pi * (snap.radius[order]) ** 3,
+                             np.cumsum(counts)[:-1])
+    mass = np.array([m.sum() for m in particle_mass])
+    inertia = np.array([(m * (2.0 / 3.0 * (p * 1e-9) ** 2).sum(axis=1) + 0.4 * m * (r * 1e-9) ** 2).sum()
+                        for m, (p, r) in zip(particle_mass, pieces)])
+    if cfg.mobility == "law":
+        r_m = mobility_radius_of(counts, np.array([r.mean() for _, r in pieces]) * 1e-9, cfg.fractal_dimension,
+                                 cfg.prefactor)
+        friction = sphere_friction(r_m, gas)
+    else:
+        mob = [aggregate_mobility(p * 1e-9, r * 1e-9, gas, ctx.config.aggregates.mobility.orientations,
+                                  walkers=ctx.config.aggregates.mobility.walkers, seed=ctx.config.run.seed + k)
+               for k, (p, r) in enumerate(pieces)]
+        r_m, friction = np.array([m.r_m for m in mob]), np.array([m.friction for m in mob])
+    key, value = cfg.drift
+    diffusion = diffusion_coefficient(friction, gas)
+    speed = {"velocity": lambda: value, "temperature_gradient": lambda: thermophoretic_velocity(gas, value),
+             "peclet": lambda: value / float(np.median(r_m / diffusion))}[key]()  # the median Pe = value
+    tr = Transport(friction=friction, mass=mass, inertia=inertia, radius=r_m, drift=np.full(len(pieces), speed),
+                   temperature=gas.temperature)
+    report.update({"drift": {key: value}, "drift_velocity_m_s": speed, "mobility": cfg.mobility,
+                   "gas": {"temperature_K": gas.temperature, "pressure_Pa": gas.pressure,
+                           "mean_free_path_m": gas.mean_free_path},
+                   "peclet": {"median": float(np.median(tr.peclet)), "min": float(tr.peclet.min()),
+                              "max": float(tr.peclet.max()), "definition": "v r_m / D"},
+                   "step_radii": cfg.step})
+
+    def transport(pieces_, wx, wy, placement, seed, progress=None, max_height=None):
+        pos, radius, arrivals = deposit_langevin(
+            pieces_, tr, wx, wy, placement, seed, batch=cfg.batch, step=cfg.step,
+            gap_nm=None if cfg.gap is None else cfg.gap * 1e9, steps_per_launch=cfg.steps_per_launch,
+            max_steps=cfg.max_steps, progress=progress, max_height=max_height)
+        rank = np.full(len(pieces_), -1)
+        rank[arrivals.order] = np.arange(len(arrivals.order))
+        write_csv(ctx.folder / "film_transport.csv", {
+            "aggregate": np.unique(snap.aggregate), "particles": counts, "mobility_radius_m": r_m,
+            "friction_kg_s": friction, "diffusion_m2_s": diffusion, "relaxation_time_s": tr.relaxation_time,
+            "knudsen": gas.mean_free_path / r_m, "cunningham": cunningham(gas.mean_free_path / r_m),
+            "peclet": tr.peclet, "arrival": rank, "steps": arrivals.steps, "flight_time_s": arrivals.time,
+            "relaunches": arrivals.relaunches})
+        relaunched = int(arrivals.relaunches.sum())
+        if relaunched > 0.1 * len(arrivals.order):
+            log.warning("film: %d of %d aggregates landed on one still in flight and were launched again (a "
+                        "dense aerosol): lower film.langevin.batch (%d)", relaunched, len(arrivals.order),
+                        arrivals.batch)
+        report.update({"batch": arrivals.batch, "steps": int(arrivals.steps.sum()), "relaunches": relaunched,
+                       "long_steps_taken_again": arrivals.fallbacks,
+                       "flight_time_s": {"median": float(np.median(arrivals.time[arrivals.order]))}})
+        return pos, radius, arrivals.order
+
+    return transport
 
 
 def neighbors_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:

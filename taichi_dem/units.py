@@ -29,6 +29,7 @@ import numpy as np
 LENGTH_SI = 1e-9  # m per kernel length unit
 TIME_SI = 1e-12  # s per kernel time unit
 MASS_SI = 1e-21  # kg per kernel mass unit
+BOLTZMANN = 1.380649e-23  # J/K (exact, SI 2019)
 
 
 class Dim(Enum):

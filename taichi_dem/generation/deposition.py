@@ -35,10 +35,11 @@ class Depositor:
     """Film particles and their bucket grid (nm)."""
 
     def __init__(self, capacity: int, width_x: float, width_y: float, r_max: float,
-                 placement_factor: float = 1.0055, seed: int = 0, bucket: int = 32, layers: int = 64):
+                 placement_factor: float = 1.0055, seed: int = 0, bucket: int = 32, layers: int = 64,
+                 margin: float = 0.0):
         self.capacity, self.placement = int(capacity), float(placement_factor)
         self.box = (float(width_x), float(width_y))
-        reach = 2.0 * r_max * self.placement
+        reach = 2.0 * r_max * self.placement + margin  # cells: the largest contact distance (+ a step, nm)
         self.ncx, self.ncy = int(width_x // reach), int(width_y // reach)
         if self.ncx < 3 or self.ncy < 3:
             raise ValueError(f"film box {width_x:g} x {width_y:g} nm is narrower than three largest radius sums "
@@ -216,7 +217,7 @@ class Depositor:
 def deposit_film(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float, width_y: float,
                  placement_factor: float, seed: int, progress=None,
                  max_height: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
-    """Deposit aggregates (each (positions about the centre of mass, radii), nm) in order, or
+    """Deposit aggregates (each (positions about the centre, radii), nm) in order, or
     until a particle top reaches `max_height` (nm); returns film positions and radii (nm),
     aggregate-major, and the number of aggregates deposited."""
     _check_fits(aggregates, width_x, width_y)
@@ -234,39 +235,57 @@ def deposit_film(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float
     return dep.positions(), radius[: dep.n], used
 
 
+def ballistic(pieces: list[tuple[np.ndarray, np.ndarray]], width_x: float, width_y: float, placement_factor: float,
+              seed: int, progress=None, max_height: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`deposit_film` as a transport of `film_of_aggregates`: (positions, radii, the aggregates in the
+    order they were deposited)."""
+    pos, radius, used = deposit_film(pieces, width_x, width_y, placement_factor, seed, progress, max_height)
+    return pos, radius, np.arange(used)
+
+
 class FilmWidthError(ValueError):
     """An aggregate is wider than the periodic film box."""
 
 
-def film_of_aggregates(snap: Snapshot, width_nm: tuple[float, float], placement_factor: float, seed: int,
-                       height_quantile: float, max_height_nm: float | None = None,
-                       progress: Callable[[int], None] | None = None) -> tuple[Snapshot, float, int, int]:
-    """(film, film height in nm, aggregates deposited, aggregates offered): the aggregates of `snap`
-    (each made contiguous and centred) dropped by `deposit_film` into a box of width_nm; those above
-    max_height_nm are left out with their bridges; the film keeps components, clusters and bonds
-    (renumbered), its box is as high as the film plus two largest diameters."""
-    order = np.argsort(snap.aggregate, kind="stable")  # aggregate-major
-    rank = np.empty_like(order)
-    rank[order] = np.arange(snap.n)
+def aggregate_pieces(snap: Snapshot) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+    """(order, pieces): the particles aggregate-major (`snap`'s indices, aggregates by their number)
+    and each aggregate made contiguous, its positions about its centre (the mean of its particle
+    centres) and radii, nm."""
+    order = np.argsort(snap.aggregate, kind="stable")
     pos = unwrapped_positions(snap)[order] * 1e9
     radius = snap.radius[order] * 1e9
-    agg = snap.aggregate[order]
-    bounds = np.flatnonzero(np.diff(agg)) + 1
-    pieces = [(p - p.mean(axis=0), r) for p, r in zip(np.split(pos, bounds), np.split(radius, bounds))]
+    bounds = np.flatnonzero(np.diff(snap.aggregate[order])) + 1
+    return order, [(p - p.mean(axis=0), r) for p, r in zip(np.split(pos, bounds), np.split(radius, bounds))]
+
+
+def film_of_aggregates(snap: Snapshot, width_nm: tuple[float, float], placement_factor: float, seed: int,
+                       height_quantile: float, max_height_nm: float | None = None,
+                       progress: Callable[[int], None] | None = None,
+                       transport: Callable = ballistic) -> tuple[Snapshot, float, int, int]:
+    """(film, film height in nm, aggregates deposited, aggregates offered): the aggregates of `snap`
+    (`aggregate_pieces`) deposited by `transport` (`ballistic`, or a callable of the same
+    signature such as Langevin transport) into a box of width_nm; those above max_height_nm are
+    left out with their bridges; the film keeps components, clusters and bonds (renumbered), its
+    particles in the order their aggregates arrived; its box is as high as the film plus two largest
+    diameters."""
+    order, pieces = aggregate_pieces(snap)
     wx, wy = width_nm
-    film_pos, film_r, used = deposit_film(pieces, wx, wy, placement_factor, seed, progress=progress,
+    film_pos, film_r, arrived = transport(pieces, wx, wy, placement_factor, seed, progress=progress,
                                           max_height=max_height_nm)
-    n = len(film_r)
-    order, agg = order[:n], agg[:n]
+    starts = np.concatenate([[0], np.cumsum([len(r) for _, r in pieces])])
+    order = np.concatenate([order[starts[k]:starts[k + 1]] for k in arrived]) if len(arrived) else order[:0]
+    n = len(order)
+    rank = np.full(snap.n, n, dtype=np.int64)
+    rank[order] = np.arange(n)
     keep = (rank[snap.bonds] < n).all(axis=1)
     height = film_height(film_pos, film_r, height_quantile)
     box_z = float((film_pos[:, 2] + film_r).max()) + 2.0 * float(film_r.max())
     film = Snapshot(pos=film_pos * 1e-9, radius=film_r * 1e-9, box=[wx * 1e-9, wy * 1e-9, box_z * 1e-9],
-                    component=snap.component[order], aggregate=agg, cluster=snap.cluster[order],
+                    component=snap.component[order], aggregate=snap.aggregate[order], cluster=snap.cluster[order],
                     bonds=np.sort(rank[snap.bonds[keep]], axis=1), bond_intact=snap.bond_intact[keep],
                     bond_r=snap.bond_r[keep], bond_length0=snap.bond_length0[keep],
                     meta={**snap.meta, "film_height_m": height * 1e-9})
-    return film, height, used, len(pieces)
+    return film, height, len(arrived), len(pieces)
 
 
 def _check_fits(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float, width_y: float) -> None:

@@ -110,6 +110,13 @@ class Monodisperse:
         return np.full(n, float(self.value))
 
 
+def mobility_radius_of(counts, primary_radius, fractal_dimension: float, prefactor: float) -> np.ndarray:
+    """The mobility fractal law N = k_fm (r_m / a)^D_fm inverted: r_m = a (N / k_fm)^(1 / D_fm)
+    (the unit of a)."""
+    return np.asarray(primary_radius, dtype=np.float64) * (np.asarray(counts, dtype=np.float64) / prefactor) ** (
+        1.0 / fractal_dimension)
+
+
 @dataclass(frozen=True)
 class MobilityCounts:
     """Particles per aggregate from a distribution of mobility diameters d_m (m, `diameters`)
@@ -130,8 +137,7 @@ class MobilityCounts:
 
     def diameters_of(self, counts: np.ndarray) -> np.ndarray:
         """The law inverted: d_m = 2 a (N / k_fm)^(1 / D_fm), m."""
-        return 2.0 * self.primary_radius * (np.asarray(counts, dtype=np.float64) / self.prefactor) ** (
-            1.0 / self.fractal_dimension)
+        return 2.0 * mobility_radius_of(counts, self.primary_radius, self.fractal_dimension, self.prefactor)
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return self.counts(self.diameters.sample(rng, n))
