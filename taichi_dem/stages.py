@@ -212,22 +212,21 @@ def film_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, di
     }
 
 
-def _langevin(ctx: RunContext, snap: Snapshot, report: dict[str, Any]):
-    """The film stage's Langevin transport (`generation.langevin.deposit_langevin`) of `snap`'s
-    aggregates: each one's friction from its mobility radius (the law of [film.langevin] or its own
-    computed mobility), its mass and moment of inertia from the contact densities, the drift;
-    fills `report` and writes film_transport.csv once the film is deposited."""
-    from taichi_dem.analysis.mobility import (Gas, aggregate_mobility, cunningham, diffusion_coefficient,
-                                              sphere_friction, thermophoretic_velocity)
-    from taichi_dem.files import write_csv
+def langevin_transport(config: Config, snap: Snapshot):
+    """(Transport, its description) of `snap`'s aggregates (in `aggregate_pieces` order) for Langevin
+    deposition by [film.langevin]: each one's friction from its mobility radius (the law, or its own
+    computed mobility), its mass and moment of inertia from the contact densities, the drift.
+    `generation/` takes the arrays; the mobility physics lives in `analysis/mobility.py`."""
+    from taichi_dem.analysis.mobility import Gas, aggregate_mobility, diffusion_coefficient, sphere_friction, \
+        thermophoretic_velocity
     from taichi_dem.generation.deposition import aggregate_pieces
-    from taichi_dem.generation.langevin import Transport, deposit_langevin
+    from taichi_dem.generation.langevin import Transport
     from taichi_dem.generation.sizes import mobility_radius_of
 
-    cfg = ctx.config.film.langevin
+    cfg = config.film.langevin
     gas = Gas(temperature=cfg.temperature, pressure=cfg.pressure)
     order, pieces = aggregate_pieces(snap)
-    density = np.array([v["density"] for v in registry.component_values(ctx.config.contact)])
+    density = np.array([v["density"] for v in registry.component_values(config.contact)])
     counts = np.array([len(r) for _, r in pieces])
     particle_mass = np.split(density[snap.component[order]] * 4.0 / 3.0 * np.pi * (snap.radius[order]) ** 3,
                              np.cumsum(counts)[:-1])
@@ -239,8 +238,8 @@ def _langevin(ctx: RunContext, snap: Snapshot, report: dict[str, Any]):
                                  cfg.prefactor)
         friction = sphere_friction(r_m, gas)
     else:
-        mob = [aggregate_mobility(p * 1e-9, r * 1e-9, gas, ctx.config.aggregates.mobility.orientations,
-                                  walkers=ctx.config.aggregates.mobility.walkers, seed=ctx.config.run.seed + k)
+        mob = [aggregate_mobility(p * 1e-9, r * 1e-9, gas, config.aggregates.mobility.orientations,
+                                  walkers=config.aggregates.mobility.walkers, seed=config.run.seed + k)
                for k, (p, r) in enumerate(pieces)]
         r_m, friction = np.array([m.r_m for m in mob]), np.array([m.friction for m in mob])
     key, value = cfg.drift
@@ -249,12 +248,26 @@ def _langevin(ctx: RunContext, snap: Snapshot, report: dict[str, Any]):
              "peclet": lambda: value / float(np.median(r_m / diffusion))}[key]()  # the median Pe = value
     tr = Transport(friction=friction, mass=mass, inertia=inertia, radius=r_m, drift=np.full(len(pieces), speed),
                    temperature=gas.temperature)
-    report.update({"drift": {key: value}, "drift_velocity_m_s": speed, "mobility": cfg.mobility,
-                   "gas": {"temperature_K": gas.temperature, "pressure_Pa": gas.pressure,
-                           "mean_free_path_m": gas.mean_free_path},
-                   "peclet": {"median": float(np.median(tr.peclet)), "min": float(tr.peclet.min()),
-                              "max": float(tr.peclet.max()), "definition": "v r_m / D"},
-                   "step_radii": cfg.step})
+    return tr, {"drift": {key: value}, "drift_velocity_m_s": speed, "mobility": cfg.mobility,
+                "gas": {"temperature_K": gas.temperature, "pressure_Pa": gas.pressure,
+                        "mean_free_path_m": gas.mean_free_path},
+                "peclet": {"median": float(np.median(tr.peclet)), "min": float(tr.peclet.min()),
+                           "max": float(tr.peclet.max()), "definition": "v r_m / D"},
+                "step_radii": cfg.step}
+
+
+def _langevin(ctx: RunContext, snap: Snapshot, report: dict[str, Any]):
+    """The film stage's Langevin transport (`generation.langevin.deposit_langevin`) with
+    `langevin_transport`; fills `report` and writes film_transport.csv once the film is deposited."""
+    from taichi_dem.analysis.mobility import Gas, cunningham
+    from taichi_dem.files import write_csv
+    from taichi_dem.generation.langevin import deposit_langevin
+
+    cfg = ctx.config.film.langevin
+    tr, description = langevin_transport(ctx.config, snap)
+    report.update(description)
+    mean_free_path = Gas(temperature=cfg.temperature, pressure=cfg.pressure).mean_free_path
+    counts = np.unique(snap.aggregate, return_counts=True)[1]
 
     def transport(pieces_, wx, wy, placement, seed, progress=None, max_height=None):
         pos, radius, arrivals = deposit_langevin(
@@ -264,9 +277,9 @@ def _langevin(ctx: RunContext, snap: Snapshot, report: dict[str, Any]):
         rank = np.full(len(pieces_), -1)
         rank[arrivals.order] = np.arange(len(arrivals.order))
         write_csv(ctx.folder / "film_transport.csv", {
-            "aggregate": np.unique(snap.aggregate), "particles": counts, "mobility_radius_m": r_m,
-            "friction_kg_s": friction, "diffusion_m2_s": diffusion, "relaxation_time_s": tr.relaxation_time,
-            "knudsen": gas.mean_free_path / r_m, "cunningham": cunningham(gas.mean_free_path / r_m),
+            "aggregate": np.unique(snap.aggregate), "particles": counts, "mobility_radius_m": tr.radius,
+            "friction_kg_s": tr.friction, "diffusion_m2_s": tr.diffusion, "relaxation_time_s": tr.relaxation_time,
+            "knudsen": mean_free_path / tr.radius, "cunningham": cunningham(mean_free_path / tr.radius),
             "peclet": tr.peclet, "arrival": rank, "steps": arrivals.steps, "flight_time_s": arrivals.time,
             "relaunches": arrivals.relaunches})
         relaunched = int(arrivals.relaunches.sum())

@@ -216,3 +216,25 @@ def test_langevin_without_a_drift_is_a_clear_error(tmp_path, capsys):
     path.write_text(FILM.format(transport="langevin", peclet=1).replace("peclet = 1\n", ""))
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) != 0
     assert "needs exactly one drift in [film.langevin]" in capsys.readouterr().err
+
+
+def test_an_aggregate_found_inside_the_film_is_launched_again(backend):
+    """Between launches an aggregate can stick where another is flying: the flying one, found inside
+    it, is marked for a fresh launch (not probed for ever)."""
+    from taichi_dem.generation.langevin import FLYING, IDLE, INSIDE, LangevinDepositor, step_table
+
+    pieces = _spheres(2)
+    table, scales = step_table(_transport(pieces, 1.0), np.zeros(2), 0.75)
+    dep = LangevinDepositor(pieces, table, scales, 100.0, 100.0, PLACE, 1, 2, 20.0, 0.75)
+    dep.reset()
+    dep.status.fill(IDLE)
+    dep._launch(0, 0, 0)
+    dep._launch(1, 1, 0)
+    dep.com[1] = [50.0, 50.0, 3.0]
+    dep._stick(1, 0, dep.count, dep.items)  # aggregate 1 sticks on the substrate at (50, 50)
+    dep.n = 1
+    dep.status[1] = IDLE
+    dep.com[0] = [51.0, 50.0, 4.0]  # aggregate 0 is inside it
+    assert dep.status[0] == FLYING
+    dep._fly(10, 1000, dep.count, dep.items)
+    assert dep.status[0] == INSIDE and dep.steps[0] == 0

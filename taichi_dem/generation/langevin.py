@@ -224,6 +224,10 @@ class LangevinDepositor(Depositor):
         self.top = ti.field(ti.f64, shape=())  # the film's highest particle top (0: the substrate)
         self.col_z = ti.field(ti.f64, shape=(self.ncx, self.ncy))  # each column's highest particle top
         self.reach = 2 * max(self.cell[0], self.cell[1])  # how far a long step may go: two columns
+        # Taichi's CPU backend hands a parallel loop out in blocks of a few hundred iterations (measured:
+        # 256 iterations run on one thread, 1024 on two), so a batch of 20 would fly on one thread: on
+        # CPU the slot loop runs over `spread` iterations per slot, the first of them doing the work
+        self.spread = 256 if ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64) else 1
         w = self.batch
         self.agg = ti.field(ti.i32, shape=w)
         self.attempt = ti.field(ti.i32, shape=w)
@@ -401,6 +405,9 @@ class LangevinDepositor(Depositor):
                         t_hit, g = self._first_touch(k, a_com, a_rot, b_com, b_rot, count, items)
                         if mode == PROBE:
                             gap, mode = g, STEP
+                            if g <= 0.0 or t_hit == 0.0:  # inside an aggregate that stuck since the last launch
+                                status = INSIDE
+                                break
                         elif mode == STEP:
                             if t_hit == 0.0:
                                 status = INSIDE
