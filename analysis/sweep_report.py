@@ -41,6 +41,9 @@ HEADLINES: dict[str, str] = {
     "pressure_target_Pa": "compaction.runs[-1].pressure_target_Pa",
     "hold_stress_Pa": "compaction.runs[-1].hold_stress_mean_Pa",
     "compaction_particle_steps_per_s": "compaction.runs[-1].particle_steps_per_s",
+    "film_porosity_deposited": "film.porosity",  # the film stage's Monte-Carlo porosity, as deposited
+    "film_height_deposited_m": "film.film_height_m",
+    "peclet_median": "film.transport.peclet.median",
     "c_het": "aggregates.coordination.heterogeneous",
     "c_het_predicted": "aggregates.c_het_predicted",
 }
