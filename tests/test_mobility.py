@@ -150,3 +150,13 @@ def test_mobility_sizes_and_the_aggregates_mobility_round_trip(backend, tmp_path
     back = fit["prefactor"] * (np.array([float(r["r_m"]) / float(r["a_m"]) for r in rows])) ** fit["fractal_dimension"]
     assert np.all(np.abs(np.log(back / n)) <= 3 * fit["residual_log_rms"] + 1e-12)
     assert fit["residual_log_rms"] < 0.1
+
+
+def test_thermophoretic_speed_of_air_at_room_temperature():
+    """Waldmann's free-molecular speed 3 / (4 (1 + pi alpha / 8)) nu |grad T| / T with alpha = 0.9,
+    nu of air at 20 C and 1 atm from the tables (1.516e-5 m^2/s): 2.86 mm/s at 1e5 K/m."""
+    from taichi_dem.analysis.mobility import Gas, thermophoretic_velocity
+
+    expected = 3.0 / (4.0 * (1.0 + math.pi * 0.9 / 8.0)) * 1.516e-5 * 1e5 / 293.15
+    assert thermophoretic_velocity(Gas(), 1e5) == pytest.approx(expected, rel=0.01)
+    assert thermophoretic_velocity(Gas(), -1e5) == thermophoretic_velocity(Gas(), 1e5)
