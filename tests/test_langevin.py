@@ -221,11 +221,11 @@ def test_langevin_without_a_drift_is_a_clear_error(tmp_path, capsys):
 def test_an_aggregate_found_inside_the_film_is_launched_again(backend):
     """Between launches an aggregate can stick where another is flying: the flying one, found inside
     it, is marked for a fresh launch (not probed for ever)."""
-    from taichi_dem.generation.langevin import FLYING, IDLE, INSIDE, LangevinDepositor, step_table
+    from taichi_dem.generation.langevin import FLYING, IDLE, INSIDE, LangevinDepositor, bounding_radii, step_table
 
     pieces = _spheres(2)
     table, scales = step_table(_transport(pieces, 1.0), np.zeros(2), 0.75)
-    dep = LangevinDepositor(pieces, table, scales, 100.0, 100.0, PLACE, 1, 2, 20.0, 0.75)
+    dep = LangevinDepositor(pieces, bounding_radii(pieces), table, scales, 100.0, 100.0, PLACE, 1, 2, 20.0, 0.75)
     dep.reset()
     dep.status.fill(IDLE)
     dep._launch(0, 0, 0)

@@ -194,8 +194,8 @@ class LangevinDepositor(Depositor):
     """A `Depositor` whose aggregates arrive by Langevin transport (module docstring). Kernel units
     nm, s, rad."""
 
-    def __init__(self, bodies: list[tuple[np.ndarray, np.ndarray]], table: np.ndarray, scales: np.ndarray,
-                 width_x: float,
+    def __init__(self, bodies: list[tuple[np.ndarray, np.ndarray]], bounds: np.ndarray, table: np.ndarray,
+                 scales: np.ndarray, width_x: float,
                  width_y: float, placement_factor: float, seed: int, batch: int, gap_nm: float, step_nm: float):
         radius = np.concatenate([r for _, r in bodies])
         # the grid sees every film particle `margin` beyond contact: cells one contact distance + margin
@@ -204,7 +204,6 @@ class LangevinDepositor(Depositor):
                          margin=self.margin)
         k = len(bodies)
         counts = np.array([len(r) for _, r in bodies])
-        self.bound_nm = np.array([(np.linalg.norm(p, axis=1) + r).max() for p, r in bodies])
         self.gap = float(gap_nm)
         self.batch = int(batch)
         self.body = ti.Vector.field(3, ti.f64, shape=len(radius))
@@ -216,7 +215,7 @@ class LangevinDepositor(Depositor):
         self.start.from_numpy(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32))
         self.count_of.from_numpy(counts.astype(np.int32))
         self.bound = ti.field(ti.f64, shape=k)
-        self.bound.from_numpy(self.bound_nm)
+        self.bound.from_numpy(np.asarray(bounds, dtype=np.float64))  # bounding radii about the centres
         self.coef = ti.field(ti.f64, shape=(k, LEVELS, COEFFICIENTS))
         self.coef.from_numpy(table)
         self.scale = ti.field(ti.f64, shape=(k, 2))  # s = sigma tau of translation (nm) and rotation (rad)
@@ -555,11 +554,16 @@ class LostAggregateError(RuntimeError):
                          "temperature_gradient) or lower film.langevin.gap")
 
 
-def auto_batch(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float, width_y: float) -> int:
+def bounding_radii(aggregates: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Each aggregate's bounding radius about its centre, max |p| + R (nm)."""
+    return np.array([(np.linalg.norm(p, axis=1) + r).max() for p, r in aggregates])
+
+
+def auto_batch(bounds: np.ndarray, width_x: float, width_y: float) -> int:
     """Aggregates in the gas at once: as many as cover 5 % of the box's area with the disc of the
-    median bounding sphere, so that one rarely lands on another still in flight; 1 to 4096."""
-    bound = np.median([(np.linalg.norm(p, axis=1) + r).max() for p, r in aggregates])
-    return int(np.clip(0.05 * width_x * width_y / (math.pi * bound**2), 1, 4096))
+    median bounding radius (`bounds`, nm), so that one rarely lands on another still in flight;
+    1 to 4096."""
+    return int(np.clip(0.05 * width_x * width_y / (math.pi * float(np.median(bounds)) ** 2), 1, 4096))
 
 
 def deposit_langevin(aggregates: list[tuple[np.ndarray, np.ndarray]], transport: Transport, width_x: float,
@@ -579,9 +583,9 @@ def deposit_langevin(aggregates: list[tuple[np.ndarray, np.ndarray]], transport:
     step_nm = step * float(radius.min())
     rho = np.array([np.linalg.norm(p, axis=1).max() for p, _ in aggregates])
     table, scales = step_table(transport, rho, step_nm)
-    bound = max(float((np.linalg.norm(p, axis=1) + r).max()) for p, r in aggregates)
-    batch = auto_batch(aggregates, width_x, width_y) if batch is None else batch
-    dep = LangevinDepositor(aggregates, table, scales, width_x, width_y, placement_factor, seed, batch,
-                            2.0 * bound if gap_nm is None else gap_nm, step_nm)
+    bounds = bounding_radii(aggregates)
+    batch = auto_batch(bounds, width_x, width_y) if batch is None else batch
+    dep = LangevinDepositor(aggregates, bounds, table, scales, width_x, width_y, placement_factor, seed, batch,
+                            2.0 * float(bounds.max()) if gap_nm is None else gap_nm, step_nm)
     arrivals = dep.run(steps_per_launch, max_steps, max_height, progress)
     return dep.positions(), dep.rad.to_numpy()[: dep.n], arrivals
