@@ -8,8 +8,13 @@ that says what actually runs. Precision modes (README):
   two float32 values, pos + pos_lo (`ParticleState`), carried by an exact two-sum in the drift and
   used as such in the separations, so its resolution does not depend on where the particle is
   (float32 alone resolves 1.2e-4 nm at x = 2000 nm, where a particle at 0.1 m/s did not move);
-  kernels compile without fast math, which would fold the compensation away;
 - ``mixed``: positions and contact/bond history in float64, forces in float32.
+
+Every precision compiles without fast math (strict IEEE arithmetic): fast math would fold the
+f32 compensation away, may drop NaN tests (it assumes there are none), and contracts and
+reorders operations differently in differently shaped kernels, so the steps fused into one
+launch (`fused`) would not equal the step-by-step kernels bit for bit. It bought nothing
+measurable on the 20,000-particle film (f64 and mixed, 2 cores, within the host's +-15 % noise).
 """
 from __future__ import annotations
 
@@ -140,7 +145,7 @@ def init_backend(arch: str = "cpu", precision: str = "f64", threads: int = 0,
         return _active
     kwargs = dict(arch=getattr(ti, name), default_fp=ti.f32 if precision == "f32" else ti.f64,
                   default_ip=ti.i32, offline_cache=offline_cache, offline_cache_file_path=cache,
-                  random_seed=0, debug=debug, fast_math=precision != "f32",
+                  random_seed=0, debug=debug, fast_math=False,
                   # reduced precision narrows f64 intermediates on purpose; Taichi would warn at every one
                   log_level=ti.WARN if precision == "f64" else ti.ERROR)
     if name == "cpu":
