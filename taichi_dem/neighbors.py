@@ -157,14 +157,8 @@ def _scatter(pos: ti.template(), radius: ti.template(), n: ti.i32, box: ti.types
                                   p[1] - box[1] * ti.floor(p[1] / box[1]), z, radius[i]])
 
 
-# Half stencil: the 13 neighbour-cell offsets that are lexicographically positive in (z, y, x);
-# with the own cell (partners later in the cell) every pair of cells is visited once.
-_FORWARD = [(ox, oy, oz) for oz in (-1, 0, 1) for oy in (-1, 0, 1) for ox in (-1, 0, 1)
-            if (oz, oy, ox) > (0, 0, 0)]
-
-
 @ti.func
-def _neighbor_cell(c: ti.i32, o: ti.template(), ncell: ti.i32, periodic: ti.template()) -> ti.i32:
+def _neighbor_cell(c: ti.i32, o: ti.i32, ncell: ti.i32, periodic: ti.template()) -> ti.i32:
     """Neighbour cell index along one axis, -1 when there is none. A periodic axis of two cells
     is walked without wrapping (the minimum image covers both sides), so no cell pair repeats."""
     t = c + o
@@ -203,17 +197,21 @@ def _find_pairs(n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vect
                            xi[2] - cz * size[2]])
         upper = size - lower
         reach_sq = (pi[3] + r_max + margin) ** 2
-        for oi in ti.static(range(len(_FORWARD) + 1)):
-            lo, hi = k + 1, cell_start[c + 1]  # own cell: partners after k
-            if ti.static(oi > 0):
-                o = ti.static(_FORWARD[oi - 1])
+        # the half stencil: offset t of the 27 around the cell, o = (t % 3, t // 3 % 3, t // 9) - 1; the
+        # own cell t = 13 (partners after k), then the 13 after it, lexicographically positive in
+        # (z, y, x): with them every pair of cells is visited once (a loop, not unrolled: the
+        # kernel compiles and loads in a fraction of the time, and builds as fast)
+        for t in range(13, 27):
+            lo, hi = k + 1, cell_start[c + 1]
+            if t > 13:
+                o = ti.Vector([t % 3 - 1, t // 3 % 3 - 1, t // 9 - 1])
                 x = _neighbor_cell(cx, o[0], ncell[0], True)
                 y = _neighbor_cell(cy, o[1], ncell[1], True)
                 z = _neighbor_cell(cz, o[2], ncell[2], pz)
                 gap_sq = 0.0
                 for a in ti.static(range(3)):
-                    if ti.static(o[a] != 0):
-                        g = lower[a] if ti.static(o[a] < 0) else upper[a]
+                    if o[a] != 0:
+                        g = ti.select(o[a] < 0, lower[a], upper[a])
                         if ti.static(a < 2 or pz):
                             if ncell[a] == 2:  # the other cell touches both faces
                                 g = ti.min(lower[a], upper[a])
