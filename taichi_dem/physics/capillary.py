@@ -37,6 +37,7 @@ import taichi as ti
 from pydantic import Field, StrictBool, model_validator
 
 from taichi_dem import fieldpool
+from taichi_dem.array_cache import cached_arrays
 from taichi_dem.physics.law import Key
 from taichi_dem.quantity import Length, Section
 from taichi_dem.units import Dim, to_kernel
@@ -231,9 +232,10 @@ class CapillaryTable:
         self.gammas = np.array([surface_tension(c, rh) for c in range(len(CLASS_DIAMETERS_NM))])
         s_lo = -2.0 * self.water_shell  # cores touching; closer gaps read the first node
         self.offset = 2.0 * self.water_shell - 2.0 * self.water  # D = s + offset
-        rupture = rupture_gap(radius[None, :], self.gammas[:, None], rh, self.offset, s_lo)
-        ns = int(np.ceil((rupture.max() - s_lo) / gap_step_nm)) + 1
-        values = self._forces(rupture, radius, s_lo, ns)
+        inputs = {"radius": radius.tolist(), "rh": self.rh, "water_shell": self.water_shell, "gap_step": gap_step_nm}
+        nodes = cached_arrays("capillary", inputs, __file__, lambda: self._tabulate(radius, s_lo, gap_step_nm))
+        rupture, values = nodes["rupture"], nodes["values"]
+        ns = values.shape[2]
         dlogr = float(np.log(r_hi / r_lo) / (radius_nodes - 1))
         self.grid = CapillaryGrid(s_lo, ns, r_lo, dlogr, radius_nodes, float(rupture.max()))
         self._nodes = (values, rupture, radius)
@@ -244,6 +246,13 @@ class CapillaryTable:
         padded[:, :, ns] = rupture
         self.values = fieldpool.field(self, "capillary.values", ti.f64, padded.shape)
         self.values.from_numpy(padded)
+
+    def _tabulate(self, radius: np.ndarray, s_lo: float, gap_step_nm: float) -> dict[str, np.ndarray]:
+        """The rupture gaps (classes, nr) of the radius nodes and the forces at their gap nodes
+        (`_forces`), at most gap_step_nm apart: the costly part, kept by `array_cache`."""
+        rupture = rupture_gap(radius[None, :], self.gammas[:, None], self.rh, self.offset, s_lo)
+        ns = int(np.ceil((rupture.max() - s_lo) / gap_step_nm)) + 1
+        return {"rupture": rupture, "values": self._forces(rupture, radius, s_lo, ns)}
 
     def _forces(self, rupture: np.ndarray, radius: np.ndarray, s_lo: float, ns: int) -> np.ndarray:
         """F_cap (nN) at the gap nodes of every class and radius node: (classes, nr, ns)."""
