@@ -396,7 +396,10 @@ class DemSection(Section):
     (no bridges: every contact non-bonded). `perturbation` > 0 moves every particle of the
     state a DEM stage starts from by perturbation x its nominal radius x a uniform random vector
     of [-1, 1]^3 drawn from `perturbation_seed`: one film, other trajectories (the chaos of a
-    fixed seed, docs/speed_accuracy.md)."""
+    fixed seed, docs/speed_accuracy.md). `steps_per_launch`: time steps per kernel launch (an
+    int >= 1, or "auto": every step asked for in one launch for scenes of at most 1,000 particles
+    on a CPU, one per launch otherwise; `taichi_dem.fused`, docs/dem.md); the result does not
+    depend on it."""
 
     mode: Literal["bridges", "rigid", "single"] = "bridges"
 
@@ -408,6 +411,7 @@ class DemSection(Section):
     max_overlap: Annotated[Length, Field(gt=0)] | None = None  # None: the cores touch
     perturbation: Annotated[float, Field(ge=0.0, le=1e-3)] = 0.0
     perturbation_seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
+    steps_per_launch: Annotated[int, Field(ge=1, le=2**30)] | Literal["auto"] = "auto"
 
     @model_validator(mode="after")
     def _safety_capped(self) -> "DemSection":

@@ -17,7 +17,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from taichi_dem import fieldpool
+from taichi_dem import fieldpool, fused
 from taichi_dem.backend import active_backend
 from taichi_dem.checkpoint import unprefixed
 from taichi_dem.config import Config
@@ -77,7 +77,7 @@ def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None
                      pairs_per_particle=config.neighbors.pairs_per_particle,
                      overlap_limit=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
                      bonds=BondTable.from_snapshot(snap) if dem.mode != "single" else None, bridges=bridges,
-                     mode=dem.mode, walls=config.walls)
+                     mode=dem.mode, walls=config.walls, steps_per_launch=dem.steps_per_launch)
     rotational = config.damping.rotational
     sim.rotational_damping = math.nan if rotational == "same" else to_kernel(rotational, Dim.ANGULAR_VELOCITY)
     terms = sim.compiled()
@@ -155,13 +155,14 @@ class Simulation:
                  substrate: bool = True, plate: Plate | None = None, background_damping: float = 0.0,
                  pairs_per_particle: float = 16.0, overlap_limit: float | None = None,
                  bonds: BondTable | None = None, bridges: BridgeModel | None = None, mode: str = "single",
-                 walls: WallsSection | None = None):
+                 walls: WallsSection | None = None, steps_per_launch: int | str = "auto"):
         backend = active_backend()
         self.state, self.model, self.dt = state, model, float(dt)
         if mode not in MODES:
             raise ValueError(f"Simulation mode {mode!r}: allowed {', '.join(MODES)}")
         self.mode = MODES[mode]
         self.scheme = RigidScheme(state) if self.mode == RIGID else SphereScheme()
+        self.steps_per_launch = fused.steps_per_launch(steps_per_launch, state.n, backend.arch, self.mode)
         if self.mode == BRIDGES and bonds is not None and bonds.n and bridges is None:
             raise ValueError("mode 'bridges' with bonds needs the bridge material (bridges=BridgeModel)")
         # rigid bodies keep their bonds (intact, exerting nothing) for the output
@@ -236,11 +237,10 @@ class Simulation:
         model's own reach, so only the pair list grows."""
         if self.mode != BRIDGES or bridges is None or not self.bonds.n:
             return 0.0
-        data = self.bonds.data.to_numpy()
-        keep = data["intact"][: self.bonds.n] != 0
+        keep = self.bonds.intact()
         if not keep.any():
             return 0.0
-        length0 = data["length0"][: self.bonds.n][keep].astype(np.float64)
+        length0 = self.bonds.data.length0.to_numpy()[: self.bonds.n][keep].astype(np.float64)
         radius = state.radius.to_numpy().astype(np.float64)
         i, j = self.bonds.pairs[keep, 0], self.bonds.pairs[keep, 1]
         return float(np.max(length0 * (1.0 + 1e-4) + bridges.break_stretch(length0) - radius[i] - radius[j]))
@@ -278,29 +278,71 @@ class Simulation:
 
     # --- stepping -------------------------------------------------------------------------
     def run(self, steps: int, check: bool = True) -> None:
-        """Advance `steps` time steps; the state is checked at every neighbour rebuild and, when
-        `check`, at the end (callers stepping one step at a time may leave that to the rebuilds)."""
+        """Advance `steps` time steps, `steps_per_launch` at a time (`fused`); the state is
+        checked at every neighbour rebuild and, when `check`, at the end (callers stepping one
+        step at a time may leave that to the rebuilds)."""
         factors = decay(self.dt, self.background_damping, self.rotational_damping, self.viscous)
         limit = (0.5 * self.skin) ** 2
         self.last_overlap = -1.0
-        for _ in range(int(steps)):
+        left = int(steps)
+        while left > 0:
+            if self.steps_per_launch > 1:
+                left -= self._launch(min(left, self.steps_per_launch), factors, limit)
+                continue
             if self.plate is not None:
                 self.plate.advance(self.dt)
             moved = self._first_half(factors)
-            if not moved <= limit:  # also when NaN
-                self.check()
-                self.rebuild()
-            self._forces(factors)
-            self.plate_sum_steps += 1
-            self.steps += 1
-            self.time += self.dt
+            self._finish_step(factors, rebuild=not moved <= limit)  # also when NaN
+            left -= 1
         if check:
             self.check()
 
+    def _finish_step(self, factors: ti.Vector, rebuild: bool) -> None:
+        """The rest of a step after its drift: the state checked and the list rebuilt when
+        `rebuild`, then the forces and the second half kick."""
+        if rebuild:
+            self.check()
+            self.rebuild()
+        self._forces(factors)
+        self.plate_sum_steps += 1
+        self.steps += 1
+        self.time += self.dt
+
+    def _launch(self, k: int, factors: ti.Vector | tuple, limit: float) -> int:
+        """Up to k steps in one launch (`fused.fused_steps`), the step that drifted past the skin
+        finished here; returns the steps made (>= 1)."""
+        done, drifted, z, t = self._fused(k, factors, limit, self.dt)
+        done = int(done)
+        self.steps += done
+        self.plate_sum_steps += done
+        self.time = float(t)
+        if self.plate is not None:
+            self.plate.z = float(z)
+        if drifted:
+            self._finish_step(factors, rebuild=True)
+            done += 1
+        return done
+
+    def _fused(self, k: int, factors: ti.Vector | tuple, limit: float, dt: float) -> tuple[float, ...]:
+        """`fused.fused_steps` of this simulation: (steps done, drifted, plate z, time)."""
+        s, nl, m = self.state, self.nlist, self.model
+        plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
+        return fused.fused_steps(
+            k, self.steps, s.n, nl.n_pairs, s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers,
+            self.bond_fields, self.walls_fields, self.force, self.torque, self.overlap, self.model_fields,
+            nl.row_start, nl.col_start, nl.col_items, nl.pos_at_build, plate_z, plate_v, self.time, dt, factors,
+            limit, m.terms, self.sub_terms, self.plate_terms, self.walls, self.wall_models, self.mode,
+            self.bond_options, active_backend().compensated)
+
     def evaluate_forces(self) -> None:
         """Forces and torques of the current state without advancing the contact and bridge
-        histories (they advance by v dt only in a step): at set-up and after editing the state."""
-        self._forces(kick=False, advance=False)
+        histories (they advance by v dt only in a step): at set-up and after editing the state.
+        With steps fused, one fused step of dt = 0 (which moves nothing), so the step-by-step
+        kernels are never compiled."""
+        if self.steps_per_launch > 1:
+            self._fused(1, NO_DECAY, math.inf, 0.0)
+        else:
+            self._forces(kick=False, advance=False)
 
     def _first_half(self, decay: ti.Vector) -> float:
         """First half kick and drift (the scheme's); the largest squared displacement since the last rebuild."""

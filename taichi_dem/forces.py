@@ -184,7 +184,16 @@ def _log_break(b, step, kind, sigma, tau, where, B: ti.template()):
 def pair_forces(n_pairs: ti.i32, S: ti.template(), box: ti.types.vector(3, ti.f64), L: ti.template(),
                 B: ti.template(), deepest: ti.template(), step: ti.i32, M: ti.template(), dt: ti.f64,
                 terms: ti.template(), mode: ti.template(), options: ti.template(), compensated: ti.template()):
-    """Per pair p = (i, j) of L.pairs: force on j into L.f_pair[p], torques on i and j into L.tq_i,
+    """`pair_force` of every listed pair, in parallel."""
+    for p in range(n_pairs):
+        pair_force(p, S, box, L, B, deepest, step, M, dt, terms, mode, options, compensated)
+
+
+@ti.func
+def pair_force(p, S: ti.template(), box, L: ti.template(), B: ti.template(), deepest: ti.template(), step,
+               M: ti.template(), dt, terms: ti.template(), mode: ti.template(), options: ti.template(),
+               compensated: ti.template()):
+    """Pair p = (i, j) of L.pairs: force on j into L.f_pair[p], torques on i and j into L.tq_i,
     L.tq_j; the tangential and rolling histories L.xi[p], L.theta[p] advanced by the step dt (0:
     evaluate only); the largest DEM overlap into deepest[None]. L.k_n[p] from `pair_stiffnesses`
     (at each neighbour rebuild). `mode` (compile time): BRIDGES, an intact sinter bridge
@@ -192,59 +201,58 @@ def pair_forces(n_pairs: ti.i32, S: ti.template(), box: ti.types.vector(3, ti.f6
     of `options`, the bridge options of `sinter_bridge.BridgeModel.options`), and one that
     breaks is logged (at `step`) and the pair goes on non-bonded from this step; RIGID, pairs
     within one aggregate exert nothing; SINGLE, every pair is non-bonded."""
-    for p in range(n_pairs):
-        i, j = L.pairs[p][0], L.pairs[p][1]
-        P = pair_params(M, S, i, j)
-        d = separation(S.pos[i], S.pos[j], box, False)
-        if ti.static(compensated):
-            d += S.pos_lo[j] - S.pos_lo[i]
-        r = d.norm()
-        s = r - S.radius[i] - S.radius[j]
-        n = d / r
-        v_rel = S.vel[j] - S.vel[i]
-        force = ti.Vector([0.0, 0.0, 0.0])
-        t_i = ti.Vector([0.0, 0.0, 0.0])
-        t_j = ti.Vector([0.0, 0.0, 0.0])
-        new_xi = ti.Vector([0.0, 0.0, 0.0])
-        new_theta = ti.Vector([0.0, 0.0, 0.0])
-        bonded = 0
-        if ti.static(mode == BRIDGES):
-            b = L.pair_bond[p]
-            if b >= 0:
-                if B.data[b].intact != 0:
-                    f_b, tb_i, tb_j, sigma, tau, a_i = bridge_pair(b, r, n, v_rel, S.omega[i], S.omega[j],
-                                                                   S.radius[i], S.radius[j],
-                                                                   M.shape[None].contact_shell, B, dt, options)
-                    _record_overlap(deepest, M.shape[None].delta_h - s)
-                    BP = B.params[None]
-                    normal = TENSION  # the fibre stress; a pushed bridge's, with compression_breaks: COMPRESSION
-                    if ti.static(options & COMPRESSION_BREAKS):
-                        normal = ti.select(B.data[b].f_n <= 0.0, TENSION, COMPRESSION)
-                    kind = ti.cast(sigma > BP.sigma_c, ti.i32) * normal + ti.cast(tau > BP.tau_c, ti.i32) * SHEAR
-                    if kind != 0:  # broken: from this step on the pair is non-bonded only
-                        B.data[b].intact = 0
-                        _log_break(b, step, kind, sigma, tau, S.pos[i] + a_i * n, B)
-                    else:
-                        bonded = 1
-                        force, t_i, t_j = f_b, tb_i, tb_j
-        skip = bonded
-        if ti.static(options & ON_BONDED):
-            skip = 0
-        if ti.static(mode == RIGID):
-            if S.aggregate[i] == S.aggregate[j] and S.aggregate[i] >= 0:
-                skip = 1
-        if skip == 0:
-            f_c, tc_i, tc_j, new_xi, new_theta = nonbonded_pair(s, r, n, v_rel, S.omega[i], S.omega[j], S.radius[i],
-                                                                S.radius[j], L.xi[p], L.theta[p], L.k_n[p], deepest,
-                                                                P, M, terms, dt)
-            force += f_c
-            t_i += tc_i
-            t_j += tc_j
-        L.xi[p] = new_xi
-        L.theta[p] = new_theta
-        L.f_pair[p] = force
-        L.tq_i[p] = t_i
-        L.tq_j[p] = t_j
+    i, j = L.pairs[p][0], L.pairs[p][1]
+    P = pair_params(M, S, i, j)
+    d = separation(S.pos[i], S.pos[j], box, False)
+    if ti.static(compensated):
+        d += S.pos_lo[j] - S.pos_lo[i]
+    r = d.norm()
+    s = r - S.radius[i] - S.radius[j]
+    n = d / r
+    v_rel = S.vel[j] - S.vel[i]
+    force = ti.Vector([0.0, 0.0, 0.0])
+    t_i = ti.Vector([0.0, 0.0, 0.0])
+    t_j = ti.Vector([0.0, 0.0, 0.0])
+    new_xi = ti.Vector([0.0, 0.0, 0.0])
+    new_theta = ti.Vector([0.0, 0.0, 0.0])
+    bonded = 0
+    if ti.static(mode == BRIDGES):
+        b = L.pair_bond[p]
+        if b >= 0:
+            if B.data[b].intact != 0:
+                f_b, tb_i, tb_j, sigma, tau, a_i = bridge_pair(b, r, n, v_rel, S.omega[i], S.omega[j],
+                                                               S.radius[i], S.radius[j],
+                                                               M.shape[None].contact_shell, B, dt, options)
+                _record_overlap(deepest, M.shape[None].delta_h - s)
+                BP = B.params[None]
+                normal = TENSION  # the fibre stress; a pushed bridge's, with compression_breaks: COMPRESSION
+                if ti.static(options & COMPRESSION_BREAKS):
+                    normal = ti.select(B.data[b].f_n <= 0.0, TENSION, COMPRESSION)
+                kind = ti.cast(sigma > BP.sigma_c, ti.i32) * normal + ti.cast(tau > BP.tau_c, ti.i32) * SHEAR
+                if kind != 0:  # broken: from this step on the pair is non-bonded only
+                    B.data[b].intact = 0
+                    _log_break(b, step, kind, sigma, tau, S.pos[i] + a_i * n, B)
+                else:
+                    bonded = 1
+                    force, t_i, t_j = f_b, tb_i, tb_j
+    skip = bonded
+    if ti.static(options & ON_BONDED):
+        skip = 0
+    if ti.static(mode == RIGID):
+        if S.aggregate[i] == S.aggregate[j] and S.aggregate[i] >= 0:
+            skip = 1
+    if skip == 0:
+        f_c, tc_i, tc_j, new_xi, new_theta = nonbonded_pair(s, r, n, v_rel, S.omega[i], S.omega[j], S.radius[i],
+                                                            S.radius[j], L.xi[p], L.theta[p], L.k_n[p], deepest,
+                                                            P, M, terms, dt)
+        force += f_c
+        t_i += tc_i
+        t_j += tc_j
+    L.xi[p] = new_xi
+    L.theta[p] = new_theta
+    L.f_pair[p] = force
+    L.tq_i[p] = t_i
+    L.tq_j[p] = t_j
 
 
 @ti.kernel
@@ -337,46 +345,57 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
            plate_z: ti.f64, plate_v: ti.f64, deepest: ti.template(), M: ti.template(), terms: ti.template(),
            sub_terms: ti.template(), plate_terms: ti.template(), walls: ti.template(), models: ti.template(),
            dt: ti.f64, kick_dt: ti.f64, decay: DecayT, compensated: ti.template()):
-    """Force and torque per particle: its pair contributions in list order, then the substrate
+    """`gather_particle` of every particle, in parallel."""
+    for i in range(n):
+        gather_particle(i, row_start, col_start, col_items, L, S, W, force, torque, plate_z, plate_v, deepest, M,
+                        terms, sub_terms, plate_terms, walls, models, dt, kick_dt, decay, compensated)
+
+
+@ti.func
+def gather_particle(i, row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
+                    L: ti.template(), S: ti.template(), W: ti.template(), force: ti.template(), torque: ti.template(),
+                    plate_z, plate_v, deepest: ti.template(), M: ti.template(), terms: ti.template(),
+                    sub_terms: ti.template(), plate_terms: ti.template(), walls: ti.template(), models: ti.template(),
+                    dt, kick_dt, decay, compensated: ti.template()):
+    """Force and torque of particle i: its pair contributions in list order, then the substrate
     (z = 0) and the plate (z = plate_z, moving at plate_v) when `walls` has them, each of its
     model (`models`: the substrate's | the plate's << 1, hertz_wall.PAIR or HERTZ) with its terms
     (`sub_terms`, `plate_terms`), the wall histories advanced by dt; W.sub_fz[i] and
     W.plate_fz[i] get the z force of particle i on the substrate and on the plate, and
     W.plate_fz_sum[i] accumulates the latter. Ends with the second half kick of the velocity-Verlet
     step over kick_dt (`integrate.half_kick`; 0: none), which saves a launch."""
-    for i in range(n):
-        f = ti.Vector([0.0, 0.0, 0.0])
-        t = ti.Vector([0.0, 0.0, 0.0])
-        z = S.pos[i][2]
-        if ti.static(compensated):
-            z += S.pos_lo[i][2]
-        for p in range(row_start[i], row_start[i + 1]):
-            f -= L.f_pair[p]
-            t += L.tq_i[p]
-        for k in range(col_start[i], col_start[i + 1]):
-            p = col_items[k]
-            f += L.f_pair[p]
-            t += L.tq_j[p]
-        if ti.static(walls):
-            P = pair_params(M, S, i, i)
-            if ti.static(walls & SUBSTRATE):
-                fw, tw, dw = wall_contact_force(i, 0, models & 1, z, ti.Vector([0.0, 0.0, -1.0]),
-                                                ti.Vector([0.0, 0.0, 0.0]), S, W, P, M, sub_terms, dt)
-                f += fw
-                t += tw
-                W.sub_fz[i] = -fw[2]
-                _record_overlap(deepest, dw)
-            if ti.static(walls & PLATE):
-                fw, tw, dw = wall_contact_force(i, 1, models >> 1, plate_z - z, ti.Vector([0.0, 0.0, 1.0]),
-                                                ti.Vector([0.0, 0.0, plate_v]), S, W, P, M, plate_terms, dt)
-                f += fw
-                t += tw
-                W.plate_fz[i] = -fw[2]
-                W.plate_fz_sum[i] += -fw[2]
-                _record_overlap(deepest, dw)
-        force[i] = f
-        torque[i] = t
-        half_kick(i, S.vel, S.omega, force, torque, S.mass, S.inertia, S.flags, kick_dt, decay)
+    f = ti.Vector([0.0, 0.0, 0.0])
+    t = ti.Vector([0.0, 0.0, 0.0])
+    z = S.pos[i][2]
+    if ti.static(compensated):
+        z += S.pos_lo[i][2]
+    for p in range(row_start[i], row_start[i + 1]):
+        f -= L.f_pair[p]
+        t += L.tq_i[p]
+    for k in range(col_start[i], col_start[i + 1]):
+        p = col_items[k]
+        f += L.f_pair[p]
+        t += L.tq_j[p]
+    if ti.static(walls):
+        P = pair_params(M, S, i, i)
+        if ti.static(walls & SUBSTRATE):
+            fw, tw, dw = wall_contact_force(i, 0, models & 1, z, ti.Vector([0.0, 0.0, -1.0]),
+                                            ti.Vector([0.0, 0.0, 0.0]), S, W, P, M, sub_terms, dt)
+            f += fw
+            t += tw
+            W.sub_fz[i] = -fw[2]
+            _record_overlap(deepest, dw)
+        if ti.static(walls & PLATE):
+            fw, tw, dw = wall_contact_force(i, 1, models >> 1, plate_z - z, ti.Vector([0.0, 0.0, 1.0]),
+                                            ti.Vector([0.0, 0.0, plate_v]), S, W, P, M, plate_terms, dt)
+            f += fw
+            t += tw
+            W.plate_fz[i] = -fw[2]
+            W.plate_fz_sum[i] += -fw[2]
+            _record_overlap(deepest, dw)
+    force[i] = f
+    torque[i] = t
+    half_kick(i, S.vel, S.omega, force, torque, S.mass, S.inertia, S.flags, kick_dt, decay)
 
 
 @ti.kernel

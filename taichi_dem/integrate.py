@@ -62,7 +62,7 @@ def half_kick(i, vel: ti.template(), omega: ti.template(), force: ti.template(),
 @ti.func
 def two_sum(a, b):
     """(s, e) with s = fl(a + b) and a + b = s + e exactly (Knuth's two-sum; needs strict IEEE
-    arithmetic, so the f32 mode compiles without fast math)."""
+    arithmetic: the kernels compile without fast math, `backend`)."""
     s = a + b
     b_virtual = s - a
     return s, (a - (s - b_virtual)) + (b - b_virtual)
@@ -85,16 +85,27 @@ def kick_drift(n: ti.i32, pos: ti.template(), pos_lo: ti.template(), vel: ti.tem
                force: ti.template(), torque: ti.template(), mass: ti.template(), inertia: ti.template(),
                flags: ti.template(), dt: ti.f64, decay: DecayT, pos_at_build: ti.template(),
                compensated: ti.template()) -> ti.f64:
-    """First half kick and drift (`drift`); returns the largest squared displacement (nm^2) since
-    the neighbour list was built (periodic images are not folded: positions are never wrapped)."""
+    """`kick_drift_particle` of every particle; returns the largest squared displacement (nm^2)
+    since the neighbour list was built."""
     moved = ti.cast(0.0, ti.f64)
     for i in range(n):
-        half_kick(i, vel, omega, force, torque, mass, inertia, flags, dt, decay)
-        if flags[i] & FLAG_FROZEN == 0:
-            drift(i, pos, pos_lo, ti.cast(dt, pos.dtype) * vel[i], compensated)
-        d = pos[i] - pos_at_build[i]
-        ti.atomic_max(moved, ti.cast(d.dot(d), ti.f64))
+        ti.atomic_max(moved, kick_drift_particle(i, pos, pos_lo, vel, omega, force, torque, mass, inertia, flags, dt,
+                                                 decay, pos_at_build, compensated))
     return moved
+
+
+@ti.func
+def kick_drift_particle(i, pos: ti.template(), pos_lo: ti.template(), vel: ti.template(), omega: ti.template(),
+                        force: ti.template(), torque: ti.template(), mass: ti.template(), inertia: ti.template(),
+                        flags: ti.template(), dt, decay, pos_at_build: ti.template(), compensated: ti.template()):
+    """First half kick and drift (`drift`) of particle i; returns its squared displacement (nm^2,
+    f64) since the neighbour list was built (periodic images are not folded: positions are never
+    wrapped)."""
+    half_kick(i, vel, omega, force, torque, mass, inertia, flags, dt, decay)
+    if flags[i] & FLAG_FROZEN == 0:
+        drift(i, pos, pos_lo, ti.cast(dt, pos.dtype) * vel[i], compensated)
+    d = pos[i] - pos_at_build[i]
+    return ti.cast(d.dot(d), ti.f64)
 
 
 @ti.kernel

@@ -105,14 +105,14 @@ def test_bridge_material_and_walls_are_the_examples(scene):
     assert not scene.contact.capillary and not scene.contact.solvation  # the example's default set
 
 
-def shortened_run(out: Path) -> subprocess.CompletedProcess:
+def shortened_run(out: Path, *extra: str) -> subprocess.CompletedProcess:
     """The scene with the plate starting 1 nm above the aggregate and travelling 8 nm, relaxing
-    at most 1 ns: every phase, in a test's time."""
+    at most 1 ns: every phase, in a test's time; `extra`: more --set KEY=VALUE."""
     snap = load_input(load_config(SCENE))
     top = float(np.max(snap.pos[:, 2] + snap.radius))
     sets = [f"compaction.plate_start={top + 1e-9!r}", "compaction.travel='8 nm'", "compaction.plate_speed='20 m/s'",
             "compaction.withdraw_speed='20 m/s'", "compaction.relax.max_time='1 ns'", "compaction.record_every=500",
-            "export.vtk=false"]
+            "export.vtk=false", *extra]
     argv = [sys.executable, "-m", "taichi_dem", "run", str(SCENE), "--out", str(out), "--threads", "1"]
     return subprocess.run(argv + [a for s in sets for a in ("--set", s)], capture_output=True, text=True,
                           timeout=900)
@@ -227,13 +227,17 @@ def test_a_mesh_smaller_than_the_periodic_cell_is_refused(tmp_path):
         check_covers(mesh.moved((4.236e-8, 4.236e-8, 0)), "walls.substrate.mesh", (1.6944e-7, 1.6944e-7))
 
 
-@pytest.mark.slow  # two CLI runs, each with its own set-up (about a minute)
+@pytest.mark.slow  # three CLI runs, each with its own set-up
 def test_shortened_scene_runs_and_is_deterministic(tmp_path):
-    runs = [shortened_run(tmp_path / name) for name in ("a", "b")]
+    """Twice as shipped (every step of each run() in one launch, `taichi_dem.fused`) and once with
+    one step per launch: the same tables, to the last digit."""
+    runs = [shortened_run(tmp_path / name, *extra)
+            for name, extra in (("a", ()), ("b", ()), ("c", ("dem.steps_per_launch=1",)))]
     for r in runs:
         assert r.returncode == 0, r.stderr[-2000:]
-    tables = [(tmp_path / name / "compaction.csv").read_text() for name in ("a", "b")]
-    assert tables[0] == tables[1]
+    tables = [(tmp_path / name / "compaction.csv").read_text() for name in ("a", "b", "c")]
+    assert tables[0] == tables[1] == tables[2]
+    assert (tmp_path / "a" / "broken_bridges.csv").read_text() == (tmp_path / "c" / "broken_bridges.csv").read_text()
     rows = list(csv.DictReader(io.StringIO(tables[0])))
     assert [p for p in ("load", "unload", "relax") if p not in {r["phase"] for r in rows}] == []
     extent = np.array([float(r["extent_z_m"]) for r in rows])

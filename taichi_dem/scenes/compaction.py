@@ -150,7 +150,7 @@ class _Protocol:
             "film_height_m": height, "bridges": sim.bonds.n, "broken_bridges": sim.broken_bridges(),
             "steps": sim.steps, "time_s": to_si(sim.time, Dim.TIME), "time_step": self.step.describe(),
             "mode": self.config.dem.mode, "terms": sim.model.enabled(), "model": sim.describe_model(),
-            "neighbor_rebuilds": sim.rebuilds,
+            "neighbor_rebuilds": sim.rebuilds, "steps_per_launch": sim.steps_per_launch,
             "capillary_table": sim.model.table.describe(),
             "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
             "particle_steps_per_s": snap.n * sim.steps / max(wall_s - setup_s, 1e-9),

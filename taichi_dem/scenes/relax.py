@@ -95,7 +95,7 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float, str], None]
         "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY), "force_balance": balance,
         "force_tolerance": cfg.force_tolerance,
         "time_step": step.describe(), "terms": sim.model.enabled(), "model": sim.describe_model(),
-        "neighbor_rebuilds": sim.rebuilds,
+        "neighbor_rebuilds": sim.rebuilds, "steps_per_launch": sim.steps_per_launch,
         "capillary_table": sim.model.table.describe(),
         "mode": config.dem.mode, "broken_bridges": sim.broken_bridges(), "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
         "particle_steps_per_s": snap.n * sim.steps / max(wall_s - setup_s, 1e-9),

@@ -34,6 +34,9 @@ class Torqued(Simulation):
 
     external = (0.0, 0.0, 0.0)
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, steps_per_launch=1, **kwargs)  # the torque is added in `_forces`: no fused steps
+
     def _forces(self, decay=NO_DECAY, kick: bool = True, advance: bool = True) -> None:
         s = self.state
         self.pair_kernel(advance=advance)

@@ -1,0 +1,77 @@
+"""Many time steps in one kernel launch, for scenes too small to fill the machine (docs/dem.md,
+"Steps per launch").
+
+A step of `Simulation.run` is three launches (first half kick and drift, pair forces, gather with
+the walls and the second half kick) and some Python between them: about 0.2 ms each on a CPU
+whatever the scene, which is the whole step of a 31-particle aggregate. `fused_steps` runs up to
+k whole steps in one launch, on one thread: the plate advanced at its velocity, then per step the
+same per-particle and per-pair functions the step-by-step kernels loop over in parallel
+(`integrate.kick_drift_particle`, `forces.pair_force`, `forces.gather_particle`), so the result is
+the same bit for bit. The neighbour-list criterion is checked on the device after each drift: a
+particle that moved more than skin/2 since the list was built ends the launch there, the step
+half done (plate moved, first half kick and drift made), for the host to check the state,
+rebuild the list and finish the step. Sinter-bridge breaks go to the device's break log with
+their step, as in the step-by-step path. Kernel units (nm, ps, ag).
+
+`steps_per_launch` chooses k from the scene: all the steps asked for, in launches of at most
+`PARTICLE_STEPS` particle-steps, for scenes of at most `MAX_PARTICLES` particles on a CPU; one step
+per launch otherwise (larger scenes gain more from the parallel loops than they lose to launches;
+on a GPU one thread is slow: measured by benchmarks/gpu_check.py).
+"""
+import taichi as ti
+
+from taichi_dem.forces import gather_particle, pair_force
+from taichi_dem.integrate import DecayT, kick_drift_particle
+from taichi_dem.model import RIGID
+from taichi_dem.physics.walls import PLATE
+
+MAX_PARTICLES = 2000  # the largest scene `steps_per_launch` fuses on a CPU (benchmarks/dem.py, small scenes)
+PARTICLE_STEPS = 1 << 18  # work per launch (about 0.1 s): a launch stays short against progress and Ctrl-C
+StepsT = ti.types.vector(4, ti.f64)  # (steps done, 1 when the next step needs a rebuild, plate z, time)
+
+
+def steps_per_launch(setting: int | str, n: int, arch: str, mode: int) -> int:
+    """Steps per launch of a scene of n particles: the setting's (an int >= 1), or for "auto" the
+    most steps of at most PARTICLE_STEPS particle-steps when the scene has at most MAX_PARTICLES
+    particles on a CPU, else 1. The rigid mode steps bodies, not spheres: always 1."""
+    if mode == RIGID:
+        return 1
+    if setting != "auto":
+        return int(setting)
+    return max(1, PARTICLE_STEPS // max(n, 1)) if arch == "cpu" and n <= MAX_PARTICLES else 1
+
+
+@ti.kernel
+def fused_steps(k: ti.i32, step0: ti.i32, n: ti.i32, n_pairs: ti.i32, S: ti.template(),
+                box: ti.types.vector(3, ti.f64), L: ti.template(), B: ti.template(), W: ti.template(),
+                force: ti.template(), torque: ti.template(), deepest: ti.template(), M: ti.template(),
+                row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
+                pos_at_build: ti.template(), plate_z: ti.f64, plate_v: ti.f64, time: ti.f64, dt: ti.f64,
+                decay: DecayT, limit: ti.f64, terms: ti.template(), sub_terms: ti.template(),
+                plate_terms: ti.template(), walls: ti.template(), models: ti.template(), mode: ti.template(),
+                options: ti.template(), compensated: ti.template()) -> StepsT:
+    """Up to k velocity-Verlet steps from step number step0 at time `time` (ps), the plate at
+    plate_z moving at plate_v; stops early when a drift moves a particle more than sqrt(limit)
+    (nm; or gives a NaN) from its position at the list's build. Returns (whole steps done, 1 when
+    it stopped so, the plate's height, the time after the whole steps)."""
+    done = 0
+    drifted = 0
+    z = plate_z
+    t = time
+    while done < k and drifted == 0:  # a loop outside any parallel for: one thread
+        if ti.static(walls & PLATE):
+            z += plate_v * dt
+        for i in range(n):
+            d2 = kick_drift_particle(i, S.pos, S.pos_lo, S.vel, S.omega, force, torque, S.mass, S.inertia, S.flags,
+                                     dt, decay, pos_at_build, compensated)
+            if not d2 <= limit:
+                drifted = 1
+        if drifted == 0:
+            for p in range(n_pairs):
+                pair_force(p, S, box, L, B, deepest, step0 + done, M, dt, terms, mode, options, compensated)
+            for i in range(n):
+                gather_particle(i, row_start, col_start, col_items, L, S, W, force, torque, z, plate_v, deepest, M,
+                                terms, sub_terms, plate_terms, walls, models, dt, dt, decay, compensated)
+            done += 1
+            t += dt
+    return StepsT([ti.cast(done, ti.f64), ti.cast(drifted, ti.f64), z, t])
