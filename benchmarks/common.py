@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
+PARTICLES_PER_AGGREGATE = 41.5  # the thesis sizes' mean
+WIDTH_600K = 2000.0  # nm: the thesis film's box
 
 
 def machine() -> str:
@@ -42,3 +44,19 @@ def write_results(name: str, rows: list[dict]) -> Path:
     path.write_text(json.dumps(rows, indent=2) + "\n")
     print(f"# written {path}")
     return path
+
+
+def thesis_film(particles: int, seed: int = 1):
+    """A bonded film of about `particles` thesis-size particles, ballistically deposited into a box
+    whose area scales with the count (the thesis film's 2000 nm for 600,000), as a Snapshot."""
+    import numpy as np
+
+    from taichi_dem.config import validate_config
+    from taichi_dem.generation.aggregates import make_aggregates
+    from taichi_dem.generation.deposition import film_of_aggregates
+
+    count = max(2, int(round(particles / PARTICLES_PER_AGGREGATE)))
+    cfg = validate_config({"aggregates": {"count": count}}).aggregates
+    snap, _ = make_aggregates(cfg, seed)
+    width = max(WIDTH_600K * np.sqrt(particles / 600_000), 300.0)  # wider than the largest aggregate
+    return film_of_aggregates(snap, (width, width), cfg.placement_factor, seed, 0.99)[0]

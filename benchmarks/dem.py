@@ -5,11 +5,21 @@ non-bonded model without them ("full") and with each term switched off in turn (
 each term), with a profile of the bridges and full models (force kernels, integration, neighbour
 rebuilds, Python between launches). LAMMPS (`lammps_bpm_bench.py`: bpm/rotational bonds +
 granular pair + walls, one core) runs on the same film in the same script as the reference.
-Target: >= 3x LAMMPS on 2 CPU cores with bridges. Prints a table and writes
-benchmarks/results/dem.json. Accuracy against plate speed and time step: benchmarks/compaction.py.
+Target: >= 3x LAMMPS on 2 CPU cores with bridges.
 
-usage: python benchmarks/dem.py [--archs cpu gpu] [--precisions f64 f32 mixed] [--steps 400]
-                                [--peers DIR] [--lammps-python PYTHON]
+Small scenes (`--parts small`): the LIGGGHTS-NANO example aggregate (configs/liggghts_nano_aggregate.toml,
+31 particles, the plate coming down at 0.5 m/s) and bonded films of 100-3,000 particles, each with
+every step asked for in one launch (`taichi_dem.fused`) and with one step per launch: us per step,
+particle-steps/s, and the set-up of the aggregate's scene in a fresh process with a warm kernel
+cache (the second of two processes). LIGGGHTS-NANO's own time per step on one core (481,000 steps
+in about 6 s, 11.4 us per step as measured by the issue's author: it is not installed here) is the
+reference; the crossover sets `fused.MAX_PARTICLES`.
+
+Prints tables and writes benchmarks/results/dem.json (the film) and dem_small.json (small scenes).
+Accuracy against plate speed and time step: benchmarks/compaction.py.
+
+usage: python benchmarks/dem.py [--parts film small] [--archs cpu gpu] [--precisions f64 f32 mixed]
+                                [--steps 400] [--peers DIR] [--lammps-python PYTHON]
 """
 from __future__ import annotations
 
@@ -24,10 +34,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS_DIR, machine, run_worker, write_results  # noqa: E402
+from common import RESULTS_DIR, machine, run_worker, thesis_film, write_results  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SCALE_NM = 4.5  # make_film radii have mean 1
+LIGGGHTS_NANO_US_PER_STEP = 11.4  # the example on one core: 481,000 steps in about 6 s (issue 23)
+SMALL_FILMS = [100, 300, 1000, 3000]
 VARIANTS = ["bridges", "full", "-capillary", "-solvation", "-damping", "-tangential", "-rolling", "+van_der_waals"]
 
 
@@ -132,6 +144,60 @@ def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
     return rows
 
 
+def small_worker(arch: str, precision: str) -> list[dict]:
+    """Rows of the small scenes: the aggregate's set-up (this process's), then us per step of the
+    aggregate and of each small film with all steps in one launch ("fused") and one per launch."""
+    t0 = time.perf_counter()
+    from taichi_dem import fused
+    from taichi_dem.backend import init_backend
+    from taichi_dem.config import ContactSection, DemSection, SinterBridgeSection, load_config
+    from taichi_dem.dem import Simulation, dem_state, simulation_for
+    from taichi_dem.inputs import load_input
+    from taichi_dem.model import ContactModel
+    from taichi_dem.physics.sinter_bridge import BridgeModel
+    from taichi_dem.physics.walls import Plate
+    from taichi_dem.state import BondTable
+    from taichi_dem.time_step import bond_geometry, time_step_for
+    from taichi_dem.units import Dim, to_kernel
+
+    backend = init_backend(arch, precision)
+    startup = time.perf_counter() - t0
+    cfg = load_config(ROOT / "configs" / "liggghts_nano_aggregate.toml")
+    snap = load_input(cfg)
+    plate = (to_kernel(cfg.compaction.plate_start, Dim.LENGTH), -to_kernel(cfg.compaction.plate_speed, Dim.VELOCITY))
+
+    def aggregate(k):
+        sim = simulation_for(snap, cfg.model_copy(update={"dem": cfg.dem.model_copy(update={"steps_per_launch": k})}),
+                             plate=Plate(*plate))[0]
+        sim.run(10)
+        return sim
+
+    def film(snap):
+        radii = snap.radius * 1e9
+        material = BridgeModel.from_config(SinterBridgeSection())
+        model = ContactModel.from_config(ContactSection(), radii)
+        dt = time_step_for(model, radii, DemSection(), material, bond_geometry(snap)).dt
+        return lambda k: Simulation(dem_state(snap, model), model, dt, mode="bridges", bonds=BondTable.from_snapshot(snap),
+                                    bridges=material, steps_per_launch=k)
+
+    t0 = time.perf_counter()
+    aggregate("auto")
+    setup = time.perf_counter() - t0
+    rows = []
+    for scene, make, n in [("liggghts_nano_aggregate", aggregate, snap.n)] + \
+            [(f"film {size}", film(s), s.n) for size in SMALL_FILMS for s in [thesis_film(size)]]:
+        for label, k in (("fused", max(2, fused.PARTICLE_STEPS // n)), ("one per launch", 1)):
+            sim = make(k)
+            sim.run(10)
+            steps = max(200, min(20_000, 2_000_000 // n)) // (1 if k > 1 else 4)
+            wall = _timed(lambda: sim.run(steps), 1, 3) / steps
+            rows.append({"arch": backend.arch, "precision": precision, "threads": backend.threads, "scene": scene,
+                         "particles": n, "steps_per_launch": k, "path": label, "us_per_step": 1e6 * wall,
+                         "particle_steps_per_s": n / wall, "machine": machine()})
+    rows[0].update(setup_s=setup, startup_s=startup, liggghts_nano_us_per_step=LIGGGHTS_NANO_US_PER_STEP)
+    return rows
+
+
 def _force_kernel_ms(sim) -> list[float]:
     """ms per step of the force kernels (pairs, gather with walls) of each variant's terms on one
     configuration, timed round-robin (best of several rounds): the work of each term, whatever
@@ -187,12 +253,44 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--peers", type=Path, default=ROOT.parent / "shared" / "peers")
     parser.add_argument("--lammps-python", default=sys.executable)
+    parser.add_argument("--parts", nargs="+", default=["film", "small"], choices=["film", "small"])
     parser.add_argument("--worker", nargs=4, metavar=("ARCH", "PRECISION", "FILM", "STEPS"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         arch, precision, film, steps = args.worker
-        print(json.dumps(worker(arch, precision, film, int(steps))))
+        print(json.dumps(small_worker(arch, precision) if film == "small" else worker(arch, precision, film, int(steps))))
         return
+    if "small" in args.parts:
+        small(args.archs, args.precisions)
+    if "film" in args.parts:
+        film_part(args)
+
+
+def small(archs: list[str], precisions: list[str]) -> None:
+    """The small scenes per arch and precision, each in a second process (a warm kernel cache)."""
+    rows = []
+    for arch in archs:
+        for precision in precisions:
+            run_worker(__file__, [arch, precision, "small", "0"], f"{arch} {precision} (warming the cache)")
+            rows += run_worker(__file__, [arch, precision, "small", "0"], f"{arch} {precision}")
+    print(f"# small scenes: us per step, every step asked for in one launch (fused) or one per launch; {machine()}")
+    print(f"# LIGGGHTS-NANO, the aggregate on one core: {LIGGGHTS_NANO_US_PER_STEP:.1f} us per step (issue 23)")
+    print(f"{'arch':>6} {'precision':>9} {'scene':>24} {'particles':>9} {'fused us':>9} {'1/launch us':>11} "
+          f"{'gain':>6} {'fused p-steps/s':>15}")
+    for fast, slow in zip(rows[::2], rows[1::2]):
+        print(f"{fast['arch']:>6} {fast['precision']:>9} {fast['scene']:>24} {fast['particles']:>9} "
+              f"{fast['us_per_step']:>9.1f} {slow['us_per_step']:>11.1f} {slow['us_per_step'] / fast['us_per_step']:>6.1f} "
+              f"{fast['particle_steps_per_s']:>15.3e}")
+    for r in rows:
+        if "setup_s" in r:
+            print(f"# {r['arch']} {r['precision']}: the aggregate's set-up {r['setup_s']:.2f} s with a warm cache (after "
+                  f"{r['startup_s']:.1f} s of imports and Taichi start); fused "
+                  f"{r['us_per_step'] / r['liggghts_nano_us_per_step']:.2f}x LIGGGHTS-NANO's time per step")
+    write_results("dem_small", rows)
+
+
+def film_part(args) -> None:
+    """The 20,000-particle film per arch and precision, with LAMMPS beside it."""
     film = make_film(args.peers)
     reference = lammps(args.lammps_python, args.peers, film, args.steps)
     rows = []

@@ -27,27 +27,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import machine, run_worker, write_results  # noqa: E402
+from common import machine, run_worker, thesis_film, write_results  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-PARTICLES_PER_AGGREGATE = 41.5  # the thesis sizes' mean
-WIDTH_600K = 2000.0  # nm: the thesis film's box
-
-
-def film(particles: int, seed: int = 1):
-    """A bonded film of about `particles` thesis-size particles, ballistically deposited into a box
-    whose area scales with the count (the thesis film's 2000 nm for 600,000), as a Snapshot."""
-    from taichi_dem.config import validate_config
-    from taichi_dem.generation.aggregates import make_aggregates
-    from taichi_dem.generation.deposition import film_of_aggregates
-
-    count = max(2, int(round(particles / PARTICLES_PER_AGGREGATE)))
-    cfg = validate_config({"aggregates": {"count": count}}).aggregates
-    snap, _ = make_aggregates(cfg, seed)
-    width = max(WIDTH_600K * np.sqrt(particles / 600_000), 300.0)  # wider than the largest aggregate
-    return film_of_aggregates(snap, (width, width), cfg.placement_factor, seed, 0.99)[0]
-
-
 def worker(arch: str, precision: str, sizes: list[int], steps: int, out_dir: str) -> list[dict]:
     from taichi_dem.backend import init_backend
     from taichi_dem.config import ContactSection, DemSection, SinterBridgeSection
@@ -61,7 +43,7 @@ def worker(arch: str, precision: str, sizes: list[int], steps: int, out_dir: str
     material = BridgeModel.from_config(SinterBridgeSection())
     rows = []
     for size in sizes:
-        snap = film(size)
+        snap = thesis_film(size)
         radii = snap.radius * 1e9
         model = ContactModel.from_config(ContactSection(), radii)
         step = time_step_for(model, radii, DemSection(), material, bond_geometry(snap))
