@@ -117,31 +117,41 @@ class BridgeModel:
 
 
 @ti.func
-def rotate(v, axis_angle):
-    """v rotated by the rotation vector axis_angle (its direction the axis, its length the angle,
-    rad), by Rodrigues' formula."""
+def rotation(axis_angle):
+    """(unit axis, cos, sin) of the rotation vector axis_angle (its direction the axis, its
+    length the angle, rad); (0, 1, 0) for no rotation."""
     angle = axis_angle.norm()
-    out = v
+    k = axis_angle * 0.0
+    c, s = 1.0, 0.0
     if angle > 0.0:
         k = axis_angle / angle
         c, s = ti.cos(angle), ti.sin(angle)
-        out = v * c + k.cross(v) * s + k * (k.dot(v) * (1.0 - c))
-    return out
+    return k, c, s
 
 
 @ti.func
-def align(v, a, b):
-    """v rotated by the smallest rotation that takes unit vector a onto unit vector b."""
-    k = a.cross(b)
-    c = a.dot(b)
+def rotated(v, k, c, s):
+    """v rotated about the unit axis k by the angle of cosine c and sine s (Rodrigues' formula)."""
+    return v * c + k.cross(v) * s + k * (k.dot(v) * (1.0 - c))
+
+
+@ti.func
+def aligned(v, k, c):
+    """v rotated by the smallest rotation that takes a unit vector a onto a unit vector b, given
+    k = a x b and c = a . b."""
     return v * c + k.cross(v) + k * (k.dot(v) / ti.max(1.0 + c, 1e-12))
 
 
 @ti.func
-def turn_with_bond(v, n_old, n, spin):
-    """A stored bond vector carried from axis n_old to axis n: turned by the mean particle
-    rotation `spin` (rotation vector, rad), then by the smallest rotation onto n."""
-    return align(rotate(v, spin), rotate(n_old, spin), n)
+def turn_with_bond(f_s, m_b, n_old, n, spin):
+    """The stored bond vectors f_s and m_b carried from axis n_old to axis n: turned by the mean
+    particle rotation `spin` (rotation vector, rad), then by the smallest rotation that takes the
+    turned old axis onto n; both rotations set up once for the two vectors."""
+    k, c, s = rotation(spin)
+    if s != 0.0 or c != 1.0:
+        f_s, m_b, n_old = rotated(f_s, k, c, s), rotated(m_b, k, c, s), rotated(n_old, k, c, s)
+    k_a, c_a = n_old.cross(n), n_old.dot(n)
+    return aligned(f_s, k_a, c_a), aligned(m_b, k_a, c_a)
 
 
 @ti.func
@@ -156,8 +166,7 @@ def carry(f_n, f_s, m_b, m_t, n_old, n, spin, options: ti.template()):
         f_s = f_s - f_s.dot(n) * n
         m_b = m_b - m_b.dot(n) * n
     else:
-        f_s = turn_with_bond(f_s, n_old, n, spin)
-        m_b = turn_with_bond(m_b, n_old, n, spin)
+        f_s, m_b = turn_with_bond(f_s, m_b, n_old, n, spin)
     return f_n, f_s, m_b, m_t
 
 
