@@ -222,15 +222,13 @@ def _force_kernel_ms(sim) -> list[float]:
 
 
 def _kernel_timings(sim, integrate) -> dict:
-    """Seconds per launch of the step's kernels on the current configuration."""
-    from taichi_dem.backend import active_backend
+    """Seconds of each part of the step's launch (`Simulation.launch_step`) on the current
+    configuration, evaluated with dt = 0 (nothing moves), each part launched alone."""
+    n = sim.state.n
 
-    s = sim.state
-    drift = _timed(lambda: integrate.kick_drift(s.n, s.pos, s.pos_lo, s.vel, s.omega, sim.force, sim.torque, s.mass,
-                                                s.inertia, s.flags, 0.0, 1.0, sim.nlist.pos_at_build,
-                                                active_backend().compensated), 20)
-    return {"pair_forces": _timed(sim.pair_kernel, 20),
-            "gather_and_kick": _timed(lambda: sim.gather_kernel(kick=False), 20), "kick_drift": drift}
+    def part(pairs: int, gather: int, drift: int) -> float:
+        return _timed(lambda: sim.launch_step(pairs, gather, drift, integrate.NO_DECAY, 0.0), 20)
+    return {"pair_forces": part(sim.nlist.n_pairs, 0, 0), "gather_and_kick": part(0, n, 0), "kick_drift": part(0, 0, n)}
 
 
 def _profile(sim, step_s: float, integrate) -> dict:

@@ -2,10 +2,11 @@
 
 `Simulation` owns the per-step buffers (forces, pair contributions, contact history, wall
 history), the neighbour list and the sinter bridges (`BondTable`, matched to the listed pairs at
-every rebuild), and runs steps with its integrator scheme: free spheres (`integrate.SphereScheme`)
-or, in the rigid mode, whole aggregates as rigid bodies (`rigid.RigidScheme`); `simulation_for`
-builds one from a snapshot and a config, with the time step of `time_step.py`. The physics is in
-`physics/`, the kernels in `forces.py`, `integrate.py` and `rigid.py`. Stability is checked at
+every rebuild), and runs velocity-Verlet steps: free spheres with the kernels of `fused.py` (all
+the steps of a small scene in one launch, else one launch a step) or, in the rigid mode, whole
+aggregates as rigid bodies (`rigid.RigidScheme`); `simulation_for` builds one from a snapshot and
+a config, with the time step of `time_step.py`. The physics is in `physics/`, the kernels in
+`forces.py`, `integrate.py`, `fused.py` and `rigid.py`. Stability is checked at
 every neighbour rebuild and at the end of every `run`: a NaN, a particle outside the box, a
 run-away overlap or an intact bridge beyond the neighbour cutoff stops the run with an
 `InstabilityError` that names the particle and what to change. Kernel units (nm, ps, ag).
@@ -24,7 +25,7 @@ from taichi_dem.config import Config
 from taichi_dem.contact_history import ContactHistory
 from taichi_dem.forces import (BondFields, PairBuffers, WallFields, bond_energies, gather, match_bonds, pair_forces,
                                pair_stiffnesses, wall_stiffnesses)
-from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, SphereScheme, blocked_sum, count_nonzero, decay,
+from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, blocked_sum, count_nonzero, decay,
                                   first_unhealthy, kinetic_energies, largest_net_force)
 from taichi_dem.measure import minimum_image
 from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel, Term
@@ -161,7 +162,7 @@ class Simulation:
         if mode not in MODES:
             raise ValueError(f"Simulation mode {mode!r}: allowed {', '.join(MODES)}")
         self.mode = MODES[mode]
-        self.scheme = RigidScheme(state) if self.mode == RIGID else SphereScheme()
+        self.scheme = RigidScheme(state) if self.mode == RIGID else None  # spheres: `fused`
         self.steps_per_launch = fused.steps_per_launch(steps_per_launch, state.n, backend.arch, self.mode)
         if self.mode == BRIDGES and bonds is not None and bonds.n and bridges is None:
             raise ValueError("mode 'bridges' with bonds needs the bridge material (bridges=BridgeModel)")
@@ -278,75 +279,108 @@ class Simulation:
 
     # --- stepping -------------------------------------------------------------------------
     def run(self, steps: int, check: bool = True) -> None:
-        """Advance `steps` time steps, `steps_per_launch` at a time (`fused`); the state is
-        checked at every neighbour rebuild and, when `check`, at the end (callers stepping one
-        step at a time may leave that to the rebuilds)."""
+        """Advance `steps` time steps: `steps_per_launch` at a time on one thread
+        (`fused.fused_steps`), else one launch a step (`fused.step_launch`), rigid bodies by their
+        scheme; the state is checked at every neighbour rebuild and, when `check`, at the end
+        (callers stepping one step at a time may leave that to the rebuilds)."""
         factors = decay(self.dt, self.background_damping, self.rotational_damping, self.viscous)
         limit = (0.5 * self.skin) ** 2
         self.last_overlap = -1.0
-        left = int(steps)
-        while left > 0:
-            if self.steps_per_launch > 1:
-                left -= self._launch(min(left, self.steps_per_launch), factors, limit)
-                continue
-            if self.plate is not None:
-                self.plate.advance(self.dt)
-            moved = self._first_half(factors)
-            self._finish_step(factors, rebuild=not moved <= limit)  # also when NaN
-            left -= 1
+        if self.steps_per_launch > 1:
+            self._fused_run(int(steps), factors, limit)
+        elif self.mode == RIGID:
+            self._rigid_run(int(steps), factors, limit)
+        else:
+            self._launched_run(int(steps), factors, limit)
         if check:
             self.check()
 
-    def _finish_step(self, factors: ti.Vector, rebuild: bool) -> None:
-        """The rest of a step after its drift: the state checked and the list rebuilt when
-        `rebuild`, then the forces and the second half kick."""
-        if rebuild:
-            self.check()
-            self.rebuild()
-        self._forces(factors)
-        self.plate_sum_steps += 1
-        self.steps += 1
-        self.time += self.dt
+    def _fused_run(self, steps: int, factors: ti.Vector, limit: float) -> None:
+        """Launches of up to steps_per_launch steps; one that stops at a drift past the skin is
+        followed by a check and a rebuild, and the next launch resumes that step."""
+        resume = 0
+        while steps > 0:
+            done, resume, z, t = self._fused(min(steps, self.steps_per_launch), factors, limit, self.dt, resume)
+            steps -= int(done)
+            self.steps += int(done)
+            self.plate_sum_steps += int(done)
+            self.time = float(t)
+            if self.plate is not None:
+                self.plate.z = float(z)
+            if resume:
+                self.check()
+                self.rebuild()
 
-    def _launch(self, k: int, factors: ti.Vector | tuple, limit: float) -> int:
-        """Up to k steps in one launch (`fused.fused_steps`), the step that drifted past the skin
-        finished here; returns the steps made (>= 1)."""
-        done, drifted, z, t = self._fused(k, factors, limit, self.dt)
-        done = int(done)
-        self.steps += done
-        self.plate_sum_steps += done
-        self.time = float(t)
+    def _launched_run(self, steps: int, factors: ti.Vector, limit: float) -> None:
+        """The first drift, then per step one launch: its forces and the next step's drift."""
+        if steps <= 0:
+            return
+        n = self.state.n
         if self.plate is not None:
-            self.plate.z = float(z)
-        if drifted:
-            self._finish_step(factors, rebuild=True)
-            done += 1
-        return done
+            self.plate.advance(self.dt)
+        moved = self.launch_step(0, 0, n, factors, self.dt)
+        for k in range(steps):
+            if not moved <= limit:  # also when NaN
+                self.check()
+                self.rebuild()
+            last = k == steps - 1
+            moved = self.launch_step(self.nlist.n_pairs, n, 0 if last else n, factors, self.dt)
+            self.plate_sum_steps += 1
+            self.steps += 1
+            self.time += self.dt
+            if not last and self.plate is not None:
+                self.plate.advance(self.dt)
 
-    def _fused(self, k: int, factors: ti.Vector | tuple, limit: float, dt: float) -> tuple[float, ...]:
-        """`fused.fused_steps` of this simulation: (steps done, drifted, plate z, time)."""
+    def _rigid_run(self, steps: int, factors: ti.Vector, limit: float) -> None:
+        """The rigid scheme's steps: its first half, a rebuild when due, the forces, its second half."""
+        for _ in range(steps):
+            if self.plate is not None:
+                self.plate.advance(self.dt)
+            moved = self.scheme.first_half(self, factors)
+            if not moved <= limit:  # also when NaN
+                self.check()
+                self.rebuild()
+            self._forces(factors)
+            self.plate_sum_steps += 1
+            self.steps += 1
+            self.time += self.dt
+
+    def _fused(self, k: int, factors: ti.Vector | tuple, limit: float, dt: float, resume: int) -> tuple[float, ...]:
+        """`fused.fused_steps` of this simulation: (steps done, stopped at a drift, plate z, time)."""
         s, nl, m = self.state, self.nlist, self.model
         plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
         return fused.fused_steps(
             k, self.steps, s.n, nl.n_pairs, s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers,
             self.bond_fields, self.walls_fields, self.force, self.torque, self.overlap, self.model_fields,
             nl.row_start, nl.col_start, nl.col_items, nl.pos_at_build, plate_z, plate_v, self.time, dt, factors,
-            limit, m.terms, self.sub_terms, self.plate_terms, self.walls, self.wall_models, self.mode,
+            limit, int(resume), m.terms, self.sub_terms, self.plate_terms, self.walls, self.wall_models, self.mode,
             self.bond_options, active_backend().compensated)
+
+    def launch_step(self, n_pairs: int, n_gather: int, n_drift: int, factors: ti.Vector | tuple, dt: float) -> float:
+        """`fused.step_launch` of this simulation: the forces of the first n_pairs pairs, the gather
+        and second half kick of the first n_gather particles, the first half kick and drift of the
+        first n_drift, over dt (0: evaluate only); the largest squared displacement (nm^2) since
+        the list was built. The pieces of a step, for `run` and for benchmarks."""
+        s, nl, m = self.state, self.nlist, self.model
+        plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
+        return fused.step_launch(
+            n_pairs, n_gather, n_drift, self.steps, s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers,
+            self.bond_fields, self.walls_fields, self.force, self.torque, self.overlap, self.model_fields,
+            nl.row_start, nl.col_start, nl.col_items, nl.pos_at_build, plate_z, plate_v, dt, factors, m.terms,
+            self.sub_terms, self.plate_terms, self.walls, self.wall_models, self.mode, self.bond_options,
+            active_backend().compensated)
 
     def evaluate_forces(self) -> None:
         """Forces and torques of the current state without advancing the contact and bridge
         histories (they advance by v dt only in a step): at set-up and after editing the state.
-        With steps fused, one fused step of dt = 0 (which moves nothing), so the step-by-step
-        kernels are never compiled."""
+        Spheres: the stepping kernel with dt = 0 (which moves nothing), so no other kernel is
+        compiled for it."""
         if self.steps_per_launch > 1:
-            self._fused(1, NO_DECAY, math.inf, 0.0)
-        else:
+            self._fused(1, NO_DECAY, math.inf, 0.0, 1)
+        elif self.mode == RIGID:
             self._forces(kick=False, advance=False)
-
-    def _first_half(self, decay: ti.Vector) -> float:
-        """First half kick and drift (the scheme's); the largest squared displacement since the last rebuild."""
-        return self.scheme.first_half(self, decay)
+        else:
+            self.launch_step(self.nlist.n_pairs, self.state.n, 0, NO_DECAY, 0.0)
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list (and its column index), carrying the contact history over."""
@@ -380,8 +414,8 @@ class Simulation:
                 "unstable: use a smaller dem.time_step_safety")
 
     def _forces(self, decay: ti.Vector | tuple = NO_DECAY, kick: bool = True, advance: bool = True) -> None:
-        """Forces and torques of the current positions, the contact histories advanced by a step
-        (when `advance`), then (when `kick`) the second half kick."""
+        """The rigid scheme's forces and torques of the current positions, the contact histories
+        advanced by a step (when `advance`), then (when `kick`) its second half kick."""
         self.pair_kernel(advance=advance)
         self.gather_kernel(decay, kick, advance=advance)
         self.scheme.after_forces(self, decay, kick)
@@ -548,7 +582,7 @@ class Simulation:
             out["plate"] = np.array([self.plate.z, self.plate.v, self.plate.force])
         for key, value in self._break_rows().items():
             out[f"break_log.{key}"] = value
-        return {**out, **self.scheme.arrays()}
+        return {**out, **(self.scheme.arrays() if self.scheme is not None else {})}
 
     def restore_state(self, saved: dict[str, np.ndarray]) -> None:
         """Continue from `save_state` arrays: the neighbour list is rebuilt from its saved build
@@ -578,7 +612,8 @@ class Simulation:
             self.plate.z, self.plate.v, self.plate.force = (float(v) for v in saved["plate"])
         logged = unprefixed("break_log", saved)
         self.break_log = [logged] if len(logged["bond"]) else []
-        self.scheme.restore(saved)
+        if self.scheme is not None:
+            self.scheme.restore(saved)
 
     def snapshot(self, meta: dict | None = None) -> Snapshot:
         """SI snapshot of the current state with its bridges (their intact flags and rest lengths;

@@ -1,22 +1,28 @@
-"""Many time steps in one kernel launch, for scenes too small to fill the machine (docs/dem.md,
-"Steps per launch").
+"""Fewer kernel launches per time step (docs/dem.md, "Steps per launch"): a launch costs about
+0.2 ms of Python and dispatch on a CPU whatever the scene, which is the whole step of a
+31-particle aggregate and a tenth of a 20,000-particle film's.
 
-A step of `Simulation.run` is three launches (first half kick and drift, pair forces, gather with
-the walls and the second half kick) and some Python between them: about 0.2 ms each on a CPU
-whatever the scene, which is the whole step of a 31-particle aggregate. `fused_steps` runs up to
-k whole steps in one launch, on one thread: the plate advanced at its velocity, then per step the
-same per-particle and per-pair functions the step-by-step kernels loop over in parallel
-(`integrate.kick_drift_particle`, `forces.pair_force`, `forces.gather_particle`), so the result is
-the same bit for bit. The neighbour-list criterion is checked on the device after each drift: a
-particle that moved more than skin/2 since the list was built ends the launch there, the step
-half done (plate moved, first half kick and drift made), for the host to check the state,
-rebuild the list and finish the step. Sinter-bridge breaks go to the device's break log with
-their step, as in the step-by-step path. Kernel units (nm, ps, ag).
+`step_launch` makes one launch a step for scenes that fill the machine: the pair forces, the
+gather with the walls and the second half kick of this step, then the first half kick and drift
+of the next, as parallel loops of one kernel, returning the largest displacement since the list
+was built (the host rebuilds the list before the next launch when it passes skin/2, and moves
+the plate); a run is its steps + 1 launches, the first drift alone and the last step without
+the next drift, so between runs the state is at the end of a step.
+
+`fused_steps` runs up to k whole steps in one launch, on one thread, for small scenes: the plate
+advanced at its velocity, then per step the same per-particle and per-pair functions
+(`integrate.kick_drift_particle`, `forces.pair_force`, `forces.gather_particle`), so both give
+the same numbers bit for bit. The neighbour-list criterion is checked on the device after each
+drift: a particle that moved more than skin/2 since the list was built ends the launch there,
+the step half done (plate moved, first half kick and drift made), for the host to check the
+state and rebuild the list; the next launch resumes the step. Sinter-bridge breaks go to the
+device's break log with their step. Kernel units (nm, ps, ag).
 
 `steps_per_launch` chooses k from the scene: all the steps asked for, in launches of at most
 `PARTICLE_STEPS` particle-steps, for scenes of at most `MAX_PARTICLES` particles on a CPU; one step
-per launch otherwise (larger scenes gain more from the parallel loops than they lose to launches;
-on a GPU one thread is slow: measured by benchmarks/gpu_check.py).
+per launch (`step_launch`) otherwise: larger scenes gain more from the parallel loops than they
+lose to launches, and on a GPU one thread is slow (benchmarks/gpu_check.py is to measure where
+fusing pays there).
 """
 import taichi as ti
 
@@ -42,30 +48,60 @@ def steps_per_launch(setting: int | str, n: int, arch: str, mode: int) -> int:
 
 
 @ti.kernel
+def step_launch(n_pairs: ti.i32, n_gather: ti.i32, n_drift: ti.i32, step: ti.i32, S: ti.template(),
+                box: ti.types.vector(3, ti.f64), L: ti.template(), B: ti.template(), W: ti.template(),
+                force: ti.template(), torque: ti.template(), deepest: ti.template(), M: ti.template(),
+                row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
+                pos_at_build: ti.template(), plate_z: ti.f64, plate_v: ti.f64, dt: ti.f64, decay: DecayT,
+                terms: ti.template(), sub_terms: ti.template(), plate_terms: ti.template(), walls: ti.template(),
+                models: ti.template(), mode: ti.template(), options: ti.template(),
+                compensated: ti.template()) -> ti.f64:
+    """The pair forces of the first n_pairs pairs (step number `step`), the gather and second
+    half kick of the first n_gather particles (the plate at plate_z moving at plate_v), then the
+    first half kick and drift of the first n_drift particles, each a parallel loop, over the
+    step dt (0: evaluate the forces only, nothing moves); returns the largest squared
+    displacement (nm^2) of a drifted particle since the list was built."""
+    for p in range(n_pairs):
+        pair_force(p, S, box, L, B, deepest, step, M, dt, terms, mode, options, compensated)
+    for i in range(n_gather):
+        gather_particle(i, row_start, col_start, col_items, L, S, W, force, torque, plate_z, plate_v, deepest, M,
+                        terms, sub_terms, plate_terms, walls, models, dt, dt, decay, compensated)
+    moved = ti.cast(0.0, ti.f64)
+    for i in range(n_drift):
+        ti.atomic_max(moved, kick_drift_particle(i, S.pos, S.pos_lo, S.vel, S.omega, force, torque, S.mass,
+                                                 S.inertia, S.flags, dt, decay, pos_at_build, compensated))
+    return moved
+
+
+@ti.kernel
 def fused_steps(k: ti.i32, step0: ti.i32, n: ti.i32, n_pairs: ti.i32, S: ti.template(),
                 box: ti.types.vector(3, ti.f64), L: ti.template(), B: ti.template(), W: ti.template(),
                 force: ti.template(), torque: ti.template(), deepest: ti.template(), M: ti.template(),
                 row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
                 pos_at_build: ti.template(), plate_z: ti.f64, plate_v: ti.f64, time: ti.f64, dt: ti.f64,
-                decay: DecayT, limit: ti.f64, terms: ti.template(), sub_terms: ti.template(),
+                decay: DecayT, limit: ti.f64, resume: ti.i32, terms: ti.template(), sub_terms: ti.template(),
                 plate_terms: ti.template(), walls: ti.template(), models: ti.template(), mode: ti.template(),
                 options: ti.template(), compensated: ti.template()) -> StepsT:
     """Up to k velocity-Verlet steps from step number step0 at time `time` (ps), the plate at
     plate_z moving at plate_v; stops early when a drift moves a particle more than sqrt(limit)
-    (nm; or gives a NaN) from its position at the list's build. Returns (whole steps done, 1 when
-    it stopped so, the plate's height, the time after the whole steps)."""
+    (nm; or gives a NaN) from its position at the list's build. With `resume` the first step's
+    plate move and drift are already made (the launch before stopped there). Returns (whole
+    steps done, 1 when it stopped so, the plate's height, the time after the whole steps)."""
     done = 0
     drifted = 0
+    first = resume
     z = plate_z
     t = time
     while done < k and drifted == 0:  # a loop outside any parallel for: one thread
-        if ti.static(walls & PLATE):
-            z += plate_v * dt
-        for i in range(n):
-            d2 = kick_drift_particle(i, S.pos, S.pos_lo, S.vel, S.omega, force, torque, S.mass, S.inertia, S.flags,
-                                     dt, decay, pos_at_build, compensated)
-            if not d2 <= limit:
-                drifted = 1
+        if first == 0:
+            if ti.static(walls & PLATE):
+                z += plate_v * dt
+            for i in range(n):
+                d2 = kick_drift_particle(i, S.pos, S.pos_lo, S.vel, S.omega, force, torque, S.mass, S.inertia,
+                                         S.flags, dt, decay, pos_at_build, compensated)
+                if not d2 <= limit:
+                    drifted = 1
+        first = 0
         if drifted == 0:
             for p in range(n_pairs):
                 pair_force(p, S, box, L, B, deepest, step0 + done, M, dt, terms, mode, options, compensated)

@@ -1,12 +1,12 @@
 """Time integration: velocity Verlet for translation and rotation of spheres, optional viscous
 background damping and deterministic diagnostics (docs/dem.md); the time step: `time_step.py`.
 
-One step (the force kernels live in `taichi_dem.forces`):
+One step (the force functions live in `taichi_dem.forces`, the kernels that step in `taichi_dem.fused`):
 
     v += dt/2 F/m,  w += dt/2 T/I      (first half kick, with the forces of the last step)
     x += dt v                          (drift)
     F, T = forces(x, v, w)
-    v += dt/2 F/m,  w += dt/2 T/I      (second half kick, at the end of `forces.gather`)
+    v += dt/2 F/m,  w += dt/2 T/I      (second half kick, at the end of `forces.gather_particle`)
 
 Background damping (`decay`) multiplies v by exp(-(zeta + gamma/m) dt/2) and w by
 exp(-zeta_r dt/2) in each half kick (the exact decay of the drag over the half step:
@@ -19,10 +19,8 @@ Kernel units (nm, ps, ag).
 """
 import math
 
-import numpy as np
 import taichi as ti
 
-from taichi_dem.backend import active_backend
 from taichi_dem.state import FLAG_DRIVEN, FLAG_FROZEN
 
 SUM_BLOCKS = 256
@@ -78,20 +76,6 @@ def drift(i, pos: ti.template(), pos_lo: ti.template(), step, compensated: ti.te
         pos_lo[i] = e
     else:
         pos[i] += step
-
-
-@ti.kernel
-def kick_drift(n: ti.i32, pos: ti.template(), pos_lo: ti.template(), vel: ti.template(), omega: ti.template(),
-               force: ti.template(), torque: ti.template(), mass: ti.template(), inertia: ti.template(),
-               flags: ti.template(), dt: ti.f64, decay: DecayT, pos_at_build: ti.template(),
-               compensated: ti.template()) -> ti.f64:
-    """`kick_drift_particle` of every particle; returns the largest squared displacement (nm^2)
-    since the neighbour list was built."""
-    moved = ti.cast(0.0, ti.f64)
-    for i in range(n):
-        ti.atomic_max(moved, kick_drift_particle(i, pos, pos_lo, vel, omega, force, torque, mass, inertia, flags, dt,
-                                                 decay, pos_at_build, compensated))
-    return moved
 
 
 @ti.func
@@ -171,25 +155,3 @@ def first_unhealthy(n: ti.i32, pos: ti.template(), vel: ti.template(), z_low: ti
         elif pos[i][2] < z_low or pos[i][2] > z_high:
             ti.atomic_min(bad[1], i)
     return bad
-
-
-class SphereScheme:
-    """Velocity Verlet of free spheres, the integrator of the `single` and `bridges` modes. A
-    scheme gives a `Simulation` the step's first half (`first_half`), what follows the force
-    kernels (`after_forces`; here nothing: `forces.gather` ends with the second half kick) and the
-    arrays it carries between steps (`arrays`, `restore`: none here)."""
-
-    def first_half(self, sim, decay: ti.Vector) -> float:
-        """First half kick and drift; the largest squared displacement (nm^2) since the last rebuild."""
-        s = sim.state
-        return kick_drift(s.n, s.pos, s.pos_lo, s.vel, s.omega, sim.force, sim.torque, s.mass, s.inertia, s.flags,
-                          sim.dt, decay, sim.nlist.pos_at_build, active_backend().compensated)
-
-    def after_forces(self, sim, decay: ti.Vector, kick: bool) -> None:
-        """Nothing: the gather kernel has kicked."""
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {}
-
-    def restore(self, saved: dict[str, np.ndarray]) -> None:
-        """Nothing to put back."""

@@ -239,9 +239,11 @@ def _np(real):
 
 
 class RigidScheme:
-    """The `rigid` mode's integrator (`integrate.SphereScheme` has the interface): each aggregate
-    one rigid body, moved by its summed force and torque; pairs within a body exert nothing (the
-    pair kernel's RIGID mode), its bonds stay intact and carry no load."""
+    """The `rigid` mode's integrator, for `Simulation`: each aggregate one rigid body, moved by its
+    summed force and torque; pairs within a body exert nothing (the pair kernel's RIGID mode), its
+    bonds stay intact and carry no load. `first_half` (kick and drift of the bodies: the largest
+    squared displacement since the list was built), `after_forces` (the body sums and the second
+    half kick) and the arrays it carries between steps (`arrays`, `restore`)."""
 
     def __init__(self, state: ParticleState):
         self.bodies = RigidBodies(state)

@@ -11,7 +11,7 @@ import taichi as ti
 
 from dem_helpers import make_sim
 from taichi_dem.dem import Simulation
-from taichi_dem.integrate import NO_DECAY, DecayT, half_kick
+from taichi_dem.integrate import NO_DECAY, DecayT, decay, half_kick
 from taichi_dem.state import FLAG_FROZEN
 from tolerance import per_precision
 
@@ -30,19 +30,33 @@ def _torque_and_kick(n: ti.i32, vel: ti.template(), omega: ti.template(), force:
 
 class Torqued(Simulation):
     """A Simulation whose particle 1 feels a constant external torque (`external`, set after
-    construction) in both half kicks; background damping as given."""
+    construction) in both half kicks; background damping as given. Its step is made of the
+    engine's pieces: the first half kick and drift (`launch_step`), the pair and gather kernels,
+    then the torque added and the second half kick."""
 
     external = (0.0, 0.0, 0.0)
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, steps_per_launch=1, **kwargs)  # the torque is added in `_forces`: no fused steps
-
-    def _forces(self, decay=NO_DECAY, kick: bool = True, advance: bool = True) -> None:
+    def run(self, steps: int, check: bool = True) -> None:
         s = self.state
-        self.pair_kernel(advance=advance)
-        self.gather_kernel(kick=False, advance=advance)
-        _torque_and_kick(s.n, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags,
-                         self.dt if kick else 0.0, decay, self.external)
+        factors = decay(self.dt, self.background_damping, self.rotational_damping, self.viscous)
+        for _ in range(steps):
+            if not self.launch_step(0, 0, s.n, factors, self.dt) <= (0.5 * self.skin) ** 2:
+                self.rebuild()
+            self._torqued_forces(factors, self.dt)
+            self.steps += 1
+            self.time += self.dt
+        if check:
+            self.check()
+
+    def evaluate_forces(self) -> None:
+        self._torqued_forces(NO_DECAY, 0.0)
+
+    def _torqued_forces(self, factors, dt: float) -> None:
+        s = self.state
+        self.pair_kernel(advance=dt > 0)
+        self.gather_kernel(kick=False, advance=dt > 0)
+        _torque_and_kick(s.n, s.vel, s.omega, self.force, self.torque, s.mass, s.inertia, s.flags, dt, factors,
+                         self.external)
 
 
 def _laws(sim):
