@@ -223,12 +223,15 @@ def _force_kernel_ms(sim) -> list[float]:
 
 def _kernel_timings(sim, integrate) -> dict:
     """Seconds of each part of the step's launch (`Simulation.launch_step`) on the current
-    configuration, evaluated with dt = 0 (nothing moves), each part launched alone."""
+    configuration, evaluated with dt = 0 (nothing moves), each part launched alone, less the
+    time of an empty launch (which the step pays once)."""
     n = sim.state.n
 
     def part(pairs: int, gather: int, drift: int) -> float:
         return _timed(lambda: sim.launch_step(pairs, gather, drift, integrate.NO_DECAY, 0.0), 20)
-    return {"pair_forces": part(sim.nlist.n_pairs, 0, 0), "gather_and_kick": part(0, n, 0), "kick_drift": part(0, 0, n)}
+    empty = part(0, 0, 0)
+    return {"pair_forces": part(sim.nlist.n_pairs, 0, 0) - empty, "gather_and_kick": part(0, n, 0) - empty,
+            "kick_drift": part(0, 0, n) - empty}
 
 
 def _profile(sim, step_s: float, integrate) -> dict:
@@ -290,11 +293,16 @@ def small(archs: list[str], precisions: list[str]) -> None:
 def film_part(args) -> None:
     """The 20,000-particle film per arch and precision, with LAMMPS beside it."""
     film = make_film(args.peers)
-    reference = lammps(args.lammps_python, args.peers, film, args.steps)
+    before = lammps(args.lammps_python, args.peers, film, args.steps)
     rows = []
     for arch in args.archs:
         for precision in args.precisions:
             rows += run_worker(__file__, [arch, precision, str(film), str(args.steps)], f"{arch} {precision}")
+    # the host is shared: LAMMPS before and after the workers, its faster run the reference
+    after = lammps(args.lammps_python, args.peers, film, args.steps) if before else None
+    reference = max([r for r in (before, after) if r], key=lambda r: r["particle_steps_per_s"], default=None)
+    if reference:
+        reference["runs_particle_steps_per_s"] = [r["particle_steps_per_s"] for r in (before, after) if r]
     _print(rows, reference)
     write_results("dem", rows + ([reference] if reference else []))
 
@@ -303,7 +311,8 @@ def _print(rows: list[dict], reference: dict | None) -> None:
     lam = reference["particle_steps_per_s"] if reference else float("nan")
     print(f"# DEM, 20,000-particle bonded film (make_film 400 50 60, mean radius {SCALE_NM} nm); {machine()}")
     if reference:
-        print(f"# reference: {reference['code']} ({reference['model']}), 1 core: {lam:.3e} particle-steps/s")
+        print(f"# reference: {reference['code']} ({reference['model']}), 1 core: {lam:.3e} particle-steps/s (the "
+              f"faster of {', '.join(f'{v:.3e}' for v in reference['runs_particle_steps_per_s'])}, before and after)")
     print(f"{'arch':>6} {'precision':>9} {'variant':>15} {'particle-steps/s':>16} {'x LAMMPS':>9} "
           f"{'force ms':>8} {'cost of term':>12} {'rebuilds':>8} {'setup s':>8}")
     for r in rows:
