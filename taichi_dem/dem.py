@@ -347,28 +347,29 @@ class Simulation:
 
     def _fused(self, k: int, factors: ti.Vector | tuple, limit: float, dt: float, resume: int) -> tuple[float, ...]:
         """`fused.fused_steps` of this simulation: (steps done, stopped at a drift, plate z, time)."""
-        s, nl, m = self.state, self.nlist, self.model
-        plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
-        return fused.fused_steps(
-            k, self.steps, s.n, nl.n_pairs, s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers,
-            self.bond_fields, self.walls_fields, self.force, self.torque, self.overlap, self.model_fields,
-            nl.row_start, nl.col_start, nl.col_items, nl.pos_at_build, plate_z, plate_v, self.time, dt, factors,
-            limit, int(resume), m.terms, self.sub_terms, self.plate_terms, self.walls, self.wall_models, self.mode,
-            self.bond_options, active_backend().compensated)
+        return fused.fused_steps(k, self.steps, self.state.n, self.nlist.n_pairs, *self._step_fields(), self.time, dt,
+                                 factors, limit, int(resume), *self._step_switches())
 
     def launch_step(self, n_pairs: int, n_gather: int, n_drift: int, factors: ti.Vector | tuple, dt: float) -> float:
         """`fused.step_launch` of this simulation: the forces of the first n_pairs pairs, the gather
         and second half kick of the first n_gather particles, the first half kick and drift of the
         first n_drift, over dt (0: evaluate only); the largest squared displacement (nm^2) since
         the list was built. The pieces of a step, for `run` and for benchmarks."""
-        s, nl, m = self.state, self.nlist, self.model
+        return fused.step_launch(n_pairs, n_gather, n_drift, self.steps, *self._step_fields(), dt, factors,
+                                 *self._step_switches())
+
+    def _step_fields(self) -> tuple:
+        """The stepping kernels' fields and plate (z, v), in their order."""
+        s, nl = self.state, self.nlist
         plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
-        return fused.step_launch(
-            n_pairs, n_gather, n_drift, self.steps, s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers,
-            self.bond_fields, self.walls_fields, self.force, self.torque, self.overlap, self.model_fields,
-            nl.row_start, nl.col_start, nl.col_items, nl.pos_at_build, plate_z, plate_v, dt, factors, m.terms,
-            self.sub_terms, self.plate_terms, self.walls, self.wall_models, self.mode, self.bond_options,
-            active_backend().compensated)
+        return (s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers, self.bond_fields, self.walls_fields,
+                self.force, self.torque, self.overlap, self.model_fields, nl.row_start, nl.col_start, nl.col_items,
+                nl.pos_at_build, plate_z, plate_v)
+
+    def _step_switches(self) -> tuple:
+        """The stepping kernels' compile-time switches: terms, walls, mode, bridge options, precision."""
+        return (self.model.terms, self.sub_terms, self.plate_terms, self.walls, self.wall_models, self.mode,
+                self.bond_options, active_backend().compensated)
 
     def evaluate_forces(self) -> None:
         """Forces and torques of the current state without advancing the contact and bridge
