@@ -14,6 +14,7 @@ run-away overlap or an intact bridge beyond the neighbour cutoff stops the run w
 import dataclasses
 import logging
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import taichi as ti
@@ -25,7 +26,7 @@ from taichi_dem.config import Config
 from taichi_dem.contact_history import ContactHistory
 from taichi_dem.forces import (BondFields, PairBuffers, WallFields, bond_energies, gather, match_bonds, pair_forces,
                                pair_stiffnesses, wall_stiffnesses)
-from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, blocked_sum, count_nonzero, decay,
+from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, blocked_sum, count_nonzero, decay, fill_range,
                                   first_unhealthy, kinetic_energies, largest_net_force)
 from taichi_dem.measure import minimum_image
 from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel, Term
@@ -35,8 +36,8 @@ from taichi_dem.physics.hertz_wall import PlateWallSection, WallsSection
 from taichi_dem.physics.sinter_bridge import CRITERIA, ON_BONDED, BridgeModel, BridgeParamsT
 from taichi_dem.physics.walls import PLATE, SUBSTRATE, Plate
 from taichi_dem.rigid import RigidScheme
-from taichi_dem.snapshot import Snapshot
-from taichi_dem.state import BondTable, ParticleState
+from taichi_dem.snapshot import Snapshot, concatenate
+from taichi_dem.state import FLAG_FROZEN, BondTable, ParticleState
 from taichi_dem.time_step import TimeStep, bond_geometry, time_step_for
 from taichi_dem.units import Dim, to_kernel, to_si
 
@@ -59,15 +60,22 @@ def dem_state(snap: Snapshot, model: ContactModel, capacity: int | None = None) 
                                        inertia=to_si(model.inertia(r_nm, snap.component), Dim.INERTIA))
 
 
-def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None,
+def simulation_for(snap: Snapshot | Sequence[Snapshot], config: Config, *,
+                   plate: Plate | Sequence[Plate] | None = None,
                    background_damping: float = 0.0) -> tuple["Simulation", TimeStep]:
     """The simulation of a snapshot under a run's config: the contact model of [contact], the model
     mode of dem.mode (bridges from the snapshot's intact bonds and [sinter_bridge]), the time step
     of [dem] (with the Hertz walls' oscillators), the neighbour skin of [neighbors], the wall
     models of [walls], the rotational damping of [damping]; a plate and background damping (1/ps)
-    as given. In the rigid mode the time step comes from the contacts alone."""
+    as given. In the rigid mode the time step comes from the contacts alone.
+
+    A sequence of snapshots (and of plates, one each) makes them replicas (`Simulation`, docs/dem.md
+    "Replicas"), each perturbed as alone: one model and one time step for the radii and bridges
+    of them all."""
     dem = config.dem
-    snap = perturbed(snap, dem.perturbation, dem.perturbation_seed)
+    snaps = [snap] if isinstance(snap, Snapshot) else list(snap)
+    snaps = [perturbed(s, dem.perturbation, dem.perturbation_seed) for s in snaps]
+    snap, counts = concatenate(snaps) if len(snaps) > 1 else (snaps[0], None)
     radii_nm = snap.radius * 1e9
     model = ContactModel.from_config(config.contact, radii_nm, walls=True, components=np.unique(snap.component))
     bridges = BridgeModel.from_config(config.sinter_bridge) if dem.mode == "bridges" else None
@@ -78,7 +86,7 @@ def simulation_for(snap: Snapshot, config: Config, *, plate: Plate | None = None
                      pairs_per_particle=config.neighbors.pairs_per_particle,
                      overlap_limit=None if dem.max_overlap is None else to_kernel(dem.max_overlap, Dim.LENGTH),
                      bonds=BondTable.from_snapshot(snap) if dem.mode != "single" else None, bridges=bridges,
-                     mode=dem.mode, walls=config.walls, steps_per_launch=dem.steps_per_launch)
+                     mode=dem.mode, walls=config.walls, steps_per_launch=dem.steps_per_launch, replicas=counts)
     rotational = config.damping.rotational
     sim.rotational_damping = math.nan if rotational == "same" else to_kernel(rotational, Dim.ANGULAR_VELOCITY)
     terms = sim.compiled()
@@ -150,15 +158,30 @@ class Simulation:
     walls of the pair laws with adhesion): each wall's model ("pair" laws or a "hertz" plane of its
     own material, `physics/hertz_wall.py`) and whether its contacts have the surface forces
     (`registry.SURFACE`: capillary, solvation, vdW, electrostatic).
+
+    Replicas (docs/dem.md, "Replicas"): `replicas`, the particle counts of R independent copies
+    of a scene in `state`, one after the other (`replicated` builds such a state and its bonds),
+    each with its own plate (`plate`: a sequence of R plates). They share the model, the time
+    step and the launches; no pair and no bond joins two of them, and each replica steps as it
+    would alone with this model and time step, bit for bit. The diagnostics take a `replica`.
     """
 
     def __init__(self, state: ParticleState, model: ContactModel, dt: float, *, skin: float = 0.5,
-                 substrate: bool = True, plate: Plate | None = None, background_damping: float = 0.0,
-                 pairs_per_particle: float = 16.0, overlap_limit: float | None = None,
-                 bonds: BondTable | None = None, bridges: BridgeModel | None = None, mode: str = "single",
-                 walls: WallsSection | None = None, steps_per_launch: int | str = "auto"):
+                 substrate: bool = True, plate: Plate | Sequence[Plate] | None = None,
+                 background_damping: float = 0.0, pairs_per_particle: float = 16.0,
+                 overlap_limit: float | None = None, bonds: BondTable | None = None,
+                 bridges: BridgeModel | None = None, mode: str = "single", walls: WallsSection | None = None,
+                 steps_per_launch: int | str = "auto", replicas: Sequence[int] | None = None):
         backend = active_backend()
         self.state, self.model, self.dt = state, model, float(dt)
+        self.ranges = _ranges([state.n] if replicas is None else replicas, state.n)
+        if len(self.ranges) > 1 and mode == "rigid":
+            raise ValueError("replicas of rigid aggregates are not supported (their aggregate ids would join "
+                             "replicas into one body): use dem.mode = single or bridges")
+        self.plates = [] if plate is None else [plate] if isinstance(plate, Plate) else list(plate)
+        if self.plates and len(self.plates) != len(self.ranges):
+            raise ValueError(f"{len(self.ranges)} replicas need as many plates, got {len(self.plates)}")
+        self.plate = self.plates[0] if len(self.plates) == 1 else None  # a scene of one: its plate
         if mode not in MODES:
             raise ValueError(f"Simulation mode {mode!r}: allowed {', '.join(MODES)}")
         self.mode = MODES[mode]
@@ -172,15 +195,14 @@ class Simulation:
         self.bparams[None] = (bridges or BridgeModel(1.0, 1.0, 1.0, 1.0)).params()
         self.bond_options = (bridges.options if bridges is not None else 0) | (ON_BONDED if model.on_bonded else 0)
         self.bond_scratch = fieldpool.field(self, "dem.bond_scratch", ti.f64, self.bonds.capacity)
-        self.broken_at_start = self.bonds.n - int(self.bonds.intact().sum())
+        self.bond_ranges = _bond_ranges(self.bonds.pairs[: self.bonds.n], self.ranges)
         self.break_log: list[dict[str, np.ndarray]] = []
-        self.plate = plate
         self.skin = float(skin)
         self.background_damping = float(background_damping)
         self.rotational_damping = math.nan
         self.viscous = 0.0
         self.overlap_limit = model.core_contact_overlap if overlap_limit is None else float(overlap_limit)
-        self.walls = (SUBSTRATE if substrate else 0) | (PLATE if plate is not None else 0)
+        self.walls = (SUBSTRATE if substrate else 0) | (PLATE if self.plates else 0)
         walls = walls or WallsSection(plate=PlateWallSection(adhesion=True))
         self.wall_sections, self.bridges = walls, bridges
         self.sub_terms, self.plate_terms = (model.terms if w.adhesion else model.terms & ~registry.SURFACE
@@ -195,7 +217,8 @@ class Simulation:
         self.sub_fz = fieldpool.field(self, "dem.sub_fz", fr, c)
         self.plate_fz = fieldpool.field(self, "dem.plate_fz", fr, c)
         self.plate_fz_sum = fieldpool.field(self, "dem.plate_fz_sum", ti.f64, c)
-        self.plate_sum_steps = 0
+        self.plate_sum_steps = [0] * len(self.ranges)  # per replica, since its last mean_plate_force
+        self.plate_zv = fieldpool.field(self, "dem.plate_zv", ti.f64, fieldpool.rounded(len(self.ranges)), 2)
         self.scratch = fieldpool.field(self, "dem.scratch", ti.f64, c)
         self.xi_wall = fieldpool.field(self, "dem.xi_wall", backend.real, (c, 2), 3)
         self.theta_wall = fieldpool.field(self, "dem.theta_wall", backend.real, (c, 2), 3)
@@ -205,13 +228,15 @@ class Simulation:
         for f in (self.sub_fz, self.plate_fz, self.plate_fz_sum, self.xi_wall, self.theta_wall):
             f.fill(0)
         self.model_fields = model.fields(self)
-        self.walls_fields = WallFields(self.xi_wall, self.theta_wall, self.k_wall, self.sub_fz, self.plate_fz,
-                                       self.plate_fz_sum, self.hertz)
         self.bond_fields = BondFields(self.bonds.data, self.bonds.breaks, self.bonds.n_breaks, self.bparams)
         wall_stiffnesses(state.n, state.fields(), self.k_wall, self.model_fields)
         self.reach = max(model.reach, self._bond_reach(bridges, state))
         self.nlist = NeighborList.for_state(state, reach=self.reach, skin=self.skin,
                                             pairs_per_particle=pairs_per_particle)
+        if len(self.ranges) > 1:
+            self.nlist.set_replicas([b - a for a, b in self.ranges])
+        self.walls_fields = WallFields(self.xi_wall, self.theta_wall, self.k_wall, self.sub_fz, self.plate_fz,
+                                       self.plate_fz_sum, self.hertz, self.plate_zv, self.nlist.replica)
         self.history = ContactHistory(self.nlist)
         self.pair_capacity = 0
         self.steps, self.time, self.rebuilds = 0, 0.0, 0
@@ -225,7 +250,7 @@ class Simulation:
         """What this simulation's kernels compile and why (`scene_terms`)."""
         mode = {SINGLE: "single", BRIDGES: "bridges", RIGID: "rigid"}[self.mode]
         return scene_terms(self.model, mode, self.bridges, int(self.bonds.intact().sum()) if self.bonds.n else 0,
-                           bool(self.walls & SUBSTRATE), self.plate is not None, self.wall_sections)
+                           bool(self.walls & SUBSTRATE), bool(self.plates), self.wall_sections)
 
     def describe_model(self) -> dict[str, str]:
         """`compiled` for a results file: {part: "compiled (why)" or "not compiled (why)"}."""
@@ -265,8 +290,8 @@ class Simulation:
                f"{radius[pairs[k, 1]] * 1e-9:.4g} m)" if k >= 0 else ""
         worst = delta[k] if k >= 0 else -np.inf
         walls = {"substrate": (pos[:, 2], self.walls & SUBSTRATE)}
-        if self.plate is not None:
-            walls["plate"] = (self.plate.z - pos[:, 2], True)
+        if self.plates:
+            walls["plate"] = (self._plate_heights() - pos[:, 2], True)
         for name, (h, present) in walls.items():
             wall = self.model.delta_h - (h - radius)
             if present and wall.max() > worst:
@@ -286,38 +311,53 @@ class Simulation:
         factors = decay(self.dt, self.background_damping, self.rotational_damping, self.viscous)
         limit = (0.5 * self.skin) ** 2
         self.last_overlap = -1.0
+        self._put_plates()
         if self.steps_per_launch > 1:
             self._fused_run(int(steps), factors, limit)
         elif self.mode == RIGID:
             self._rigid_run(int(steps), factors, limit)
         else:
             self._launched_run(int(steps), factors, limit)
+        self._get_plates()
         if check:
             self.check()
+
+    def _put_plates(self) -> None:
+        """The plates' (z, v) onto the device, where the kernels move them."""
+        if self.plates:
+            self.plate_zv.from_numpy(fieldpool.padded([[p.z, p.v] for p in self.plates], self.plate_zv.shape[0],
+                                                      np.float64))
+
+    def _get_plates(self) -> None:
+        """The plates' heights back from the device."""
+        for plate, z in zip(self.plates, self._plate_heights(per_particle=False)):
+            plate.z = float(z)
+
+    def _plate_heights(self, per_particle: bool = True) -> np.ndarray:
+        """The plates' heights on the device (nm): per replica, or per live particle."""
+        z = self.plate_zv.to_numpy()[: len(self.plates), 0]
+        return np.repeat(z, [b - a for a, b in self.ranges]) if per_particle else z
 
     def _fused_run(self, steps: int, factors: ti.Vector, limit: float) -> None:
         """Launches of up to steps_per_launch steps; one that stops at a drift past the skin is
         followed by a check and a rebuild, and the next launch resumes that step."""
         resume = 0
         while steps > 0:
-            done, resume, z, t = self._fused(min(steps, self.steps_per_launch), factors, limit, self.dt, resume)
+            done, resume, t = self._fused(min(steps, self.steps_per_launch), factors, limit, self.dt, resume)
             steps -= int(done)
             self.steps += int(done)
-            self.plate_sum_steps += int(done)
+            self.plate_sum_steps = [k + int(done) for k in self.plate_sum_steps]
             self.time = float(t)
-            if self.plate is not None:
-                self.plate.z = float(z)
             if resume:
                 self.check()
                 self.rebuild()
 
     def _launched_run(self, steps: int, factors: ti.Vector, limit: float) -> None:
-        """The first drift, then per step one launch: its forces and the next step's drift."""
+        """The first drift (and plate move), then per step one launch: its forces and the next
+        step's plate move and drift."""
         if steps <= 0:
             return
         n = self.state.n
-        if self.plate is not None:
-            self.plate.advance(self.dt)
         moved = self.launch_step(0, 0, n, factors, self.dt)
         for k in range(steps):
             if not moved <= limit:  # also when NaN
@@ -325,46 +365,45 @@ class Simulation:
                 self.rebuild()
             last = k == steps - 1
             moved = self.launch_step(self.nlist.n_pairs, n, 0 if last else n, factors, self.dt)
-            self.plate_sum_steps += 1
+            self.plate_sum_steps = [m + 1 for m in self.plate_sum_steps]
             self.steps += 1
             self.time += self.dt
-            if not last and self.plate is not None:
-                self.plate.advance(self.dt)
 
     def _rigid_run(self, steps: int, factors: ti.Vector, limit: float) -> None:
         """The rigid scheme's steps: its first half, a rebuild when due, the forces, its second half."""
         for _ in range(steps):
-            if self.plate is not None:
-                self.plate.advance(self.dt)
+            if self.plates:
+                fused.plates_kernel(self.walls_fields, len(self.plates), self.dt)
             moved = self.scheme.first_half(self, factors)
             if not moved <= limit:  # also when NaN
                 self.check()
                 self.rebuild()
             self._forces(factors)
-            self.plate_sum_steps += 1
+            self.plate_sum_steps = [m + 1 for m in self.plate_sum_steps]
             self.steps += 1
             self.time += self.dt
 
     def _fused(self, k: int, factors: ti.Vector | tuple, limit: float, dt: float, resume: int) -> tuple[float, ...]:
-        """`fused.fused_steps` of this simulation: (steps done, stopped at a drift, plate z, time)."""
-        return fused.fused_steps(k, self.steps, self.state.n, self.nlist.n_pairs, *self._step_fields(), self.time, dt,
-                                 factors, limit, int(resume), *self._step_switches())
+        """`fused.fused_steps` of this simulation: (steps done, stopped at a drift, time)."""
+        return fused.fused_steps(k, self.steps, self.state.n, self.nlist.n_pairs, len(self.plates),
+                                 *self._step_fields(), self.time, dt, factors, limit, int(resume),
+                                 *self._step_switches())
 
     def launch_step(self, n_pairs: int, n_gather: int, n_drift: int, factors: ti.Vector | tuple, dt: float) -> float:
         """`fused.step_launch` of this simulation: the forces of the first n_pairs pairs, the gather
-        and second half kick of the first n_gather particles, the first half kick and drift of the
-        first n_drift, over dt (0: evaluate only); the largest squared displacement (nm^2) since
-        the list was built. The pieces of a step, for `run` and for benchmarks."""
-        return fused.step_launch(n_pairs, n_gather, n_drift, self.steps, *self._step_fields(), dt, factors,
-                                 *self._step_switches())
+        and second half kick of the first n_gather particles, then (when n_drift > 0) the plates
+        moved and the first half kick and drift of the first n_drift, over dt (0: evaluate only);
+        the largest squared displacement (nm^2) since the list was built. The pieces of a step,
+        for `run` and for benchmarks."""
+        return fused.step_launch(n_pairs, n_gather, n_drift, len(self.plates) if n_drift else 0, self.steps,
+                                 *self._step_fields(), dt, factors, *self._step_switches())
 
     def _step_fields(self) -> tuple:
-        """The stepping kernels' fields and plate (z, v), in their order."""
+        """The stepping kernels' fields, in their order."""
         s, nl = self.state, self.nlist
-        plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
         return (s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers, self.bond_fields, self.walls_fields,
                 self.force, self.torque, self.overlap, self.model_fields, nl.row_start, nl.col_start, nl.col_items,
-                nl.pos_at_build, plate_z, plate_v)
+                nl.pos_at_build)
 
     def _step_switches(self) -> tuple:
         """The stepping kernels' compile-time switches: terms, walls, mode, bridge options, precision."""
@@ -376,6 +415,7 @@ class Simulation:
         histories (they advance by v dt only in a step): at set-up and after editing the state.
         Spheres: the stepping kernel with dt = 0 (which moves nothing), so no other kernel is
         compiled for it."""
+        self._put_plates()
         if self.steps_per_launch > 1:
             self._fused(1, NO_DECAY, math.inf, 0.0, 1)
         elif self.mode == RIGID:
@@ -433,28 +473,41 @@ class Simulation:
                       advance: bool = True) -> None:
         """Per-particle sums with the walls, and (when `kick`) the second half kick."""
         s, nl, m = self.state, self.nlist, self.model
-        plate_z, plate_v = (self.plate.z, self.plate.v) if self.plate is not None else (0.0, 0.0)
         gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.pair_buffers, s.fields(), self.walls_fields,
-               self.force, self.torque, plate_z, plate_v, self.overlap, self.model_fields,
+               self.force, self.torque, self.overlap, self.model_fields,
                m.terms if terms is None else terms, self.sub_terms if terms is None else terms & self.sub_terms,
                self.plate_terms if terms is None else terms & self.plate_terms, self.walls, self.wall_models,
                self.dt if advance else 0.0, self.dt if kick else 0.0, decay, active_backend().compensated)
 
-    # --- diagnostics ----------------------------------------------------------------------
-    def kinetic_energy(self) -> float:
+    # --- diagnostics (of one replica, or of a scene of one) ---------------------------------
+    def _range(self, replica: int | None, bonds: bool = False) -> tuple[int, int]:
+        """(start, count) of a replica's particles (or bonds); None: the only replica."""
+        if replica is None:
+            if len(self.ranges) > 1:
+                raise ValueError(f"this simulation holds {len(self.ranges)} replicas: name one (replica=...)")
+            replica = 0
+        a, b = (self.bond_ranges if bonds else self.ranges)[replica]
+        return a, b - a
+
+    def _sum(self, values, replica: int | None, bonds: bool = False) -> float:
+        """A per-particle (or per-bond) field summed over a replica, in a fixed order."""
+        return blocked_sum(values, *self._range(replica, bonds), self.blocks)
+
+    def kinetic_energy(self, replica: int | None = None) -> float:
         """Total translational + rotational kinetic energy (ag nm^2/ps^2), summed in a fixed order."""
         s = self.state
         kinetic_energies(s.n, s.vel, s.omega, s.mass, s.inertia, self.scratch)
-        return blocked_sum(self.scratch, s.n, self.blocks)
+        return self._sum(self.scratch, replica)
 
-    def bond_energy(self) -> float:
+    def bond_energy(self, replica: int | None = None) -> float:
         """Elastic energy (ag nm^2/ps^2) stored in the intact bridges, summed in a fixed order."""
         bond_energies(self.bonds.n, self.bonds.data, self.bparams, self.bond_scratch)
-        return blocked_sum(self.bond_scratch, self.bonds.n, self.blocks)
+        return self._sum(self.bond_scratch, replica, bonds=True)
 
-    def broken_bridges(self) -> int:
+    def broken_bridges(self, replica: int | None = None) -> int:
         """Bridges broken so far, those broken before the simulation started included."""
-        return self.broken_at_start + int(self.bonds.n_breaks[None])
+        start, count = self._range(replica, bonds=True)
+        return int((~self.bonds.intact()[start:start + count]).sum())
 
     def _break_rows(self) -> dict[str, np.ndarray]:
         """The break log as one set of columns (kernel units)."""
@@ -462,15 +515,20 @@ class Simulation:
             else {"bond": np.zeros(0, int), "step": np.zeros(0, int), "kind": np.zeros(0, int),
                   "sigma": np.zeros(0), "tau": np.zeros(0), "pos": np.zeros((0, 3))}
 
-    def breaks(self) -> dict[str, np.ndarray]:
-        """Every break of this simulation so far, by (step, bond): bond, i, j, step, time_s,
-        criterion, sigma_Pa, tau_Pa, x_m, y_m, z_m (the bond point, wrapped into the periodic box)."""
+    def breaks(self, replica: int | None = None) -> dict[str, np.ndarray]:
+        """Every break of this simulation (of a replica, its bonds and particles numbered as in
+        its own snapshot) so far, by (step, bond): bond, i, j, step, time_s, criterion, sigma_Pa,
+        tau_Pa, x_m, y_m, z_m (the bond point, wrapped into the periodic box)."""
+        start = self._range(replica)[0]
+        first, count = self._range(replica, bonds=True)
         self._collect_breaks()
         rows = self._break_rows()
+        mine = (rows["bond"] >= first) & (rows["bond"] < first + count)
+        rows = {k: v[mine] for k, v in rows.items()}
         pos = rows["pos"].astype(np.float64)
         pos[:, :2] %= self.state.box[:2]
-        pairs = self.bonds.pairs[rows["bond"]] if len(rows["bond"]) else np.zeros((0, 2), int)
-        return {"bond": rows["bond"], "i": pairs[:, 0], "j": pairs[:, 1], "step": rows["step"],
+        pairs = self.bonds.pairs[rows["bond"]] - start if len(rows["bond"]) else np.zeros((0, 2), int)
+        return {"bond": rows["bond"] - first, "i": pairs[:, 0], "j": pairs[:, 1], "step": rows["step"],
                 "time_s": to_si(rows["step"] * self.dt, Dim.TIME),
                 "criterion": np.array([CRITERIA[int(k)] for k in rows["kind"]], dtype=object),
                 "sigma_Pa": to_si(rows["sigma"].astype(np.float64), Dim.PRESSURE),
@@ -483,42 +541,57 @@ class Simulation:
         if len(new["bond"]):
             self.break_log.append(new)
 
-    def wall_forces(self) -> tuple[float, float]:
+    def wall_forces(self, replica: int | None = None) -> tuple[float, float]:
         """z forces (ag nm/ps^2) the particles exert on the substrate and on the plate (the plate's
         is also stored in `plate.force`)."""
-        sub = blocked_sum(self.sub_fz, self.state.n, self.blocks)
-        plate = blocked_sum(self.plate_fz, self.state.n, self.blocks)
-        if self.plate is not None:
-            self.plate.force = plate
+        sub = self._sum(self.sub_fz, replica)
+        plate = self._sum(self.plate_fz, replica)
+        if self.plates:
+            self.plates[replica or 0].force = plate
         return sub, plate
 
-    def mean_plate_force(self) -> tuple[float, int]:
+    def mean_plate_force(self, replica: int | None = None) -> tuple[float, int]:
         """z force (ag nm/ps^2) the particles exert on the plate, averaged over the steps since the
         last call (the instantaneous force when no step was made), and the number of particles that
         pushed or pulled it in that time; restarts the average."""
-        if self.plate_sum_steps == 0:
-            return self.wall_forces()[1], count_nonzero(self.plate_fz, self.state.n)
-        mean = blocked_sum(self.plate_fz_sum, self.state.n, self.blocks) / self.plate_sum_steps
-        contacts = count_nonzero(self.plate_fz_sum, self.state.n)
-        self.plate_fz_sum.fill(0)
-        self.plate_sum_steps = 0
+        start, count = self._range(replica)
+        r = replica or 0
+        if self.plate_sum_steps[r] == 0:
+            return self.wall_forces(replica)[1], count_nonzero(self.plate_fz, start, count)
+        mean = self._sum(self.plate_fz_sum, replica) / self.plate_sum_steps[r]
+        contacts = count_nonzero(self.plate_fz_sum, start, count)
+        if len(self.ranges) == 1:
+            self.plate_fz_sum.fill(0)
+        else:
+            fill_range(self.plate_fz_sum, start, count, 0.0)
+        self.plate_sum_steps[r] = 0
         return mean, contacts
 
-    def force_balance(self) -> dict[str, float]:
+    def force_balance(self, replica: int | None = None) -> dict[str, float]:
         """How far the state is from static equilibrium, SI: the largest net force on a particle
         the integrator moves, the typical contact force (mean magnitude of the non-zero pair
         forces) and their ratio; the z forces on the substrate and on the plate and their
         imbalance |F_sub + F_plate| relative to the larger of them and the typical force (at
         rest, with no other external force, the walls' forces cancel)."""
-        worst = largest_net_force(self.state.n, self.force, self.state.flags)
-        pair = np.linalg.norm(self.f_pair.to_numpy()[: self.nlist.n_pairs].astype(np.float64), axis=1)
+        start, count = self._range(replica)
+        worst = largest_net_force(start, count, self.force, self.state.flags)
+        rows = self.nlist.row_start  # a replica's pairs: the rows of its particles
+        first, last = (0, self.nlist.n_pairs) if len(self.ranges) == 1 else (rows[start], rows[start + count])
+        pair = np.linalg.norm(self.f_pair.to_numpy()[first:last].astype(np.float64), axis=1)
         typical = float(pair[pair > 0].mean()) if (pair > 0).any() else 0.0
-        sub, plate = self.wall_forces()
+        sub, plate = self.wall_forces(replica)
         scale = max(abs(sub), abs(plate), typical, 1e-300)
         return {"max_net_force_N": to_si(worst, Dim.FORCE), "typical_contact_force_N": to_si(typical, Dim.FORCE),
                 "force_ratio": worst / typical if typical > 0 else (0.0 if worst == 0 else math.inf),
                 "substrate_force_N": to_si(sub, Dim.FORCE), "plate_force_N": to_si(plate, Dim.FORCE),
                 "wall_imbalance": abs(sub + plate) / scale}
+
+    def _which(self, i: int) -> str:
+        """Particle i as a message names it: its index, and in replicas the replica and its index there."""
+        if len(self.ranges) == 1:
+            return str(i)
+        r = next(k for k, (a, b) in enumerate(self.ranges) if a <= i < b)
+        return f"{i - self.ranges[r][0]} of replica {r}"
 
     def max_overlap_seen(self) -> float:
         """Largest DEM overlap (nm) in the last `run` (negative: no contact)."""
@@ -528,18 +601,20 @@ class Simulation:
         """Raise InstabilityError on a NaN, a particle outside the box, or a run-away overlap."""
         s = self.state
         z_low = 0.0 if self.walls & SUBSTRATE else -math.inf
-        z_high = self.plate.z if self.plate is not None else float(s.box[2])
-        bad_value, outside = (int(v) for v in first_unhealthy(s.n, s.pos, s.vel, max(z_low, -1e30), z_high))
+        bad_value, outside = (int(v) for v in first_unhealthy(s.n, s.pos, s.vel, max(z_low, -1e30), float(s.box[2]),
+                                                              self.plate_zv, self.nlist.replica, bool(self.plates)))
         where = f"at step {self.steps} (t = {self.time * 1e-12:.4g} s, dt = {self.dt * 1e-12:.4g} s)"
         if bad_value < s.n:
             raise InstabilityError(
-                f"particle {bad_value} has a NaN or infinite position or velocity {where}; the integration is "
-                "unstable: use dem.time_step = \"auto\" or a smaller dem.time_step_safety")
+                f"particle {self._which(bad_value)} has a NaN or infinite position or velocity {where}; the "
+                "integration is unstable: use dem.time_step = \"auto\" or a smaller dem.time_step_safety")
         if outside < s.n:
             z = float(s.pos[outside][2])
+            z_high = self._plate_heights()[outside] if self.plates else float(s.box[2])
             raise InstabilityError(
-                f"particle {outside} left the box {where}: z = {z * 1e-9:.4g} m outside [{z_low * 1e-9:.4g}, "
-                f"{z_high * 1e-9:.4g}] m; the contacts pushed it through a wall or out of the film: use a smaller "
+                f"particle {self._which(outside)} left the box {where}: z = {z * 1e-9:.4g} m outside "
+                f"[{z_low * 1e-9:.4g}, {z_high * 1e-9:.4g}] m; the contacts pushed it through a wall or out of the "
+                "film: use a smaller "
                 "time step (dem.time_step_safety) or a slower plate")
         self._collect_breaks()
         worst = float(self.overlap[None])
@@ -579,8 +654,8 @@ class Simulation:
         out["bonds.breaks_read"] = np.array(self.bonds.breaks_read)
         for name in self._STATE_SCALARS:
             out[f"sim.{name}"] = np.array(getattr(self, name))
-        if self.plate is not None:
-            out["plate"] = np.array([self.plate.z, self.plate.v, self.plate.force])
+        if self.plates:
+            out["plate"] = np.array([[p.z, p.v, p.force] for p in self.plates])
         for key, value in self._break_rows().items():
             out[f"break_log.{key}"] = value
         return {**out, **(self.scheme.arrays() if self.scheme is not None else {})}
@@ -608,17 +683,58 @@ class Simulation:
         self.bonds.n_breaks[None] = int(saved["bonds.n_breaks"])
         self.bonds.breaks_read = int(saved["bonds.breaks_read"])
         for name in self._STATE_SCALARS:
-            setattr(self, name, saved[f"sim.{name}"].item())
-        if self.plate is not None:
-            self.plate.z, self.plate.v, self.plate.force = (float(v) for v in saved["plate"])
+            value = saved[f"sim.{name}"]
+            setattr(self, name, np.atleast_1d(value).tolist() if name == "plate_sum_steps" else value.item())
+        for plate, (z, v, force) in zip(self.plates, saved["plate"].reshape(-1, 3) if self.plates else ()):
+            plate.z, plate.v, plate.force = float(z), float(v), float(force)
         logged = unprefixed("break_log", saved)
         self.break_log = [logged] if len(logged["bond"]) else []
         if self.scheme is not None:
             self.scheme.restore(saved)
 
-    def snapshot(self, meta: dict | None = None) -> Snapshot:
-        """SI snapshot of the current state with its bridges (their intact flags and rest lengths;
-        none in the single mode)."""
-        self.state.plate_z = self.plate.z if self.plate is not None and math.isfinite(self.plate.z) else float("nan")
-        return self.state.to_snapshot(self.bonds, meta={**(meta or {}), "step": self.steps,
+    def snapshot(self, meta: dict | None = None, replica: int | None = None) -> Snapshot:
+        """SI snapshot of the current state (of a replica) with its bridges (their intact flags and
+        rest lengths; none in the single mode)."""
+        start, count = self._range(replica)
+        plate = self.plates[replica or 0] if self.plates else None
+        self.state.plate_z = plate.z if plate is not None and math.isfinite(plate.z) else float("nan")
+        snap = self.state.to_snapshot(self.bonds, meta={**(meta or {}), "step": self.steps,
                                                         "time_s": self.time * 1e-12})
+        if len(self.ranges) == 1:
+            return snap
+        keep = np.zeros(snap.n, bool)
+        keep[start:start + count] = True
+        return snap.subset(keep)
+
+    def freeze(self, replica: int) -> None:
+        """Stop a replica where it is (its scene is over while others go on): its particles
+        frozen (`state.FLAG_FROZEN`), its plate still."""
+        start, count = self._range(replica)
+        flags = self.state.flags.to_numpy()
+        flags[start:start + count] |= FLAG_FROZEN
+        self.state.flags.from_numpy(flags)
+        if self.plates:
+            self.plates[replica].v = 0.0
+
+
+def _ranges(counts: Sequence[int], n: int) -> list[tuple[int, int]]:
+    """The particle ranges [start, stop) of replicas of `counts` particles, one after the other;
+    they must cover the n particles of the state."""
+    counts = [int(c) for c in counts]
+    if sum(counts) != n or min(counts, default=0) < 0 or not counts:
+        raise ValueError(f"replicas of {counts} particles do not make up the state's {n}")
+    stops = np.cumsum(counts)
+    return [(int(b - c), int(b)) for b, c in zip(stops, counts)]
+
+
+def _bond_ranges(pairs: np.ndarray, ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """The bond ranges [start, stop) of each replica: the bonds must come replica by replica, each
+    between two particles of one replica."""
+    starts = np.array([a for a, _ in ranges])
+    owner = np.searchsorted(starts, pairs, side="right") - 1 if len(pairs) else np.zeros((0, 2), int)
+    if len(pairs) and ((owner[:, 0] != owner[:, 1]).any() or (np.diff(owner[:, 0]) < 0).any()):
+        raise ValueError("bonds must join particles of one replica and come replica by replica "
+                         "(snapshot.concatenate builds such a state)")
+    stops = np.searchsorted(owner[:, 0], np.arange(len(ranges)), side="right") if len(pairs) else \
+        np.zeros(len(ranges), int)
+    return [(int(b0), int(b1)) for b0, b1 in zip(np.concatenate([[0], stops[:-1]]), stops)]

@@ -53,7 +53,9 @@ class BondFields(NamedTuple):
 class WallFields(NamedTuple):
     """Per particle and wall (0 substrate, 1 plate): tangential and rolling history; per particle
     k_n against a wall, its z force on the substrate and on the plate, and the latter's running sum;
-    per wall the Hertz wall's material (`hertz_wall.HertzWallT`, used where its model is HERTZ)."""
+    per wall the Hertz wall's material (`hertz_wall.HertzWallT`, used where its model is HERTZ);
+    per replica its plate's (z, v) (nm, nm/ps; `plates`, f64) and per particle its replica
+    (`replica`, i32: 0 in a scene of one)."""
 
     xi: Field
     theta: Field
@@ -62,6 +64,8 @@ class WallFields(NamedTuple):
     plate_fz: Field
     plate_fz_sum: Field
     hertz: Field
+    plates: Field
+    replica: Field
 
 
 @ti.func
@@ -342,23 +346,23 @@ def wall_contact_force(i, k: ti.template(), model: ti.template(), h, n, v_wall, 
 @ti.kernel
 def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
            L: ti.template(), S: ti.template(), W: ti.template(), force: ti.template(), torque: ti.template(),
-           plate_z: ti.f64, plate_v: ti.f64, deepest: ti.template(), M: ti.template(), terms: ti.template(),
+           deepest: ti.template(), M: ti.template(), terms: ti.template(),
            sub_terms: ti.template(), plate_terms: ti.template(), walls: ti.template(), models: ti.template(),
            dt: ti.f64, kick_dt: ti.f64, decay: DecayT, compensated: ti.template()):
     """`gather_particle` of every particle, in parallel."""
     for i in range(n):
-        gather_particle(i, row_start, col_start, col_items, L, S, W, force, torque, plate_z, plate_v, deepest, M,
+        gather_particle(i, row_start, col_start, col_items, L, S, W, force, torque, deepest, M,
                         terms, sub_terms, plate_terms, walls, models, dt, kick_dt, decay, compensated)
 
 
 @ti.func
 def gather_particle(i, row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
                     L: ti.template(), S: ti.template(), W: ti.template(), force: ti.template(), torque: ti.template(),
-                    plate_z, plate_v, deepest: ti.template(), M: ti.template(), terms: ti.template(),
+                    deepest: ti.template(), M: ti.template(), terms: ti.template(),
                     sub_terms: ti.template(), plate_terms: ti.template(), walls: ti.template(), models: ti.template(),
                     dt, kick_dt, decay, compensated: ti.template()):
     """Force and torque of particle i: its pair contributions in list order, then the substrate
-    (z = 0) and the plate (z = plate_z, moving at plate_v) when `walls` has them, each of its
+    (z = 0) and its replica's plate (at W.plates[r] = (z, v)) when `walls` has them, each of its
     model (`models`: the substrate's | the plate's << 1, hertz_wall.PAIR or HERTZ) with its terms
     (`sub_terms`, `plate_terms`), the wall histories advanced by dt; W.sub_fz[i] and
     W.plate_fz[i] get the z force of particle i on the substrate and on the plate, and
@@ -386,8 +390,9 @@ def gather_particle(i, row_start: ti.template(), col_start: ti.template(), col_i
             W.sub_fz[i] = -fw[2]
             _record_overlap(deepest, dw)
         if ti.static(walls & PLATE):
-            fw, tw, dw = wall_contact_force(i, 1, models >> 1, plate_z - z, ti.Vector([0.0, 0.0, 1.0]),
-                                            ti.Vector([0.0, 0.0, plate_v]), S, W, P, M, plate_terms, dt)
+            plate = W.plates[W.replica[i]]
+            fw, tw, dw = wall_contact_force(i, 1, models >> 1, plate[0] - z, ti.Vector([0.0, 0.0, 1.0]),
+                                            ti.Vector([0.0, 0.0, plate[1]]), S, W, P, M, plate_terms, dt)
             f += fw
             t += tw
             W.plate_fz[i] = -fw[2]

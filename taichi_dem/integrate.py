@@ -93,15 +93,16 @@ def kick_drift_particle(i, pos: ti.template(), pos_lo: ti.template(), vel: ti.te
 
 
 @ti.kernel
-def blocked_sum(src: ti.template(), n: ti.i32, blocks: ti.template()) -> ti.f64:
-    """sum(src[:n]) in a fixed order: one partial sum per entry of `blocks` (in parallel), then
-    a serial total over the blocks."""
+def blocked_sum(src: ti.template(), start: ti.i32, n: ti.i32, blocks: ti.template()) -> ti.f64:
+    """sum(src[start:start + n]) in a fixed order: one partial sum per entry of `blocks` (in
+    parallel), then a serial total over the blocks; the same order for a range as for an array
+    that holds only it (a replica sums as the scene alone)."""
     nb = blocks.shape[0]
     size = (n + nb - 1) // nb
     for b in range(nb):
         s = ti.cast(0.0, ti.f64)
         for k in range(b * size, ti.min((b + 1) * size, n)):
-            s += ti.cast(src[k], ti.f64)
+            s += ti.cast(src[start + k], ti.f64)
         blocks[b] = s
     total = ti.cast(0.0, ti.f64)
     ti.loop_config(serialize=True)
@@ -111,13 +112,21 @@ def blocked_sum(src: ti.template(), n: ti.i32, blocks: ti.template()) -> ti.f64:
 
 
 @ti.kernel
-def count_nonzero(src: ti.template(), n: ti.i32) -> ti.i32:
-    """Number of entries of src[:n] that are not zero (an integer sum: order-independent)."""
+def count_nonzero(src: ti.template(), start: ti.i32, n: ti.i32) -> ti.i32:
+    """Number of entries of src[start:start + n] that are not zero (an integer sum:
+    order-independent)."""
     count = 0
-    for k in range(n):
+    for k in range(start, start + n):
         if src[k] != 0:
             count += 1
     return count
+
+
+@ti.kernel
+def fill_range(dst: ti.template(), start: ti.i32, n: ti.i32, value: ti.f64):
+    """dst[start:start + n] = value."""
+    for k in range(start, start + n):
+        dst[k] = value
 
 
 @ti.kernel
@@ -129,29 +138,33 @@ def kinetic_energies(n: ti.i32, vel: ti.template(), omega: ti.template(), mass: 
 
 
 @ti.kernel
-def largest_net_force(n: ti.i32, force: ti.template(), flags: ti.template()) -> ti.f64:
-    """Largest |F_i| (force units) over the particles the integrator moves (not frozen or
-    driven); a maximum, so independent of the thread order."""
+def largest_net_force(start: ti.i32, n: ti.i32, force: ti.template(), flags: ti.template()) -> ti.f64:
+    """Largest |F_i| (force units) over the particles start..start + n - 1 the integrator moves
+    (not frozen or driven); a maximum, so independent of the thread order."""
     worst = ti.cast(0.0, ti.f64)
-    for i in range(n):
+    for i in range(start, start + n):
         if flags[i] & (FLAG_FROZEN | FLAG_DRIVEN) == 0:
             ti.atomic_max(worst, ti.cast(force[i].norm(), ti.f64))
     return worst
 
 
 @ti.kernel
-def first_unhealthy(n: ti.i32, pos: ti.template(), vel: ti.template(), z_low: ti.f64,
-                    z_high: ti.f64) -> ti.types.vector(2, ti.i32):
+def first_unhealthy(n: ti.i32, pos: ti.template(), vel: ti.template(), z_low: ti.f64, z_high: ti.f64,
+                    plates: ti.template(), replica: ti.template(), plate: ti.template()) -> ti.types.vector(2, ti.i32):
     """(lowest index with a NaN or infinite position or velocity, lowest index outside
-    z_low <= z <= z_high); n where there is none."""
+    z_low <= z <= z_high, z_high the height of the particle's plate plates[replica[i]] when
+    `plate`); n where there is none."""
     bad = ti.Vector([n, n])
     for i in range(n):
+        top = z_high
+        if ti.static(plate):
+            top = plates[replica[i]][0]
         finite = 1
         for a in ti.static(range(3)):
             if not (ti.abs(pos[i][a]) < 1e30 and ti.abs(vel[i][a]) < 1e30):
                 finite = 0
         if finite == 0:
             ti.atomic_min(bad[0], i)
-        elif pos[i][2] < z_low or pos[i][2] > z_high:
+        elif pos[i][2] < z_low or pos[i][2] > top:
             ti.atomic_min(bad[1], i)
     return bad

@@ -17,7 +17,9 @@ Build, all in Taichi kernels (no serial loop over cells or particles):
 4. the pairs written into their rows, each row sorted by j.
 
 The result is canonical: pairs sorted by (i, j), independent of thread scheduling, so runs are
-deterministic. The pair buffer has a fixed capacity and an overflow flag set by the kernel when
+deterministic. Replicas (`set_replicas`: independent copies of a scene in one state, each a
+contiguous range of particles in the same box) bin into their own layers of the cell grid, so no
+pair joins two replicas and each replica's pairs are those it would have alone. The pair buffer has a fixed capacity and an overflow flag set by the kernel when
 the counted pairs do not fit; `build` then re-allocates once (logged warning) and writes the
 list, never truncating it.
 """
@@ -128,11 +130,14 @@ def _wrapped_separation(pi, pj, box, pz: ti.template()):
 
 @ti.kernel
 def _bin_particles(pos: ti.template(), n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vector(3, ti.i32),
-                   cell_of: ti.template(), cell_count: ti.template(), pz: ti.template()):
-    for c in range(ncell[0] * ncell[1] * ncell[2]):
+                   layers: ti.i32, replica: ti.template(), cell_of: ti.template(), cell_count: ti.template(),
+                   pz: ti.template()):
+    """cell_of[i]: the cell of particle i in its replica's layer of the grid (`layers` of them)."""
+    per_layer = ncell[0] * ncell[1] * ncell[2]
+    for c in range(layers * per_layer):
         cell_count[c] = 0
     for i in range(n):
-        c = _cell_of(pos[i], box, ncell, pz)
+        c = _cell_of(pos[i], box, ncell, pz) + replica[i] * per_layer
         cell_of[i] = c
         ti.atomic_add(cell_count[c], 1)
 
@@ -181,12 +186,14 @@ def _find_pairs(n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vect
     for i in range(n):
         row_count[i] = 0
     n_found[None] = 0
+    per_layer = ncell[0] * ncell[1] * ncell[2]
     for k in range(n):
         i = cell_items[k]
         c = cell_of[i]
+        layer = c // per_layer  # the replica's layer: neighbour cells stay in it
         cx = c % ncell[0]
         cy = (c // ncell[0]) % ncell[1]
-        cz = c // (ncell[0] * ncell[1])
+        cz = (c % per_layer) // (ncell[0] * ncell[1])
         pi = sorted_pr[k]
         xi = ti.Vector([pi[0], pi[1], pi[2]])
         # distance from particle i to the lower and upper faces of its cell, per axis; a
@@ -218,7 +225,7 @@ def _find_pairs(n: ti.i32, box: ti.types.vector(3, ti.f64), ncell: ti.types.vect
                         gap_sq += ti.max(g, 0.0) ** 2
                 lo, hi = 0, 0
                 if x >= 0 and y >= 0 and z >= 0 and gap_sq < reach_sq:
-                    cc = (z * ncell[1] + y) * ncell[0] + x
+                    cc = layer * per_layer + (z * ncell[1] + y) * ncell[0] + x
                     lo, hi = cell_start[cc], cell_start[cc + 1]
             for k2 in range(lo, hi):
                 pj = sorted_pr[k2]
@@ -326,14 +333,12 @@ class NeighborList:
                     f"box {name} = {self.box[axis]:g} nm is below twice the largest neighbour cutoff "
                     f"2 (2 r_max + reach + skin) = {2 * cutoff:g} nm; widen the box or use smaller particles")
         self.ncell = np.maximum(1, np.floor(self.box / cutoff).astype(np.int32))
-        self.n_cells = int(np.prod(self.ncell))
-        # pooled shapes (fieldpool): the cell arrays are sized by the larger of cells and particles,
-        # so lists of one capacity share them whatever the box
-        c, cells = self.capacity, fieldpool.rounded(max(self.n_cells, self.capacity) + 1)
-        for name, size in (("cell_of", c), ("cell_count", cells), ("cell_start", cells), ("cell_fill", cells),
-                           ("cell_items", c), ("row_count", c), ("row_start", c + 1), ("row_fill", c),
-                           ("block_sum", SCAN_BLOCKS), ("n_found", ())):
+        c = self.capacity
+        for name, size in (("cell_of", c), ("cell_items", c), ("row_count", c), ("row_start", c + 1),
+                           ("row_fill", c), ("replica", c), ("block_sum", SCAN_BLOCKS), ("n_found", ())):
             setattr(self, name, fieldpool.field(self, f"nlist.{name}", ti.i32, size))
+        self.replica.fill(0)
+        self._cells(1)
         self.sorted_pr = fieldpool.field(self, "nlist.sorted_pr", real, c, 4)
         self.pos_at_build = fieldpool.field(self, "nlist.pos_at_build", real, c, 3)
         self.reallocations = 0
@@ -341,6 +346,26 @@ class NeighborList:
         self._allocate_pairs(fieldpool.rounded(math.ceil(pairs_per_particle * c)))
         self.n = 0
         self.n_pairs = 0
+
+    def _cells(self, layers: int) -> None:
+        """The cell arrays of a grid of `layers` layers (one per replica), pooled by size: they
+        are sized by the larger of cells and particles, so lists of one capacity share them
+        whatever the box."""
+        self.layers = int(layers)
+        self.n_cells = self.layers * int(np.prod(self.ncell))
+        cells = fieldpool.rounded(max(self.n_cells, self.capacity) + 1)
+        for name in ("cell_count", "cell_start", "cell_fill"):
+            setattr(self, name, fieldpool.field(self, f"nlist.{name}", ti.i32, cells))
+
+    def set_replicas(self, counts) -> None:
+        """Treat the particles as replicas of counts[r] particles each, in order (replica r the
+        range after those of 0..r-1): pairs are listed within a replica only. Takes effect at
+        the next `build`."""
+        counts = np.asarray(counts, dtype=np.int64)
+        if counts.sum() > self.capacity or (counts < 0).any():
+            raise NeighborError(f"replicas of {counts.tolist()} particles do not fit the capacity {self.capacity}")
+        self.replica.from_numpy(fieldpool.padded(np.repeat(np.arange(len(counts)), counts), self.capacity))
+        self._cells(len(counts))
 
     @classmethod
     def for_state(cls, state: ParticleState, reach: float, skin: float,
@@ -365,7 +390,8 @@ class NeighborList:
                                 "the cell grid was built for; make a new NeighborList")
         box = tuple(float(b) for b in self.box)
         ncell = tuple(int(c) for c in self.ncell)
-        _bin_particles(state.pos, n, box, ncell, self.cell_of, self.cell_count, self.periodic_z)
+        _bin_particles(state.pos, n, box, ncell, self.layers, self.replica, self.cell_of, self.cell_count,
+                       self.periodic_z)
         exclusive_scan(self.cell_count, self.cell_start, self.n_cells, self.block_sum)
         _scatter(state.pos, state.radius, n, box, self.cell_of, self.cell_start, self.cell_fill,
                  self.cell_items, self.sorted_pr, self.n_cells, self.periodic_z)

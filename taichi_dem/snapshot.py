@@ -114,6 +114,26 @@ class Snapshot:
         return replace(self, **particles, **bonds)
 
 
+def concatenate(snapshots: list[Snapshot]) -> tuple[Snapshot, list[int]]:
+    """One snapshot of several (replicas of a scene: `dem.Simulation`'s `replicas`): their
+    particles one after the other, their bonds renumbered to follow, the lateral box they share
+    and the tallest height, no plate, the first one's meta; and their particle counts."""
+    if not snapshots:
+        raise ValueError("concatenate: no snapshots")
+    box = snapshots[0].box
+    for k, snap in enumerate(snapshots):
+        if not np.array_equal(snap.box[:2], box[:2]):
+            raise ValueError(f"replica {k}: its lateral box {snap.box[:2].tolist()} m differs from replica 0's "
+                             f"{box[:2].tolist()} m; replicas share one periodic box")
+    counts = [s.n for s in snapshots]
+    offsets = np.cumsum([0] + counts[:-1])
+    arrays = {k: np.concatenate([getattr(s, k) for s in snapshots]) for k in (*_PARTICLE_ARRAYS, *_BOND_ARRAYS)
+              if k != "bonds"}
+    arrays["bonds"] = np.concatenate([s.bonds + o for s, o in zip(snapshots, offsets)])
+    top = max(float(s.box[2]) for s in snapshots)
+    return Snapshot(**arrays, box=np.array([box[0], box[1], top]), meta=dict(snapshots[0].meta)), counts
+
+
 def _check_consistent(s: Snapshot) -> None:
     n, m = len(s.radius), len(s.bonds)
     for key in _PARTICLE_ARRAYS:
