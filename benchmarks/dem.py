@@ -15,10 +15,16 @@ cache (the second of two processes). LIGGGHTS-NANO's own time per step on one co
 in about 6 s, 11.4 us per step as measured by the issue's author: it is not installed here) is the
 reference; the crossover sets `fused.MAX_PARTICLES`.
 
-Prints tables and writes benchmarks/results/dem.json (the film) and dem_small.json (small scenes).
+Replicas (`--parts replicas`): R copies of the aggregate's scene (positions perturbed by 1e-9 of
+the radii, a seed each) stepped together in one simulation (`dem.Simulation`'s `replicas`),
+all steps in one launch and one step per launch, against the scene alone: us per replica-step
+(with `--archs cpu gpu` on a GPU machine: where replicas fill a GPU).
+
+Prints tables and writes benchmarks/results/dem.json (the film), dem_small.json (small scenes) and
+dem_replicas.json (replicas).
 Accuracy against plate speed and time step: benchmarks/compaction.py.
 
-usage: python benchmarks/dem.py [--parts film small] [--archs cpu gpu] [--precisions f64 f32 mixed]
+usage: python benchmarks/dem.py [--parts film small replicas] [--archs cpu gpu] [--precisions f64 f32 mixed]
                                 [--steps 400] [--peers DIR] [--lammps-python PYTHON]
 """
 from __future__ import annotations
@@ -40,6 +46,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SCALE_NM = 4.5  # make_film radii have mean 1
 LIGGGHTS_NANO_US_PER_STEP = 11.4  # the example on one core: 481,000 steps in about 6 s (issue 23)
 SMALL_FILMS = [100, 300, 1000, 3000]
+REPLICAS = [1, 4, 16, 64, 256, 1024]
 VARIANTS = ["bridges", "full", "-capillary", "-solvation", "-damping", "-tangential", "-rolling", "+van_der_waals"]
 
 
@@ -198,6 +205,39 @@ def small_worker(arch: str, precision: str) -> list[dict]:
     return rows
 
 
+def replicas_worker(arch: str, precision: str) -> list[dict]:
+    """Rows of the replicas: us per replica-step of R perturbed copies of the aggregate's scene,
+    each plate coming down at 0.5 m/s, all steps in one launch where the rule fuses them
+    ("auto") and one per launch."""
+    from taichi_dem.backend import init_backend
+    from taichi_dem.config import load_config
+    from taichi_dem.dem import perturbed, simulation_for
+    from taichi_dem.inputs import load_input
+    from taichi_dem.physics.walls import Plate
+    from taichi_dem.units import Dim, to_kernel
+
+    backend = init_backend(arch, precision)
+    cfg = load_config(ROOT / "configs" / "liggghts_nano_aggregate.toml")
+    snap = load_input(cfg)
+    plate = (to_kernel(cfg.compaction.plate_start, Dim.LENGTH), -to_kernel(cfg.compaction.plate_speed, Dim.VELOCITY))
+    rows = []
+    for r in REPLICAS:
+        snaps = [perturbed(snap, 1e-9, seed) for seed in range(1, r + 1)]
+        for k in ("auto", 1):
+            config = cfg.model_copy(update={"dem": cfg.dem.model_copy(update={"steps_per_launch": k})})
+            t0 = time.perf_counter()
+            sim = simulation_for(snaps if r > 1 else snaps[0], config, plate=[Plate(*plate) for _ in range(r)])[0]
+            sim.run(10)
+            setup = time.perf_counter() - t0
+            steps = max(100, min(20_000, 1_000_000 // (r * snap.n))) // (1 if sim.steps_per_launch > 1 else 4)
+            wall = _timed(lambda: sim.run(steps), 1, 3) / steps
+            rows.append({"arch": backend.arch, "precision": precision, "threads": backend.threads, "replicas": r,
+                         "particles": r * snap.n, "asked": k, "steps_per_launch": sim.steps_per_launch, "setup_s": setup,
+                         "us_per_step": 1e6 * wall, "us_per_replica_step": 1e6 * wall / r,
+                         "particle_steps_per_s": r * snap.n / wall, "machine": machine()})
+    return rows
+
+
 def _force_kernel_ms(sim) -> list[float]:
     """ms per step of the force kernels (pairs, gather with walls) of each variant's terms on one
     configuration, timed round-robin (best of several rounds): the work of each term, whatever
@@ -254,26 +294,37 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--peers", type=Path, default=ROOT.parent / "shared" / "peers")
     parser.add_argument("--lammps-python", default=sys.executable)
-    parser.add_argument("--parts", nargs="+", default=["film", "small"], choices=["film", "small"])
+    parser.add_argument("--parts", nargs="+", default=["film", "small"], choices=["film", "small", "replicas"])
     parser.add_argument("--worker", nargs=4, metavar=("ARCH", "PRECISION", "FILM", "STEPS"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         arch, precision, film, steps = args.worker
-        print(json.dumps(small_worker(arch, precision) if film == "small" else worker(arch, precision, film, int(steps))))
+        rows = small_worker(arch, precision) if film == "small" else replicas_worker(arch, precision) \
+            if film == "replicas" else worker(arch, precision, film, int(steps))
+        print(json.dumps(rows))
         return
     if "small" in args.parts:
         small(args.archs, args.precisions)
+    if "replicas" in args.parts:
+        replicas(args.archs, args.precisions)
     if "film" in args.parts:
         film_part(args)
 
 
-def small(archs: list[str], precisions: list[str]) -> None:
-    """The small scenes per arch and precision, each in a second process (a warm kernel cache)."""
+def warm_rows(part: str, archs: list[str], precisions: list[str]) -> list[dict]:
+    """The rows of a part's worker per arch and precision, each from a second process (a warm
+    kernel cache)."""
     rows = []
     for arch in archs:
         for precision in precisions:
-            run_worker(__file__, [arch, precision, "small", "0"], f"{arch} {precision} (warming the cache)")
-            rows += run_worker(__file__, [arch, precision, "small", "0"], f"{arch} {precision}")
+            run_worker(__file__, [arch, precision, part, "0"], f"{arch} {precision} (warming the cache)")
+            rows += run_worker(__file__, [arch, precision, part, "0"], f"{arch} {precision}")
+    return rows
+
+
+def small(archs: list[str], precisions: list[str]) -> None:
+    """The small scenes per arch and precision (`warm_rows`)."""
+    rows = warm_rows("small", archs, precisions)
     print(f"# small scenes: us per step, every step asked for in one launch (fused) or one per launch; {machine()}")
     print(f"# LIGGGHTS-NANO, the aggregate on one core: {LIGGGHTS_NANO_US_PER_STEP:.1f} us per step (issue 23)")
     print(f"{'arch':>6} {'precision':>9} {'scene':>24} {'particles':>9} {'fused us':>9} {'1/launch us':>11} "
@@ -288,6 +339,24 @@ def small(archs: list[str], precisions: list[str]) -> None:
                   f"{r['startup_s']:.1f} s of imports and Taichi start); fused "
                   f"{r['us_per_step'] / r['liggghts_nano_us_per_step']:.2f}x LIGGGHTS-NANO's time per step")
     write_results("dem_small", rows)
+
+
+def replicas(archs: list[str], precisions: list[str]) -> None:
+    """The replicas per arch and precision (`warm_rows`); the set-up column is the simulation's,
+    after the process's first (which parses the kernels)."""
+    rows = warm_rows("replicas", archs, precisions)
+    print(f"# replicas of the LIGGGHTS-NANO aggregate (31 particles) in one simulation; {machine()}")
+    print(f"{'arch':>6} {'precision':>9} {'replicas':>8} {'particles':>9} {'steps/launch':>14} {'us/step':>9} "
+          f"{'us/replica-step':>15} {'x alone':>7} {'p-steps/s':>10} {'setup s':>7}")
+    for r in rows:
+        alone = next(x for x in rows if x["arch"] == r["arch"] and x["precision"] == r["precision"]
+                     and x["replicas"] == 1 and x["steps_per_launch"] > 1)
+        launch = f"{r['asked']}: {r['steps_per_launch']}"
+        print(f"{r['arch']:>6} {r['precision']:>9} {r['replicas']:>8} {r['particles']:>9} {launch:>14} "
+              f"{r['us_per_step']:>9.1f} {r['us_per_replica_step']:>15.2f} "
+              f"{alone['us_per_replica_step'] / r['us_per_replica_step']:>7.2f} {r['particle_steps_per_s']:>10.3e} "
+              f"{r['setup_s']:>7.1f}")
+    write_results("dem_replicas", rows)
 
 
 def film_part(args) -> None:

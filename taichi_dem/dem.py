@@ -160,7 +160,7 @@ class Simulation:
     (`registry.SURFACE`: capillary, solvation, vdW, electrostatic).
 
     Replicas (docs/dem.md, "Replicas"): `replicas`, the particle counts of R independent copies
-    of a scene in `state`, one after the other (`replicated` builds such a state and its bonds),
+    of a scene in `state`, one after the other (`snapshot.concatenate` builds such a state),
     each with its own plate (`plate`: a sequence of R plates). They share the model, the time
     step and the launches; no pair and no bond joins two of them, and each replica steps as it
     would alone with this model and time step, bit for bit. The diagnostics take a `replica`.
