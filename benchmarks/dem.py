@@ -232,7 +232,8 @@ def replicas_worker(arch: str, precision: str) -> list[dict]:
             steps = max(100, min(20_000, 1_000_000 // (r * snap.n))) // (1 if sim.steps_per_launch > 1 else 4)
             wall = _timed(lambda: sim.run(steps), 1, 3) / steps
             rows.append({"arch": backend.arch, "precision": precision, "threads": backend.threads, "replicas": r,
-                         "particles": r * snap.n, "asked": k, "steps_per_launch": sim.steps_per_launch, "setup_s": setup,
+                         "particles": r * snap.n, "asked": k, "steps_per_launch": sim.steps_per_launch,
+                         "setup_s": setup,
                          "us_per_step": 1e6 * wall, "us_per_replica_step": 1e6 * wall / r,
                          "particle_steps_per_s": r * snap.n / wall, "machine": machine()})
     return rows

@@ -91,7 +91,8 @@ def fused_steps(k: ti.i32, step0: ti.i32, n: ti.i32, n_pairs: ti.i32, n_plates: 
                 box: ti.types.vector(3, ti.f64), L: ti.template(), B: ti.template(), W: ti.template(),
                 force: ti.template(), torque: ti.template(), deepest: ti.template(), M: ti.template(),
                 row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
-                pos_at_build: ti.template(), time: ti.f64, dt: ti.f64, decay: DecayT, limit: ti.f64, resume: ti.i32, terms: ti.template(), sub_terms: ti.template(),
+                pos_at_build: ti.template(), time: ti.f64, dt: ti.f64, decay: DecayT, limit: ti.f64,
+                resume: ti.i32, terms: ti.template(), sub_terms: ti.template(),
                 plate_terms: ti.template(), walls: ti.template(), models: ti.template(), mode: ti.template(),
                 options: ti.template(), compensated: ti.template()) -> StepsT:
     """Up to k velocity-Verlet steps from step number step0 at time `time` (ps), the first

@@ -19,9 +19,9 @@ Build, all in Taichi kernels (no serial loop over cells or particles):
 The result is canonical: pairs sorted by (i, j), independent of thread scheduling, so runs are
 deterministic. Replicas (`set_replicas`: independent copies of a scene in one state, each a
 contiguous range of particles in the same box) bin into their own layers of the cell grid, so no
-pair joins two replicas and each replica's pairs are those it would have alone. The pair buffer has a fixed capacity and an overflow flag set by the kernel when
-the counted pairs do not fit; `build` then re-allocates once (logged warning) and writes the
-list, never truncating it.
+pair joins two replicas and each replica's pairs are those it would have alone. The pair buffer
+has a fixed capacity and an overflow flag set by the kernel when the counted pairs do not fit;
+`build` then re-allocates once (logged warning) and writes the list, never truncating it.
 """
 import logging
 import math

@@ -79,8 +79,8 @@ def particles(sim, replica=None) -> dict:
 
 def assert_same(a: dict, b: dict) -> None:
     assert a.keys() == b.keys()
-    different = [k for k in a if not np.array_equal(np.asarray(a[k], dtype=object if k.startswith("break.c") else None),
-                                                    np.asarray(b[k], dtype=object if k.startswith("break.c") else None))]
+    kind = lambda k: object if k.startswith("break.c") else None  # noqa: E731 - the criterion names
+    different = [k for k in a if not np.array_equal(np.asarray(a[k], dtype=kind(k)), np.asarray(b[k], dtype=kind(k)))]
     assert different == []
 
 
@@ -145,7 +145,8 @@ def test_replicas_are_refused_when_they_do_not_fit(backend):
         Simulation(dem_state(joined, model), model, dt, plate=[Plate(1e3)], replicas=counts)
     across = dataclasses.replace(joined, bonds=np.concatenate([joined.bonds, [[0, counts[0]]]]),
                                  bond_intact=np.ones(joined.n_bonds + 1, bool),
-                                 bond_r=np.append(joined.bond_r, 1e-9), bond_length0=np.full(joined.n_bonds + 1, np.nan))
+                                 bond_r=np.append(joined.bond_r, 1e-9),
+                                 bond_length0=np.full(joined.n_bonds + 1, np.nan))
     with pytest.raises(ValueError, match="one replica"):
         Simulation(dem_state(across, model), model, dt, bonds=BondTable.from_snapshot(across), bridges=bridges,
                    mode="bridges", replicas=counts)
