@@ -560,10 +560,7 @@ class Simulation:
             return self.wall_forces(replica)[1], count_nonzero(self.plate_fz, start, count)
         mean = self._sum(self.plate_fz_sum, replica) / self.plate_sum_steps[r]
         contacts = count_nonzero(self.plate_fz_sum, start, count)
-        if len(self.ranges) == 1:
-            self.plate_fz_sum.fill(0)
-        else:
-            fill_range(self.plate_fz_sum, start, count, 0.0)
+        fill_range(self.plate_fz_sum, start, count, 0.0)
         self.plate_sum_steps[r] = 0
         return mean, contacts
 
@@ -576,7 +573,7 @@ class Simulation:
         start, count = self._range(replica)
         worst = largest_net_force(start, count, self.force, self.state.flags)
         rows = self.nlist.row_start  # a replica's pairs: the rows of its particles
-        first, last = (0, self.nlist.n_pairs) if len(self.ranges) == 1 else (rows[start], rows[start + count])
+        first, last = rows[start], rows[start + count]
         pair = np.linalg.norm(self.f_pair.to_numpy()[first:last].astype(np.float64), axis=1)
         typical = float(pair[pair > 0].mean()) if (pair > 0).any() else 0.0
         sub, plate = self.wall_forces(replica)
