@@ -158,6 +158,7 @@ class BondTable:
         self.n = 0
         self.data = fieldpool.field(self, "bonds.data", bond_t, self.capacity)
         self.breaks = fieldpool.field(self, "bonds.breaks", break_t, self.capacity)
+        self.breaks.fill(0)  # a pooled log holds another table's breaks: a checkpoint saves all of it
         self.n_breaks = fieldpool.field(self, "bonds.n_breaks", ti.i32, ())
         self.n_breaks[None] = 0
         self.breaks_read = 0
