@@ -106,7 +106,6 @@ def _timed(fn, repeat: int, rounds: int = 7, clock=time.perf_counter) -> float:
 
 
 def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
-    from taichi_dem import integrate
     from taichi_dem.backend import init_backend
     from taichi_dem.config import ContactSection, DemSection, SinterBridgeSection
     from taichi_dem.dem import Simulation, dem_state
@@ -140,7 +139,7 @@ def worker(arch: str, precision: str, film_path: str, steps: int) -> list[dict]:
                "bridges": sim.bonds.n, "broken_bridges": sim.broken_bridges(),
                "particle_steps_per_s": snap.n * steps / wall, "machine": machine()}
         if variant in ("full", "bridges"):
-            row["profile_ms_per_step"] = _profile(sim, wall / steps, integrate)
+            row["profile_ms_per_step"] = _profile(sim, wall / steps)
         if variant == "bridges":
             row["force_kernels_ms"] = 1e3 * _timed(lambda: (sim.pair_kernel(), sim.gather_kernel(kick=False)), 10)
         if variant == "full":
@@ -262,23 +261,23 @@ def _force_kernel_ms(sim) -> list[float]:
     return [1e3 * b for b in best]
 
 
-def _kernel_timings(sim, integrate) -> dict:
+def _kernel_timings(sim) -> dict:
     """Seconds of each part of the step's launch (`Simulation.launch_step`) on the current
     configuration, evaluated with dt = 0 (nothing moves), each part launched alone, less the
     time of an empty launch (which the step pays once)."""
     n = sim.state.n
 
     def part(pairs: int, gather: int, drift: int) -> float:
-        return _timed(lambda: sim.launch_step(pairs, gather, drift, integrate.NO_DECAY, 0.0), 20)
+        return _timed(lambda: sim.launch_step(pairs, gather, drift, 0.0), 20)
     empty = part(0, 0, 0)
     return {"pair_forces": part(sim.nlist.n_pairs, 0, 0) - empty, "gather_and_kick": part(0, n, 0) - empty,
             "kick_drift": part(0, 0, n) - empty}
 
 
-def _profile(sim, step_s: float, integrate) -> dict:
+def _profile(sim, step_s: float) -> dict:
     """Milliseconds per step in each part of the full-model step, measured kernel by kernel."""
     steps_before, rebuilds_before = sim.steps, sim.rebuilds
-    parts = {k: 1e3 * v for k, v in _kernel_timings(sim, integrate).items()}
+    parts = {k: 1e3 * v for k, v in _kernel_timings(sim).items()}
     rebuild = _timed(sim.rebuild, 5, 3)
     per_step_rebuilds = (rebuilds_before - 1) / max(steps_before, 1)
     parts["neighbor_rebuild"] = 1e3 * rebuild * per_step_rebuilds

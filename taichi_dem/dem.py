@@ -26,7 +26,7 @@ from taichi_dem.config import Config
 from taichi_dem.contact_history import ContactHistory
 from taichi_dem.forces import (BondFields, PairBuffers, WallFields, bond_energies, gather, match_bonds, pair_forces,
                                pair_stiffnesses, wall_stiffnesses)
-from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, blocked_sum, count_nonzero, decay, fill_range,
+from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, Damping, blocked_sum, count_nonzero, fill_range,
                                   first_unhealthy, kinetic_energies, largest_net_force)
 from taichi_dem.measure import minimum_image
 from taichi_dem.model import BRIDGES, MODES, RIGID, SINGLE, ContactModel, Term
@@ -149,7 +149,8 @@ class Simulation:
     dt in ps; skin (nm) of the neighbour list; substrate at z = 0 when `substrate`; a `Plate`
     when given; background_damping (1/ps) damps velocities, and spins at rotational_damping
     (1/ps; NaN: the same rate); viscous (ag/ps) is a drag -viscous v on every particle
-    (`integrate.decay`). The three are attributes a scene may change between runs.
+    (`integrate.decay`). The three are attributes a scene may change between runs (of every
+    replica; `damping[r]`, an `integrate.Damping`, is replica r's own).
     `overlap_limit` (nm): a DEM overlap beyond it stops the run (default: the cores touch). `mode` "bridges" models the
     intact bonds of `bonds` as breakable sinter bridges of material and kinematics `bridges` (the
     bonds need not be given: then there are none), instead of the non-bonded laws or, when
@@ -161,7 +162,7 @@ class Simulation:
 
     Replicas (docs/dem.md, "Replicas"): `replicas`, the particle counts of R independent copies
     of a scene in `state`, one after the other (`snapshot.concatenate` builds such a state),
-    each with its own plate (`plate`: a sequence of R plates). They share the model, the time
+    each with its own plate (`plate`: a sequence of R plates) and damping. They share the model, the time
     step and the launches; no pair and no bond joins two of them, and each replica steps as it
     would alone with this model and time step, bit for bit. The diagnostics take a `replica`.
     """
@@ -198,9 +199,7 @@ class Simulation:
         self.bond_ranges = _bond_ranges(self.bonds.pairs[: self.bonds.n], self.ranges)
         self.break_log: list[dict[str, np.ndarray]] = []
         self.skin = float(skin)
-        self.background_damping = float(background_damping)
-        self.rotational_damping = math.nan
-        self.viscous = 0.0
+        self.damping = [Damping(float(background_damping)) for _ in self.ranges]  # per replica
         self.overlap_limit = model.core_contact_overlap if overlap_limit is None else float(overlap_limit)
         self.walls = (SUBSTRATE if substrate else 0) | (PLATE if self.plates else 0)
         walls = walls or WallsSection(plate=PlateWallSection(adhesion=True))
@@ -219,6 +218,7 @@ class Simulation:
         self.plate_fz_sum = fieldpool.field(self, "dem.plate_fz_sum", ti.f64, c)
         self.plate_sum_steps = [0] * len(self.ranges)  # per replica, since its last mean_plate_force
         self.plate_zv = fieldpool.field(self, "dem.plate_zv", ti.f64, fieldpool.rounded(len(self.ranges)), 2)
+        self.decay_rows = fieldpool.field(self, "dem.decay", ti.f64, fieldpool.rounded(len(self.ranges)), 3)
         self.scratch = fieldpool.field(self, "dem.scratch", ti.f64, c)
         self.xi_wall = fieldpool.field(self, "dem.xi_wall", backend.real, (c, 2), 3)
         self.theta_wall = fieldpool.field(self, "dem.theta_wall", backend.real, (c, 2), 3)
@@ -236,7 +236,8 @@ class Simulation:
         if len(self.ranges) > 1:
             self.nlist.set_replicas([b - a for a, b in self.ranges])
         self.walls_fields = WallFields(self.xi_wall, self.theta_wall, self.k_wall, self.sub_fz, self.plate_fz,
-                                       self.plate_fz_sum, self.hertz, self.plate_zv, self.nlist.replica)
+                                       self.plate_fz_sum, self.hertz, self.plate_zv, self.decay_rows,
+                                       self.nlist.replica)
         self.history = ContactHistory(self.nlist)
         self.pair_capacity = 0
         self.steps, self.time, self.rebuilds = 0, 0.0, 0
@@ -308,25 +309,43 @@ class Simulation:
         (`fused.fused_steps`), else one launch a step (`fused.step_launch`), rigid bodies by their
         scheme; the state is checked at every neighbour rebuild and, when `check`, at the end
         (callers stepping one step at a time may leave that to the rebuilds)."""
-        factors = decay(self.dt, self.background_damping, self.rotational_damping, self.viscous)
         limit = (0.5 * self.skin) ** 2
         self.last_overlap = -1.0
-        self._put_plates()
+        self._put_controls()
         if self.steps_per_launch > 1:
-            self._fused_run(int(steps), factors, limit)
+            self._fused_run(int(steps), limit)
         elif self.mode == RIGID:
-            self._rigid_run(int(steps), factors, limit)
+            self._rigid_run(int(steps), limit)
         else:
-            self._launched_run(int(steps), factors, limit)
+            self._launched_run(int(steps), limit)
         self._get_plates()
         if check:
             self.check()
 
-    def _put_plates(self) -> None:
-        """The plates' (z, v) onto the device, where the kernels move them."""
+    def _put_controls(self) -> None:
+        """The plates' (z, v) onto the device, where the kernels move them, and the replicas'
+        damping factors (`WallFields.decay`)."""
         if self.plates:
             self.plate_zv.from_numpy(fieldpool.padded([[p.z, p.v] for p in self.plates], self.plate_zv.shape[0],
                                                       np.float64))
+        rows = [list(d.factors(self.dt)) for d in self.damping]
+        self.decay_rows.from_numpy(fieldpool.padded(rows, self.decay_rows.shape[0], np.float64))
+
+    # the damping of a scene of one (of every replica when set)
+    background_damping = property(lambda self: self._damping("background"),
+                                  lambda self, v: self._set_damping("background", v))
+    rotational_damping = property(lambda self: self._damping("rotational"),
+                                  lambda self, v: self._set_damping("rotational", v))
+    viscous = property(lambda self: self._damping("viscous"), lambda self, v: self._set_damping("viscous", v))
+
+    def _damping(self, name: str) -> float:
+        """A damping attribute (`integrate.Damping`) of a scene of one."""
+        self._range(None)  # refuses a simulation of several replicas
+        return getattr(self.damping[0], name)
+
+    def _set_damping(self, name: str, value: float) -> None:
+        for d in self.damping:
+            setattr(d, name, float(value))
 
     def _get_plates(self) -> None:
         """The plates' heights back from the device."""
@@ -338,12 +357,12 @@ class Simulation:
         z = self.plate_zv.to_numpy()[: len(self.plates), 0]
         return np.repeat(z, [b - a for a, b in self.ranges]) if per_particle else z
 
-    def _fused_run(self, steps: int, factors: ti.Vector, limit: float) -> None:
+    def _fused_run(self, steps: int, limit: float) -> None:
         """Launches of up to steps_per_launch steps; one that stops at a drift past the skin is
         followed by a check and a rebuild, and the next launch resumes that step."""
         resume = 0
         while steps > 0:
-            done, resume, t = self._fused(min(steps, self.steps_per_launch), factors, limit, self.dt, resume)
+            done, resume, t = self._fused(min(steps, self.steps_per_launch), limit, self.dt, resume)
             steps -= int(done)
             self.steps += int(done)
             self.plate_sum_steps = [k + int(done) for k in self.plate_sum_steps]
@@ -352,25 +371,26 @@ class Simulation:
                 self.check()
                 self.rebuild()
 
-    def _launched_run(self, steps: int, factors: ti.Vector, limit: float) -> None:
+    def _launched_run(self, steps: int, limit: float) -> None:
         """The first drift (and plate move), then per step one launch: its forces and the next
         step's plate move and drift."""
         if steps <= 0:
             return
         n = self.state.n
-        moved = self.launch_step(0, 0, n, factors, self.dt)
+        moved = self.launch_step(0, 0, n, self.dt)
         for k in range(steps):
             if not moved <= limit:  # also when NaN
                 self.check()
                 self.rebuild()
             last = k == steps - 1
-            moved = self.launch_step(self.nlist.n_pairs, n, 0 if last else n, factors, self.dt)
+            moved = self.launch_step(self.nlist.n_pairs, n, 0 if last else n, self.dt)
             self.plate_sum_steps = [m + 1 for m in self.plate_sum_steps]
             self.steps += 1
             self.time += self.dt
 
-    def _rigid_run(self, steps: int, factors: ti.Vector, limit: float) -> None:
+    def _rigid_run(self, steps: int, limit: float) -> None:
         """The rigid scheme's steps: its first half, a rebuild when due, the forces, its second half."""
+        factors = self.damping[0].factors(self.dt)  # rigid bodies: a scene of one
         for _ in range(steps):
             if self.plates:
                 fused.plates_kernel(self.walls_fields, len(self.plates), self.dt)
@@ -383,20 +403,20 @@ class Simulation:
             self.steps += 1
             self.time += self.dt
 
-    def _fused(self, k: int, factors: ti.Vector | tuple, limit: float, dt: float, resume: int) -> tuple[float, ...]:
+    def _fused(self, k: int, limit: float, dt: float, resume: int) -> tuple[float, ...]:
         """`fused.fused_steps` of this simulation: (steps done, stopped at a drift, time)."""
         return fused.fused_steps(k, self.steps, self.state.n, self.nlist.n_pairs, len(self.plates),
-                                 *self._step_fields(), self.time, dt, factors, limit, int(resume),
+                                 *self._step_fields(), self.time, dt, limit, int(resume),
                                  *self._step_switches())
 
-    def launch_step(self, n_pairs: int, n_gather: int, n_drift: int, factors: ti.Vector | tuple, dt: float) -> float:
+    def launch_step(self, n_pairs: int, n_gather: int, n_drift: int, dt: float) -> float:
         """`fused.step_launch` of this simulation: the forces of the first n_pairs pairs, the gather
         and second half kick of the first n_gather particles, then (when n_drift > 0) the plates
         moved and the first half kick and drift of the first n_drift, over dt (0: evaluate only);
         the largest squared displacement (nm^2) since the list was built. The pieces of a step,
         for `run` and for benchmarks."""
         return fused.step_launch(n_pairs, n_gather, n_drift, len(self.plates) if n_drift else 0, self.steps,
-                                 *self._step_fields(), dt, factors, *self._step_switches())
+                                 *self._step_fields(), dt, *self._step_switches())
 
     def _step_fields(self) -> tuple:
         """The stepping kernels' fields, in their order."""
@@ -415,13 +435,13 @@ class Simulation:
         histories (they advance by v dt only in a step): at set-up and after editing the state.
         Spheres: the stepping kernel with dt = 0 (which moves nothing), so no other kernel is
         compiled for it."""
-        self._put_plates()
+        self._put_controls()
         if self.steps_per_launch > 1:
-            self._fused(1, NO_DECAY, math.inf, 0.0, 1)
+            self._fused(1, math.inf, 0.0, 1)
         elif self.mode == RIGID:
             self._forces(kick=False, advance=False)
         else:
-            self.launch_step(self.nlist.n_pairs, self.state.n, 0, NO_DECAY, 0.0)
+            self.launch_step(self.nlist.n_pairs, self.state.n, 0, 0.0)
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list (and its column index), carrying the contact history over."""
@@ -458,7 +478,7 @@ class Simulation:
         """The rigid scheme's forces and torques of the current positions, the contact histories
         advanced by a step (when `advance`), then (when `kick`) its second half kick."""
         self.pair_kernel(advance=advance)
-        self.gather_kernel(decay, kick, advance=advance)
+        self.gather_kernel(kick, advance=advance)
         self.scheme.after_forces(self, decay, kick)
 
     def pair_kernel(self, terms: int | None = None, advance: bool = True) -> None:
@@ -469,15 +489,15 @@ class Simulation:
                     self.overlap, self.steps, self.model_fields, self.dt if advance else 0.0,
                     m.terms if terms is None else terms, self.mode, self.bond_options, active_backend().compensated)
 
-    def gather_kernel(self, decay: ti.Vector | tuple = NO_DECAY, kick: bool = True, terms: int | None = None,
-                      advance: bool = True) -> None:
-        """Per-particle sums with the walls, and (when `kick`) the second half kick."""
+    def gather_kernel(self, kick: bool = True, terms: int | None = None, advance: bool = True) -> None:
+        """Per-particle sums with the walls, and (when `kick`) the second half kick (damped by
+        the factors `run` put on the device)."""
         s, nl, m = self.state, self.nlist, self.model
         gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.pair_buffers, s.fields(), self.walls_fields,
                self.force, self.torque, self.overlap, self.model_fields,
                m.terms if terms is None else terms, self.sub_terms if terms is None else terms & self.sub_terms,
                self.plate_terms if terms is None else terms & self.plate_terms, self.walls, self.wall_models,
-               self.dt if advance else 0.0, self.dt if kick else 0.0, decay, active_backend().compensated)
+               self.dt if advance else 0.0, self.dt if kick else 0.0, active_backend().compensated)
 
     # --- diagnostics (of one replica, or of a scene of one) ---------------------------------
     def _range(self, replica: int | None, bonds: bool = False) -> tuple[int, int]:
@@ -626,8 +646,7 @@ class Simulation:
 
     # --- checkpoints ------------------------------------------------------------------------
     _STATE_FIELDS = ("force", "torque", "sub_fz", "plate_fz", "plate_fz_sum", "xi_wall", "theta_wall", "overlap")
-    _STATE_SCALARS = ("steps", "time", "rebuilds", "last_overlap", "plate_sum_steps", "background_damping",
-                      "rotational_damping", "viscous")
+    _STATE_SCALARS = ("steps", "time", "rebuilds", "last_overlap", "plate_sum_steps")
 
     def save_state(self) -> dict[str, np.ndarray]:
         """Everything the integrator carries from one step to the next, as arrays (docs/dem.md,
@@ -651,6 +670,7 @@ class Simulation:
         out["bonds.breaks_read"] = np.array(self.bonds.breaks_read)
         for name in self._STATE_SCALARS:
             out[f"sim.{name}"] = np.array(getattr(self, name))
+        out["damping"] = np.array([[d.background, d.rotational, d.viscous] for d in self.damping])
         if self.plates:
             out["plate"] = np.array([[p.z, p.v, p.force] for p in self.plates])
         for key, value in self._break_rows().items():
@@ -682,6 +702,7 @@ class Simulation:
         for name in self._STATE_SCALARS:
             value = saved[f"sim.{name}"]
             setattr(self, name, np.atleast_1d(value).tolist() if name == "plate_sum_steps" else value.item())
+        self.damping = [Damping(*map(float, row)) for row in saved["damping"]]
         for plate, (z, v, force) in zip(self.plates, saved["plate"].reshape(-1, 3) if self.plates else ()):
             plate.z, plate.v, plate.force = float(z), float(v), float(force)
         logged = unprefixed("break_log", saved)

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import taichi as ti
 from taichi.lang.field import Field
 
-from taichi_dem.integrate import DecayT, half_kick
+from taichi_dem.integrate import half_kick
 from taichi_dem.model import BRIDGES, RIGID
 from taichi_dem.neighbors import find_pair, separation
 from taichi_dem.physics import hertz, hertz_wall, registry, rolling, tangential
@@ -54,8 +54,9 @@ class WallFields(NamedTuple):
     """Per particle and wall (0 substrate, 1 plate): tangential and rolling history; per particle
     k_n against a wall, its z force on the substrate and on the plate, and the latter's running sum;
     per wall the Hertz wall's material (`hertz_wall.HertzWallT`, used where its model is HERTZ);
-    per replica its plate's (z, v) (nm, nm/ps; `plates`, f64) and per particle its replica
-    (`replica`, i32: 0 in a scene of one)."""
+    per replica its plate's (z, v) (nm, nm/ps; `plates`, f64) and its half kicks' damping
+    factors (`decay`, `integrate.DecayT`), and per particle its replica (`replica`, i32: 0 in a
+    scene of one)."""
 
     xi: Field
     theta: Field
@@ -65,6 +66,7 @@ class WallFields(NamedTuple):
     plate_fz_sum: Field
     hertz: Field
     plates: Field
+    decay: Field
     replica: Field
 
 
@@ -348,11 +350,11 @@ def gather(n: ti.i32, row_start: ti.template(), col_start: ti.template(), col_it
            L: ti.template(), S: ti.template(), W: ti.template(), force: ti.template(), torque: ti.template(),
            deepest: ti.template(), M: ti.template(), terms: ti.template(),
            sub_terms: ti.template(), plate_terms: ti.template(), walls: ti.template(), models: ti.template(),
-           dt: ti.f64, kick_dt: ti.f64, decay: DecayT, compensated: ti.template()):
+           dt: ti.f64, kick_dt: ti.f64, compensated: ti.template()):
     """`gather_particle` of every particle, in parallel."""
     for i in range(n):
         gather_particle(i, row_start, col_start, col_items, L, S, W, force, torque, deepest, M,
-                        terms, sub_terms, plate_terms, walls, models, dt, kick_dt, decay, compensated)
+                        terms, sub_terms, plate_terms, walls, models, dt, kick_dt, compensated)
 
 
 @ti.func
@@ -360,14 +362,15 @@ def gather_particle(i, row_start: ti.template(), col_start: ti.template(), col_i
                     L: ti.template(), S: ti.template(), W: ti.template(), force: ti.template(), torque: ti.template(),
                     deepest: ti.template(), M: ti.template(), terms: ti.template(),
                     sub_terms: ti.template(), plate_terms: ti.template(), walls: ti.template(), models: ti.template(),
-                    dt, kick_dt, decay, compensated: ti.template()):
+                    dt, kick_dt, compensated: ti.template()):
     """Force and torque of particle i: its pair contributions in list order, then the substrate
     (z = 0) and its replica's plate (at W.plates[r] = (z, v)) when `walls` has them, each of its
     model (`models`: the substrate's | the plate's << 1, hertz_wall.PAIR or HERTZ) with its terms
     (`sub_terms`, `plate_terms`), the wall histories advanced by dt; W.sub_fz[i] and
     W.plate_fz[i] get the z force of particle i on the substrate and on the plate, and
     W.plate_fz_sum[i] accumulates the latter. Ends with the second half kick of the velocity-Verlet
-    step over kick_dt (`integrate.half_kick`; 0: none), which saves a launch."""
+    step over kick_dt (`integrate.half_kick`, damped by the replica's W.decay; 0: none), which saves a
+    launch."""
     f = ti.Vector([0.0, 0.0, 0.0])
     t = ti.Vector([0.0, 0.0, 0.0])
     z = S.pos[i][2]
@@ -400,7 +403,8 @@ def gather_particle(i, row_start: ti.template(), col_start: ti.template(), col_i
             _record_overlap(deepest, dw)
     force[i] = f
     torque[i] = t
-    half_kick(i, S.vel, S.omega, force, torque, S.mass, S.inertia, S.flags, kick_dt, decay)
+    if kick_dt != 0.0:  # damped by its replica's factors
+        half_kick(i, S.vel, S.omega, force, torque, S.mass, S.inertia, S.flags, kick_dt, W.decay[W.replica[i]])
 
 
 @ti.kernel

@@ -27,7 +27,7 @@ fusing pays there).
 import taichi as ti
 
 from taichi_dem.forces import gather_particle, pair_force
-from taichi_dem.integrate import DecayT, kick_drift_particle
+from taichi_dem.integrate import kick_drift_particle
 from taichi_dem.model import RIGID
 
 MAX_PARTICLES = 2000  # the largest scene `steps_per_launch` fuses on a CPU (benchmarks/dem.py, small scenes)
@@ -64,25 +64,27 @@ def step_launch(n_pairs: ti.i32, n_gather: ti.i32, n_drift: ti.i32, n_plates: ti
                 box: ti.types.vector(3, ti.f64), L: ti.template(), B: ti.template(), W: ti.template(),
                 force: ti.template(), torque: ti.template(), deepest: ti.template(), M: ti.template(),
                 row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
-                pos_at_build: ti.template(), dt: ti.f64, decay: DecayT,
+                pos_at_build: ti.template(), dt: ti.f64,
                 terms: ti.template(), sub_terms: ti.template(), plate_terms: ti.template(), walls: ti.template(),
                 models: ti.template(), mode: ti.template(), options: ti.template(),
                 compensated: ti.template()) -> ti.f64:
     """The pair forces of the first n_pairs pairs (step number `step`), the gather and second
     half kick of the first n_gather particles (against the plates W.plates), the first n_plates
     plates moved, then the first half kick and drift of the first n_drift particles, each a
-    parallel loop, over the step dt (0: evaluate the forces only, nothing moves); returns the
-    largest squared displacement (nm^2) of a drifted particle since the list was built."""
+    parallel loop, over the step dt (0: evaluate the forces only, nothing moves; the half kicks
+    damped by the particle's replica's W.decay); returns the largest squared displacement (nm^2)
+    of a drifted particle since the list was built."""
     for p in range(n_pairs):
         pair_force(p, S, box, L, B, deepest, step, M, dt, terms, mode, options, compensated)
     for i in range(n_gather):
         gather_particle(i, row_start, col_start, col_items, L, S, W, force, torque, deepest, M,
-                        terms, sub_terms, plate_terms, walls, models, dt, dt, decay, compensated)
+                        terms, sub_terms, plate_terms, walls, models, dt, dt, compensated)
     advance_plates(W, n_plates, dt)
     moved = ti.cast(0.0, ti.f64)
     for i in range(n_drift):
         ti.atomic_max(moved, kick_drift_particle(i, S.pos, S.pos_lo, S.vel, S.omega, force, torque, S.mass,
-                                                 S.inertia, S.flags, dt, decay, pos_at_build, compensated))
+                                                 S.inertia, S.flags, dt, W.decay[W.replica[i]], pos_at_build,
+                                                 compensated))
     return moved
 
 
@@ -91,12 +93,13 @@ def fused_steps(k: ti.i32, step0: ti.i32, n: ti.i32, n_pairs: ti.i32, n_plates: 
                 box: ti.types.vector(3, ti.f64), L: ti.template(), B: ti.template(), W: ti.template(),
                 force: ti.template(), torque: ti.template(), deepest: ti.template(), M: ti.template(),
                 row_start: ti.template(), col_start: ti.template(), col_items: ti.template(),
-                pos_at_build: ti.template(), time: ti.f64, dt: ti.f64, decay: DecayT, limit: ti.f64,
+                pos_at_build: ti.template(), time: ti.f64, dt: ti.f64, limit: ti.f64,
                 resume: ti.i32, terms: ti.template(), sub_terms: ti.template(),
                 plate_terms: ti.template(), walls: ti.template(), models: ti.template(), mode: ti.template(),
                 options: ti.template(), compensated: ti.template()) -> StepsT:
     """Up to k velocity-Verlet steps from step number step0 at time `time` (ps), the first
-    n_plates plates (W.plates) moving at their velocities; stops early when a drift moves a
+    n_plates plates (W.plates) moving at their velocities, each particle damped by its
+    replica's W.decay; stops early when a drift moves a
     particle more than sqrt(limit) (nm; or gives a NaN) from its position at the list's build.
     With `resume` the first step's plate move and drift are already made (the launch before
     stopped there). Returns (whole steps done, 1 when it stopped so, the time after the whole
@@ -110,7 +113,7 @@ def fused_steps(k: ti.i32, step0: ti.i32, n: ti.i32, n_pairs: ti.i32, n_plates: 
             advance_plates(W, n_plates, dt)
             for i in range(n):
                 d2 = kick_drift_particle(i, S.pos, S.pos_lo, S.vel, S.omega, force, torque, S.mass, S.inertia,
-                                         S.flags, dt, decay, pos_at_build, compensated)
+                                         S.flags, dt, W.decay[W.replica[i]], pos_at_build, compensated)
                 if not d2 <= limit:
                     drifted = 1
         first = 0
@@ -119,7 +122,7 @@ def fused_steps(k: ti.i32, step0: ti.i32, n: ti.i32, n_pairs: ti.i32, n_plates: 
                 pair_force(p, S, box, L, B, deepest, step0 + done, M, dt, terms, mode, options, compensated)
             for i in range(n):
                 gather_particle(i, row_start, col_start, col_items, L, S, W, force, torque, deepest, M,
-                                terms, sub_terms, plate_terms, walls, models, dt, dt, decay, compensated)
+                                terms, sub_terms, plate_terms, walls, models, dt, dt, compensated)
             done += 1
             t += dt
     return StepsT([ti.cast(done, ti.f64), ti.cast(drifted, ti.f64), t])

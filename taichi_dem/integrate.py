@@ -18,6 +18,7 @@ forces) run over fixed blocks in a fixed order, so they do not depend on thread 
 Kernel units (nm, ps, ag).
 """
 import math
+from dataclasses import dataclass
 
 import taichi as ti
 
@@ -35,6 +36,21 @@ def decay(dt: float, rate: float, rotational: float, drag: float) -> ti.Vector:
 
 
 NO_DECAY = (1.0, 1.0, 0.0)
+
+
+@dataclass
+class Damping:
+    """The damping of one replica (of a scene of one: the scene's), as a scene sets it between
+    runs: background rate zeta (1/ps) on velocities, `rotational` zeta_r on spins (NaN: zeta),
+    drag gamma `viscous` (ag/ps) per particle."""
+
+    background: float = 0.0
+    rotational: float = math.nan
+    viscous: float = 0.0
+
+    def factors(self, dt: float) -> ti.Vector:
+        """The half kicks' `DecayT` of a step dt (ps)."""
+        return decay(dt, self.background, self.rotational, self.viscous)
 
 
 @ti.func

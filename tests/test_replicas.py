@@ -11,6 +11,7 @@ from taichi_dem.config import validate_config
 
 CONFIG = validate_config({})  # every pair law of the humid default, pair-law walls with adhesion
 SPEEDS = (50.0, 30.0, 50.0)  # m/s, each replica's plate coming down
+DAMPINGS = ((1e-4, float("nan"), 0.0), (0.0, 0.0, 1e-3), (2e-4, 0.0, 0.0))  # zeta, zeta_r (1/ps), gamma (ag/ps)
 
 
 @functools.cache
@@ -87,9 +88,11 @@ def assert_same(a: dict, b: dict) -> None:
 @pytest.mark.parametrize("k", ["auto", 1])
 def test_each_replica_steps_as_the_scene_alone_bit_for_bit(backend, k):
     """Three films (two seeds, one perturbed copy) pressed by plates at their own speeds until
-    bridges break, in uneven runs: every replica's particles, bridges, breaks, plate and
-    diagnostics equal those of its film stepped alone, all steps in one launch (auto) and one
-    step per launch."""
+    bridges break, in uneven runs, each damped its own way after the second run (as a scene's
+    phases set it): every replica's particles, bridges, breaks, plate and diagnostics equal
+    those of its film stepped alone, all steps in one launch (auto) and one step per launch."""
+    from taichi_dem.integrate import Damping
+
     snaps = films()
     model, bridges, dt = model_and_step(snaps)
     together = simulation(snaps, model, bridges, dt, k)
@@ -99,7 +102,11 @@ def test_each_replica_steps_as_the_scene_alone_bit_for_bit(backend, k):
     replica = np.repeat(np.arange(3), [s.n for s in snaps])
     assert (replica[pairs[:, 0]] == replica[pairs[:, 1]]).all()  # no pair joins two replicas
     assert sum(a.nlist.n_pairs for a in alone) <= together.nlist.n_pairs
-    for run in (3, 700, 1, 2296):
+    for k_run, run in enumerate((3, 700, 1, 2296)):
+        if k_run == 2:
+            together.damping = [Damping(*d) for d in DAMPINGS]
+            for sim, d in zip(alone, DAMPINGS):
+                sim.damping = [Damping(*d)]
         for sim in (together, *alone):
             sim.run(run)
     assert together.rebuilds >= 2 and sum(a.broken_bridges() for a in alone) >= 1

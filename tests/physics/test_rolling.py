@@ -39,8 +39,9 @@ class Torqued(Simulation):
     def run(self, steps: int, check: bool = True) -> None:
         s = self.state
         factors = decay(self.dt, self.background_damping, self.rotational_damping, self.viscous)
+        self._put_controls()
         for _ in range(steps):
-            if not self.launch_step(0, 0, s.n, factors, self.dt) <= (0.5 * self.skin) ** 2:
+            if not self.launch_step(0, 0, s.n, self.dt) <= (0.5 * self.skin) ** 2:
                 self.rebuild()
             self._torqued_forces(factors, self.dt)
             self.steps += 1
