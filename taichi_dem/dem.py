@@ -12,6 +12,7 @@ run-away overlap or an intact bridge beyond the neighbour cutoff stops the run w
 `InstabilityError` that names the particle and what to change. Kernel units (nm, ps, ag).
 """
 import dataclasses
+import functools
 import logging
 import math
 from collections.abc import Sequence
@@ -45,7 +46,12 @@ log = logging.getLogger(__name__)
 
 
 class InstabilityError(RuntimeError):
-    """The integration became unstable; the message says where and what to change."""
+    """The integration became unstable; the message says where and what to change. `replica`:
+    the replica it happened in, where one particle shows it (None: not known)."""
+
+    def __init__(self, message: str, replica: int | None = None):
+        super().__init__(message)
+        self.replica = replica
 
 
 class OverlapError(ValueError):
@@ -241,6 +247,7 @@ class Simulation:
         self.history = ContactHistory(self.nlist)
         self.pair_capacity = 0
         self.steps, self.time, self.rebuilds = 0, 0.0, 0
+        self.checked_step = -1
         self.overlap[None] = -1.0
         self.last_overlap = -1.0
         self.rebuild()
@@ -529,6 +536,43 @@ class Simulation:
         start, count = self._range(replica, bonds=True)
         return int((~self.bonds.intact()[start:start + count]).sum())
 
+    def positions(self, replica: int | None = None) -> np.ndarray:
+        """(n, 3) positions (nm, f64) of a replica's particles."""
+        start, count = self._range(replica)
+        return self.state.positions()[start:start + count]
+
+    def radii(self, replica: int | None = None) -> np.ndarray:
+        """(n,) nominal radii (nm, f64) of a replica's particles."""
+        start, count = self._range(replica)
+        return self.state.radius.to_numpy()[start:start + count].astype(np.float64)
+
+    def forces(self, replica: int | None = None) -> np.ndarray:
+        """(n, 3) net forces (ag nm/ps^2, f64) on a replica's particles in the last evaluation."""
+        start, count = self._range(replica)
+        return self.force.to_numpy()[start:start + count].astype(np.float64)
+
+    def touching(self, factor: float, replica: int | None = None) -> np.ndarray:
+        """(M, 2) listed pairs of a replica closer than factor x (R_i + R_j), numbered as in its
+        own snapshot (`NeighborList.touching`)."""
+        start, count = self._range(replica)
+        pairs = self.nlist.touching(self.state, factor)
+        return pairs[(pairs[:, 0] >= start) & (pairs[:, 0] < start + count)] - start
+
+    def intact(self, replica: int | None = None) -> np.ndarray:
+        """(B,) intact flags of a replica's bridges."""
+        first, count = self._range(replica, bonds=True)
+        return self.bonds.intact()[first:first + count]
+
+    def bond_columns(self, names: Sequence[str], replica: int | None = None) -> dict[str, np.ndarray]:
+        """Columns `names` of a replica's bridges (`BondTable.data`, kernel units, f64)."""
+        first, count = self._range(replica, bonds=True)
+        return {k: getattr(self.bonds.data, k).to_numpy()[first:first + count].astype(np.float64) for k in names}
+
+    def replica(self, r: int) -> "ReplicaView":
+        """Replica r as a scene drives it (r = 0 for a scene of one)."""
+        self._range(r)
+        return ReplicaView(self, r)
+
     def _break_rows(self) -> dict[str, np.ndarray]:
         """The break log as one set of columns (kernel units)."""
         return {k: np.concatenate([r[k] for r in self.break_log]) for k in self.break_log[0]} if self.break_log \
@@ -607,8 +651,11 @@ class Simulation:
         """Particle i as a message names it: its index, and in replicas the replica and its index there."""
         if len(self.ranges) == 1:
             return str(i)
-        r = next(k for k, (a, b) in enumerate(self.ranges) if a <= i < b)
+        r = self._replica_of(i)
         return f"{i - self.ranges[r][0]} of replica {r}"
+
+    def _replica_of(self, i: int) -> int:
+        return next(k for k, (a, b) in enumerate(self.ranges) if a <= i < b)
 
     def max_overlap_seen(self) -> float:
         """Largest DEM overlap (nm) in the last `run` (negative: no contact)."""
@@ -624,7 +671,8 @@ class Simulation:
         if bad_value < s.n:
             raise InstabilityError(
                 f"particle {self._which(bad_value)} has a NaN or infinite position or velocity {where}; the "
-                "integration is unstable: use dem.time_step = \"auto\" or a smaller dem.time_step_safety")
+                "integration is unstable: use dem.time_step = \"auto\" or a smaller dem.time_step_safety",
+                self._replica_of(bad_value))
         if outside < s.n:
             z = float(s.pos[outside][2])
             z_high = self._plate_heights()[outside] if self.plates else float(s.box[2])
@@ -632,7 +680,7 @@ class Simulation:
                 f"particle {self._which(outside)} left the box {where}: z = {z * 1e-9:.4g} m outside "
                 f"[{z_low * 1e-9:.4g}, {z_high * 1e-9:.4g}] m; the contacts pushed it through a wall or out of the "
                 "film: use a smaller "
-                "time step (dem.time_step_safety) or a slower plate")
+                "time step (dem.time_step_safety) or a slower plate", self._replica_of(outside))
         self._collect_breaks()
         worst = float(self.overlap[None])
         self.last_overlap = max(self.last_overlap, worst)
@@ -643,6 +691,13 @@ class Simulation:
                 "(the particle cores interpenetrate): use a smaller time step (dem.time_step_safety), a slower "
                 "plate or a lower target pressure, or raise dem.max_overlap")
         self.overlap[None] = -1.0
+        self.checked_step = self.steps
+
+    def check_once(self) -> None:
+        """`check`, unless the state was checked at this step already (the replicas' scenes each
+        ask for it at the same steps)."""
+        if self.checked_step != self.steps:
+            self.check()
 
     # --- checkpoints ------------------------------------------------------------------------
     _STATE_FIELDS = ("force", "torque", "sub_fz", "plate_fz", "plate_fz_sum", "xi_wall", "theta_wall", "overlap")
@@ -733,6 +788,43 @@ class Simulation:
         self.state.flags.from_numpy(flags)
         if self.plates:
             self.plates[replica].v = 0.0
+
+
+class ReplicaView:
+    """Replica r of a simulation as a scene drives it (docs/dem.md, "Replicas"): the simulation's
+    diagnostics and reads of r (`OWN`, each with replica=r), its plate and damping, and what all
+    replicas share (`SHARED`: the step count, time, time step, model). A scene drives a scene of
+    one through `Simulation.replica(0)` the same way."""
+
+    OWN = frozenset({"kinetic_energy", "bond_energy", "broken_bridges", "breaks", "wall_forces", "mean_plate_force",
+                     "force_balance", "snapshot", "positions", "radii", "forces", "touching", "intact",
+                     "bond_columns"})
+    SHARED = frozenset({"steps", "time", "dt", "model", "rebuilds", "steps_per_launch", "describe_model", "bparams",
+                        "bond_options"})
+
+    def __init__(self, sim: Simulation, replica: int):
+        self.sim, self.index = sim, replica
+
+    def __getattr__(self, name: str):
+        if name in ReplicaView.OWN:
+            return functools.partial(getattr(self.sim, name), replica=self.index)
+        if name in ReplicaView.SHARED:
+            return getattr(self.sim, name)
+        raise AttributeError(f"a replica's view has no {name!r}")
+
+    @property
+    def plate(self) -> Plate | None:
+        return self.sim.plates[self.index] if self.sim.plates else None
+
+    viscous = property(lambda self: self.sim.damping[self.index].viscous,
+                       lambda self, value: setattr(self.sim.damping[self.index], "viscous", float(value)))
+    background_damping = property(lambda self: self.sim.damping[self.index].background,
+                                  lambda self, value: setattr(self.sim.damping[self.index], "background",
+                                                              float(value)))
+
+    def check(self) -> None:
+        """The state's check (`Simulation.check_once`: once a step for all replicas)."""
+        self.sim.check_once()
 
 
 def _ranges(counts: Sequence[int], n: int) -> list[tuple[int, int]]:

@@ -15,14 +15,17 @@ With compaction.control = "displacement" the same four phases drive the plate in
 by the travel (or to the final height) at plate_speed, still for hold_time, withdrawn (lifted at
 withdraw_speed, or removed), then the relaxation; one run, its target pressure NaN.
 
-Every loop of the phases ends at a safe point, where a checkpoint (`taichi_dem.checkpoint`) holds
-all the protocol needs to go on: a resumed compaction gives the result of an uninterrupted one,
-bit for bit. Kernel units inside, SI in the results.
+Several films compact at once as replicas of one simulation (`compact_replicas`, docs/dem.md
+"Replicas"): each film's protocol is a generator on its own replica, and a driver steps them
+together, each exactly as alone. Between any two of the driver's advances a checkpoint
+(`taichi_dem.checkpoint`) holds all the protocols need to go on: a resumed compaction gives the
+result of an uninterrupted one, bit for bit. Kernel units inside, SI in the results.
 """
 import json
 import math
 import time
 from dataclasses import dataclass, field
+from collections.abc import Generator, Sequence
 from typing import Any, Callable
 
 import numpy as np
@@ -31,10 +34,10 @@ from taichi_dem.measure import film_extent, film_height
 from taichi_dem import interrupts
 from taichi_dem.checkpoint import Checkpoints, prefixed, safe_point, unprefixed
 from taichi_dem.config import Config
-from taichi_dem.dem import InstabilityError, Simulation, simulation_for, viscous_drag
+from taichi_dem.dem import InstabilityError, simulation_for, viscous_drag
 from taichi_dem.physics.walls import Plate
 from taichi_dem.scenes import SceneFailure, failed_snapshot
-from taichi_dem.scenes.frames import CONTACT_FACTOR, Frame, FrameSink, advance
+from taichi_dem.scenes.frames import CONTACT_FACTOR, Frame, FrameSink
 from taichi_dem.scenes.relax import at_rest
 from taichi_dem.snapshot import Snapshot, snapshot_arrays, snapshot_from_arrays
 from taichi_dem.units import Dim, to_kernel, to_si
@@ -67,24 +70,32 @@ def compact(snap: Snapshot, config: Config, progress: Progress | None = None,
     """Run the protocol for every pressure of compaction.pressures (a series), from the stage's
     checkpoint when `checkpoints` holds one, writing checkpoints as it goes; `frames` gets the
     film at its intervals, at the start and at the end of each pressure (`scenes.frames`)."""
+    return compact_replicas([snap], config, progress, checkpoints, [frames])[0]
+
+
+def compact_replicas(snaps: Sequence[Snapshot], config: Config, progress: Progress | None = None,
+                     checkpoints: Checkpoints | None = None,
+                     frames: Sequence[FrameSink | None] | None = None) -> list[list[CompactionResult]]:
+    """`compact` of R films at once, as replicas of one simulation (docs/dem.md, "Replicas"):
+    per pressure one simulation of all R, each film's protocol on its own replica (its plate,
+    servo, damping, records and frames, `frames[r]`), all stepped together to the nearest step
+    one of them asks for; a film whose protocol is over is frozen while the others go on. Each
+    film's results equal those of `compact` of it alone with the ensemble's time step and model
+    (the same when the films share their radii: perturbed copies). Returns per film its
+    results per pressure. A failure (`SceneFailure`) names the replica."""
     cfg = config.compaction
     targets = cfg.pressures if cfg.control == "force" else (math.nan,)
+    sinks = list(frames) if frames is not None else [None] * len(snaps)
     saved = checkpoints.load() if checkpoints is not None else None
-    out = [] if saved is None else [_done_result(saved[0], saved[1], k) for k in range(saved[1]["done"])]
+    out: list[list[CompactionResult]] = [[] for _ in snaps]
+    if saved is not None:
+        out = [[_done_result(saved[0], saved[1], r, k) for k in range(saved[1]["done"])] for r in range(len(snaps))]
     with interrupts.deferred():
-        for k in range(len(out), len(targets)):
-            start = out[-1].snapshot if cfg.series == "sequential" and out else snap
-
-            def part(fraction: float, text: str, k: int = k) -> None:
-                if progress is not None:
-                    progress((k + fraction) / len(targets), text)
-            protocol = _Protocol(start, config, k, targets[k], part, checkpoints, out, frames)
-            try:
-                out.append(protocol.run(saved if saved is not None and saved[1]["index"] == k else None))
-            except (InstabilityError, CompactionError) as exc:
-                if not hasattr(protocol, "sim"):  # failed while setting up: nothing ran
-                    raise
-                raise protocol.failure(exc) from None
+        for k in range(len(out[0]), len(targets)):
+            starts = [done[-1].snapshot if cfg.series == "sequential" and done else s for s, done in zip(snaps, out)]
+            ensemble = _Ensemble(starts, config, k, targets[k], progress, checkpoints, out, sinks, len(targets))
+            for done, result in zip(out, ensemble.run(saved if saved is not None and saved[1]["index"] == k else None)):
+                done.append(result)
     return out
 
 
@@ -93,11 +104,20 @@ def series_columns(tables: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]
     return {k: np.concatenate([np.asarray(t[k]) for t in tables]) for k in tables[0]}
 
 
-def _done_result(arrays: dict[str, np.ndarray], meta: dict, k: int) -> CompactionResult:
-    """Pressure k of a series, completed before the checkpoint was written."""
-    return CompactionResult(snapshot_from_arrays(unprefixed(f"done{k}.snapshot", arrays), f"checkpoint, pressure {k}"),
-                            meta["done_results"][k], unprefixed(f"done{k}.records", arrays),
-                            unprefixed(f"done{k}.breaks", arrays))
+def _done_result(arrays: dict[str, np.ndarray], meta: dict, r: int, k: int) -> CompactionResult:
+    """Film r's pressure k of a series, completed before the checkpoint was written."""
+    return _result_from(arrays, f"r{r}.done{k}", meta["done_results"][r][k], f"checkpoint, film {r}, pressure {k}")
+
+
+def _result_arrays(prefix: str, result: CompactionResult) -> dict[str, np.ndarray]:
+    """A completed pressure's arrays in a checkpoint (its results go into the meta)."""
+    return {**prefixed(f"{prefix}.snapshot", snapshot_arrays(result.snapshot)),
+            **prefixed(f"{prefix}.records", result.records), **prefixed(f"{prefix}.breaks", result.breaks)}
+
+
+def _result_from(arrays: dict[str, np.ndarray], prefix: str, results: dict, where: str) -> CompactionResult:
+    return CompactionResult(snapshot_from_arrays(unprefixed(f"{prefix}.snapshot", arrays), where), results,
+                            unprefixed(f"{prefix}.records", arrays), unprefixed(f"{prefix}.breaks", arrays))
 
 
 def _json(value: Any) -> Any:
@@ -105,39 +125,183 @@ def _json(value: Any) -> Any:
     return json.loads(json.dumps(value, default=lambda v: v.tolist()))
 
 
+def _plate_start(snap: Snapshot, cfg) -> float:
+    """The plate's start (nm): compaction.plate_start, or start_gap above the highest particle top."""
+    if cfg.plate_start is not None:
+        return to_kernel(cfg.plate_start, Dim.LENGTH)
+    return float(np.max(snap.pos[:, 2] + snap.radius)) * 1e9 + to_kernel(cfg.start_gap, Dim.LENGTH)
+
+
+@dataclass
+class _Ensemble:
+    """One pressure for R films: their simulation (replicas; one film: a scene of one), each
+    film's `_Protocol` on its replica, and the driver that steps them together; `done`: per film
+    the series' pressures completed before this one (they go into its checkpoints)."""
+
+    snaps: list[Snapshot]
+    config: Config
+    index: int
+    pressure: float
+    progress: Progress | None
+    checkpoints: Checkpoints | None
+    done: list[list[CompactionResult]]
+    frames: list[FrameSink | None]
+    n_targets: int
+
+    def run(self, saved: tuple[dict[str, np.ndarray], dict] | None = None) -> list[CompactionResult]:
+        """Every film's protocol from its start, or from a checkpoint of them (`Checkpoints.load`).
+
+        The driver: each protocol yields the steps it asks for next (`_Protocol.steps`); the
+        simulation advances all replicas by the fewest any live one asks for, so each gets exactly
+        its own stops; a protocol that returns is frozen. Between two advances every protocol is
+        somewhere in an advance of its own (`_Protocol.pending` steps to go): a checkpoint may be
+        written there, and a resumed protocol goes on inside that advance."""
+        t0 = time.perf_counter()
+        cfg = self.config.compaction
+        plates = [Plate(_plate_start(s, cfg)) for s in self.snaps]
+        self.sim, step = simulation_for(self.snaps, self.config, plate=plates,
+                                        background_damping=to_kernel(cfg.loading_damping, Dim.ANGULAR_VELOCITY))
+        self.fractions = [0.0] * len(self.snaps)
+        self.protocols = [_Protocol(s, self.config, self.index, self.pressure, self.sim.replica(r), step,
+                                    self._part(r), self.frames[r], t0) for r, s in enumerate(self.snaps)]
+        self.results: list[CompactionResult | None] = [None] * len(self.snaps)
+        if saved is not None:
+            self._restore(*saved)
+        setup_s = time.perf_counter() - t0
+        self.live, self.need, self.current = {}, {}, None
+        for r, protocol in enumerate(self.protocols):
+            protocol.setup_s = setup_s
+            if self.results[r] is None:
+                self.live[r] = protocol.steps(resumed=saved is not None)
+            else:
+                self.sim.freeze(r)
+        try:
+            for r in list(self.live):
+                self._next(r)
+            while self.live:
+                k = min(self.need.values())
+                self.sim.run(k, check=False)
+                for r in list(self.live):
+                    self.protocols[r].pending -= k
+                    self.need[r] -= k
+                    if self.need[r] == 0:
+                        self._next(r)
+                safe_point(self.checkpoints, self._payload)
+        except (InstabilityError, CompactionError) as exc:
+            raise self._failure(exc) from None
+        return self.results
+
+    def _next(self, r: int) -> None:
+        """Film r's protocol on to its next request (or its end: then its replica is frozen)."""
+        self.current = r
+        try:
+            self.need[r] = next(self.live[r])
+        except StopIteration as stop:
+            self.results[r] = stop.value
+            stop.value.results.update(replica=r, replicas=len(self.snaps))  # the shared fields are all R's
+            del self.live[r]
+            self.need.pop(r, None)
+            self.sim.freeze(r)
+        self.current = None
+
+    def _failure(self, error: Exception) -> SceneFailure:
+        """The failure of the film whose protocol or replica failed (the first film when no
+        particle shows which), its message naming the film among several."""
+        r = self.current if self.current is not None else getattr(error, "replica", None)
+        if len(self.snaps) > 1:
+            error = type(error)(f"film {r if r is not None else '(one of them)'} of the {len(self.snaps)} compacted "
+                                f"together (replicas): {error}")
+        return self.protocols[r or 0].failure(error, self.done[r or 0])
+
+    def _part(self, r: int) -> Progress:
+        """Film r's progress: the series' fraction done, the mean over the films."""
+        def part(fraction: float, text: str) -> None:
+            self.fractions[r] = fraction
+            if self.progress is not None:
+                mean = sum(self.fractions) / len(self.fractions)
+                where = f"film {r + 1}/{len(self.snaps)}, " if len(self.snaps) > 1 else ""
+                self.progress((self.index + mean) / self.n_targets, where + text)
+        return part
+
+    def _payload(self) -> tuple[dict[str, np.ndarray], dict]:
+        """The checkpoint: the simulation's state, and per film the pressures done, its result
+        when its protocol is over, else its protocol's records and loop state."""
+        arrays, states = prefixed("sim", self.sim.save_state()), []
+        for r, protocol in enumerate(self.protocols):
+            for k, result in enumerate(self.done[r]):
+                arrays.update(_result_arrays(f"r{r}.done{k}", result))
+            if self.results[r] is not None:
+                arrays.update(_result_arrays(f"r{r}.finished", self.results[r]))
+                states.append({"results": _json(self.results[r].results)})
+            else:
+                arrays.update(prefixed(f"r{r}", protocol.arrays()))
+                states.append(protocol.loop_state())
+        meta = {"scene": "compaction", "index": self.index, "step": self.sim.steps, "done": len(self.done[0]),
+                "done_results": [_json([d.results for d in done]) for done in self.done], "replicas": states}
+        return arrays, meta
+
+    def _restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        if len(meta["replicas"]) != len(self.snaps):
+            raise ValueError(f"checkpoint: {len(meta['replicas'])} films, this run has {len(self.snaps)}")
+        self.sim.restore_state(unprefixed("sim", arrays))
+        for r, state in enumerate(meta["replicas"]):
+            if "results" in state:
+                self.results[r] = _result_from(arrays, f"r{r}.finished", state["results"],
+                                               f"checkpoint, film {r}, pressure {self.index}")
+            else:
+                self.protocols[r].restore(unprefixed(f"r{r}", arrays), state)
+
+
 @dataclass
 class _Protocol:
-    """The four phases for one pressure (Pa) on one simulation; `done`: the series' pressures
-    completed before this one (they go into its checkpoints)."""
+    """The four phases for one pressure (Pa) on one film, on its replica `sim` of the ensemble's
+    simulation (`dem.ReplicaView`) with the time step `step`; `t0`: when the ensemble started
+    (perf_counter s)."""
 
     snap: Snapshot
     config: Config
     index: int
     pressure: float
+    sim: Any
+    step: Any
     progress: Progress
-    checkpoints: Checkpoints | None
-    done: list[CompactionResult]
-    frames: FrameSink | None = None
+    frames: FrameSink | None
+    t0: float
     records: dict[str, list] = field(default_factory=lambda: {c: [] for c in RECORD_COLUMNS})
 
-    def run(self, saved: tuple[dict[str, np.ndarray], dict] | None = None) -> CompactionResult:
-        """The protocol from its start, or from a checkpoint of it (`Checkpoints.load`)."""
-        t0 = time.perf_counter()
-        self._setup()
-        setup_s = time.perf_counter() - t0
-        if saved is None:
+    def __post_init__(self) -> None:
+        cfg, snap = self.config.compaction, self.snap
+        self.area = float(np.prod(to_kernel(snap.box[:2], Dim.LENGTH)))  # nm^2
+        self.target = to_kernel(self.pressure, Dim.PRESSURE) * self.area  # plate force, kernel units
+        self.speed = to_kernel(cfg.plate_speed, Dim.VELOCITY)
+        self.gap = to_kernel(cfg.start_gap, Dim.LENGTH)
+        self.max_time = to_kernel(cfg.max_time, Dim.TIME)
+        self.plate = self.sim.plate
+        self.withdraw_speed = self.speed if cfg.withdraw_speed is None else to_kernel(cfg.withdraw_speed, Dim.VELOCITY)
+        self.frame_every = self.frames.every(to_si(self.sim.dt, Dim.TIME)) if self.frames is not None else 0
+        self.setup_s = 0.0
+        # the loop state of the phases: all of it goes into a checkpoint
+        self.phase, self.phase_start, self.fresh, self.pending = "load", 0.0, True, 0
+        self.plate_mass = self.target * to_kernel(cfg.servo_time, Dim.TIME) / self.speed
+        self.momentum, self.loop, self.phase_results = 0.0, {}, {}
+        self.hold_plate: list[float] = []
+        self.hold_substrate: list[float] = []
+
+    def steps(self, resumed: bool = False) -> Generator[int, None, CompactionResult]:
+        """The protocol as a generator: it yields the number of steps to advance next and is
+        resumed once they are made (`_Ensemble.run`); returns the pressure's result. `resumed`:
+        it goes on from a restored checkpoint (`restore`)."""
+        if not resumed:
             self._record()
             self._frame()
-        else:
-            self._restore(*saved)
         driven = self.config.compaction.control == "displacement"
         for phase in PHASES[PHASES.index(self.phase):]:
             self.sim.viscous = viscous_drag(self.config, phase)
-            getattr(self, f"_{phase}_driven" if driven and phase in ("load", "hold") else f"_{phase}")()
+            yield from getattr(self, f"_{phase}_driven" if driven and phase in ("load", "hold") else f"_{phase}")()
             self.fresh = True
         if self.frames is not None and self.sim.steps % self.frame_every:
             self._frame()  # the end, when it is not a multiple of the interval
-        wall_s = time.perf_counter() - t0
+        wall_s = time.perf_counter() - self.t0
         sim, snap = self.sim, self.snap
         out = sim.snapshot(meta={**snap.meta, "scene": "compaction", "pressure_Pa": self.pressure})
         height = film_height(out.pos * 1e9, out.radius * 1e9, self.config.analysis.height_quantile) * 1e-9
@@ -147,69 +311,43 @@ class _Protocol:
             "extent_z_m": film_extent(out.pos, out.radius),
             "film_height_before_m": film_height(snap.pos * 1e9, snap.radius * 1e9,
                                                 self.config.analysis.height_quantile) * 1e-9,
-            "film_height_m": height, "bridges": sim.bonds.n, "broken_bridges": sim.broken_bridges(),
+            "film_height_m": height, "bridges": len(sim.intact()), "broken_bridges": sim.broken_bridges(),
             "steps": sim.steps, "time_s": to_si(sim.time, Dim.TIME), "time_step": self.step.describe(),
             "mode": self.config.dem.mode, "terms": sim.model.enabled(), "model": sim.describe_model(),
             "neighbor_rebuilds": sim.rebuilds, "steps_per_launch": sim.steps_per_launch,
             "capillary_table": sim.model.table.describe(),
-            "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
-            "particle_steps_per_s": snap.n * sim.steps / max(wall_s - setup_s, 1e-9),
+            "setup_s": round(self.setup_s, 3), "wall_s": round(wall_s, 3),
+            "particle_steps_per_s": snap.n * sim.steps / max(wall_s - self.setup_s, 1e-9),
         }
         self._report(1.0)
         return CompactionResult(out, results, {k: np.asarray(v) for k, v in self.records.items()}, self._breaks())
 
-    def _setup(self) -> None:
-        cfg, snap = self.config.compaction, self.snap
-        self.area = float(np.prod(to_kernel(snap.box[:2], Dim.LENGTH)))  # nm^2
-        self.target = to_kernel(self.pressure, Dim.PRESSURE) * self.area  # plate force, kernel units
-        self.speed = to_kernel(cfg.plate_speed, Dim.VELOCITY)
-        self.gap = to_kernel(cfg.start_gap, Dim.LENGTH)
-        self.max_time = to_kernel(cfg.max_time, Dim.TIME)
-        top = float(np.max(snap.pos[:, 2] + snap.radius)) * 1e9
-        start = top + self.gap if cfg.plate_start is None else to_kernel(cfg.plate_start, Dim.LENGTH)
-        self.plate = Plate(start)
-        self.withdraw_speed = self.speed if cfg.withdraw_speed is None else to_kernel(cfg.withdraw_speed, Dim.VELOCITY)
-        self.sim, self.step = simulation_for(snap, self.config, plate=self.plate,
-                                             background_damping=to_kernel(cfg.loading_damping, Dim.ANGULAR_VELOCITY))
-        self.frame_every = self.frames.every(to_si(self.sim.dt, Dim.TIME)) if self.frames is not None else 0
-        # the loop state of the phases: all of it goes into a checkpoint
-        self.phase, self.phase_start, self.fresh = "load", 0.0, True
-        self.plate_mass = self.target * to_kernel(cfg.servo_time, Dim.TIME) / self.speed
-        self.momentum, self.loop, self.phase_results = 0.0, {}, {}
-        self.hold_plate: list[float] = []
-        self.hold_substrate: list[float] = []
-
     # --- checkpoints ----------------------------------------------------------------------
-    _LOOP_STATE = ("phase", "phase_start", "fresh", "plate_mass", "momentum", "loop", "phase_results")
+    _LOOP_STATE = ("phase", "phase_start", "fresh", "pending", "plate_mass", "momentum", "loop", "phase_results")
 
-    def _safe_point(self) -> None:
-        safe_point(self.checkpoints, self._payload)
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The protocol's arrays in a checkpoint: its records and hold samples."""
+        return {**prefixed("records", self.records), "hold.plate": np.array(self.hold_plate, float),
+                "hold.substrate": np.array(self.hold_substrate, float)}
 
-    def _payload(self) -> tuple[dict[str, np.ndarray], dict]:
-        arrays = {**prefixed("sim", self.sim.save_state()), **prefixed("records", self.records),
-                  "hold.plate": np.array(self.hold_plate, float), "hold.substrate": np.array(self.hold_substrate, float)}
-        for k, r in enumerate(self.done):
-            arrays.update({**prefixed(f"done{k}.snapshot", snapshot_arrays(r.snapshot)),
-                           **prefixed(f"done{k}.records", r.records), **prefixed(f"done{k}.breaks", r.breaks)})
-        meta = {"scene": "compaction", "index": self.index, "step": self.sim.steps, "done": len(self.done),
-                "done_results": _json([r.results for r in self.done]),
-                "protocol": _json({name: getattr(self, name) for name in self._LOOP_STATE})}
-        return arrays, meta
+    def loop_state(self) -> dict:
+        """The loop state of the phases (JSON), for a checkpoint."""
+        return _json({name: getattr(self, name) for name in self._LOOP_STATE})
 
-    def _restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
-        self.sim.restore_state(unprefixed("sim", arrays))
+    def restore(self, arrays: dict[str, np.ndarray], state: dict) -> None:
+        """Go on from a checkpoint's `arrays` and `loop_state` (the simulation restored apart)."""
         self.records = {k: v.tolist() for k, v in unprefixed("records", arrays).items()}
         self.hold_plate, self.hold_substrate = arrays["hold.plate"].tolist(), arrays["hold.substrate"].tolist()
-        for name, value in meta["protocol"].items():
+        for name, value in state.items():
             setattr(self, name, value)
 
-    def failure(self, error: Exception) -> SceneFailure:
-        """The scene's failure with the state now and the records and breaks of the pressures
-        done and of this one so far."""
+    def failure(self, error: Exception, done: list[CompactionResult]) -> SceneFailure:
+        """The scene's failure with the film's state now and the records and breaks of the
+        pressures `done` and of this one so far."""
         return SceneFailure(error, failed_snapshot(self.sim, {**self.snap.meta, "scene": "compaction",
                                                               "pressure_Pa": self.pressure}), self.sim.steps,
-                            series_columns([r.records for r in self.done] + [self.records]),
-                            series_columns([r.breaks for r in self.done] + [self._breaks()]))
+                            series_columns([r.records for r in done] + [self.records]),
+                            series_columns([r.breaks for r in done] + [self._breaks()]))
 
     def _breaks(self) -> dict[str, np.ndarray]:
         breaks = self.sim.breaks()
@@ -217,13 +355,16 @@ class _Protocol:
                 "pressure_target_Pa": np.full(len(breaks["bond"]), self.pressure), **breaks}
 
     # --- phases: each starts (when fresh) or goes on (from a checkpoint) ----------------------
-    def _interval(self) -> tuple[float, int]:
+    # A phase is a generator (`steps`); a checkpoint may be written inside any of its advances,
+    # so a loop goes on while `pending` steps of its advance remain and skips what came before
+    # the advance in its iteration (it ran before the checkpoint).
+    def _interval(self) -> Generator[int, None, tuple[float, int]]:
         """Advance one control interval (compaction.control_every steps); the film force on the
         plate averaged over it (kernel units) and the number of particles that touched the plate."""
-        self._advance(self.config.compaction.control_every)
+        yield from self._advance(self.config.compaction.control_every)
         return self.sim.mean_plate_force()
 
-    def _servo(self) -> float:
+    def _servo(self) -> Generator[int, None, float]:
         """One control interval dt_c of the hold servo (docs/dem.md, servo): advance, then set
         the plate velocity from the film force F (mean over the interval) against the target F_t,
         e = F - F_t (> 0: the film pushes harder, the plate backs off), with N_c plate contacts:
@@ -238,7 +379,7 @@ class _Protocol:
         within +-M v_max (no wind-up while the speed is capped). Without that clip the mean of e
         over any stretch of control intervals is (p_end - p_start) / duration exactly, which is
         what makes the hold's mean the target. Returns F (kernel units)."""
-        force, contacts = self._interval()
+        force, contacts = yield from self._interval()
         interval = self.config.compaction.control_every * self.sim.dt
         error = force - self.target
         k = self.step.k_max * max(contacts, 1)
@@ -249,7 +390,7 @@ class _Protocol:
         self.plate.v = min(max(v, -self.speed), self.speed)
         return force
 
-    def _load(self) -> None:
+    def _load(self) -> Generator[int, None, None]:
         """Approach: the plate comes down at v = -v_max (1 - F_s / F_t), slowing as the film pushes
         back, so it carries no momentum into the film; F_s is the film force smoothed over
         servo_time (an exponential average: a single particle's spike does not stop the plate).
@@ -259,19 +400,18 @@ class _Protocol:
             self.phase, self.phase_start, self.fresh = "load", self.sim.time, False
             self.plate.v, self.loop = -self.speed, {"smooth": 0.0}
         weight = min(cfg.control_every * self.sim.dt / to_kernel(cfg.servo_time, Dim.TIME), 1.0)
-        while self.loop["smooth"] < self.target * (1.0 - cfg.hold_tolerance):
-            force, _ = self._interval()
+        while self.pending or self.loop["smooth"] < self.target * (1.0 - cfg.hold_tolerance):
+            force, _ = yield from self._interval()
             self.loop["smooth"] += weight * (force - self.loop["smooth"])
             self.plate.v = -self.speed * min(max(1.0 - self.loop["smooth"] / self.target, 0.0), 1.0)
             self._report(0.5 * max(min(self.loop["smooth"] / self.target, 1.0), 0.0), self.loop["smooth"])
             self._limit("loading", f"the plate stress reached {self._mpa(self.loop['smooth'])} of the target "
                         f"{self._mpa(self.target)}", "lower compaction.pressures or raise compaction.plate_speed")
-            self._safe_point()
         self.plate.v = 0.0
         self._record()
         self.phase_results.update(load_steps=self.sim.steps, plate_z_at_target_m=to_si(self.plate.z, Dim.LENGTH))
 
-    def _load_driven(self) -> None:
+    def _load_driven(self) -> Generator[int, None, None]:
         """Displacement control: the plate down at plate_speed for compaction.travel, or to
         compaction.final_height, in a whole number of steps (the speed rounded down to fit) and
         ending exactly there."""
@@ -287,15 +427,15 @@ class _Protocol:
             steps = max(int(math.ceil((self.plate.z - end) / (self.speed * self.sim.dt))), 1)
             self.plate.v = -(self.plate.z - end) / (steps * self.sim.dt)
             self.loop = {"remaining": steps, "end": end, "start": self.plate.z}
-        self._remaining_steps(lambda: self._report(0.5 * (self.loop["start"] - self.plate.z) /
-                                                   (self.loop["start"] - self.loop["end"])))
+        yield from self._remaining_steps(lambda: self._report(0.5 * (self.loop["start"] - self.plate.z) /
+                                                              (self.loop["start"] - self.loop["end"])))
         self.plate.z, self.plate.v = self.loop["end"], 0.0
         self._record()
         self.phase_results.update(travel_m=to_si(self.loop["start"] - self.loop["end"], Dim.LENGTH),
                                   plate_z_start_m=to_si(self.loop["start"], Dim.LENGTH),
                                   plate_z_min_m=to_si(self.plate.z, Dim.LENGTH), load_steps=self.sim.steps)
 
-    def _hold_driven(self) -> None:
+    def _hold_driven(self) -> Generator[int, None, None]:
         """Displacement control: the plate still for compaction.hold_time (a whole number of
         steps, none for 0); the mean plate and substrate stresses over it."""
         cfg = self.config.compaction
@@ -307,7 +447,7 @@ class _Protocol:
             self.hold_plate.append(self.sim.mean_plate_force()[0])
             self.hold_substrate.append(-self.sim.wall_forces()[0])
             self._report(0.6)
-        self._remaining_steps(sample)
+        yield from self._remaining_steps(sample)
         self._record()
         if self.hold_plate:
             self.phase_results.update(hold_stress_mean_Pa=to_si(float(np.mean(self.hold_plate)) / self.area,
@@ -316,7 +456,7 @@ class _Protocol:
                                                                           self.area, Dim.PRESSURE))
         self.phase_results["hold_time_s"] = to_si(self.sim.time - self.phase_start, Dim.TIME)
 
-    def _hold(self) -> None:
+    def _hold(self) -> Generator[int, None, None]:
         """Hold the target for hold_time, and for further hold_times until the mean plate stress
         over the whole hold is within hold_tolerance of it (bounded by max_time): then it is reached."""
         cfg = self.config.compaction
@@ -325,7 +465,7 @@ class _Protocol:
             self.momentum = 0.0
         window = max(int(math.ceil(to_kernel(cfg.hold_time, Dim.TIME) / (cfg.control_every * self.sim.dt))), 1)
         while True:
-            self.hold_plate.append(self._servo())
+            self.hold_plate.append((yield from self._servo()))
             self.hold_substrate.append(-self.sim.wall_forces()[0])  # the substrate pushes up: compressive > 0
             if len(self.hold_plate) % window == 0 and \
                     abs(float(np.mean(self.hold_plate)) / self.target - 1.0) <= cfg.hold_tolerance:
@@ -339,7 +479,6 @@ class _Protocol:
                     f"{to_si(self.max_time, Dim.TIME):.3g} s of hold; lower compaction.plate_speed, raise "
                     "compaction.servo_time or compaction.max_time, or relax the film before compaction")
             self._report(0.5 + 0.2 * min(len(self.hold_plate) / window, 1.0), self.hold_plate[-1])
-            self._safe_point()
         held, below = np.asarray(self.hold_plate) / self.area, np.asarray(self.hold_substrate) / self.area
         self._record()
         target = self.target / self.area
@@ -354,7 +493,7 @@ class _Protocol:
             "hold_stress_max_Pa": to_si(float(held.max()), Dim.PRESSURE),
             "plate_z_min_m": to_si(self.plate.z, Dim.LENGTH), "plate_mass_kg": to_si(self.plate_mass, Dim.MASS)})
 
-    def _unload(self) -> None:
+    def _unload(self) -> Generator[int, None, None]:
         """Lift the plate at withdraw_speed (default plate_speed) until no particle touches it, then
         by start_gap more; or, with compaction.withdraw = "remove", take it away at once."""
         cfg = self.config.compaction
@@ -364,20 +503,20 @@ class _Protocol:
             if cfg.withdraw == "remove":
                 self.plate.z, self.plate.v, self.loop = math.inf, 0.0, {"clear": True, "remaining": 0}
         while not self.loop["clear"]:
-            if self.sim.mean_plate_force()[0] == 0.0:  # exactly zero once no particle is within reach of the plate
+            # exactly zero once no particle is within reach of the plate
+            if not self.pending and self.sim.mean_plate_force()[0] == 0.0:
                 self.loop["clear"] = True
                 self.loop["remaining"] = max(int(math.ceil(self.gap / (self.withdraw_speed * self.sim.dt))), 1)
                 break
-            self._advance(cfg.control_every)
+            yield from self._advance(cfg.control_every)
             self._limit("unloading", "particles still touch the lifted plate", "set walls.plate.adhesion = false")
             self._report(0.75)
-            self._safe_point()
-        self._remaining_steps()
+        yield from self._remaining_steps()
         self.plate.v = 0.0
         self._record()
         self._report(0.8)
 
-    def _relax(self) -> None:
+    def _relax(self) -> Generator[int, None, None]:
         """Relax with background damping until at rest (`at_rest`) or compaction.relax.max_time."""
         cfg = self.config.compaction.relax
         sim = self.sim
@@ -387,12 +526,11 @@ class _Protocol:
         threshold = to_kernel(cfg.kinetic_energy, Dim.ENERGY) * self.snap.n
         end = self.phase_start + to_kernel(cfg.max_time, Dim.TIME)
         energy, balance = sim.kinetic_energy(), sim.force_balance()
-        while not at_rest(energy, threshold, balance, cfg) and sim.time < end:
-            self._advance(cfg.record_every)
+        while self.pending or (not at_rest(energy, threshold, balance, cfg) and sim.time < end):
+            yield from self._advance(cfg.record_every)
             energy, balance = sim.kinetic_energy(), sim.force_balance()
             self._report(0.8 + 0.2 * (sim.time - self.phase_start) / (end - self.phase_start),
                          text=f"relax: kinetic energy {energy / threshold:.3g} x its threshold")
-            self._safe_point()
         self._record()
         self.phase_results.update({
             "relaxed": at_rest(energy, threshold, balance, cfg), "kinetic_energy_J": to_si(energy, Dim.ENERGY),
@@ -400,28 +538,29 @@ class _Protocol:
             "force_tolerance": cfg.force_tolerance})
 
     # --- helpers --------------------------------------------------------------------------
-    def _remaining_steps(self, after: Callable[[], None] = lambda: None) -> None:
+    def _remaining_steps(self, after: Callable[[], None] = lambda: None) -> Generator[int, None, None]:
         """Advance the phase's loop["remaining"] steps in control intervals (the last one
-        shorter), calling `after` and reaching a safe point after each."""
+        shorter), calling `after` after each."""
         while self.loop["remaining"] > 0:
             steps = min(self.loop["remaining"], self.config.compaction.control_every)
-            self._advance(steps)
+            yield from self._advance(steps)
             self.loop["remaining"] -= steps
             after()
-            self._safe_point()
 
-    def _advance(self, steps: int) -> None:
-        """Run `steps` steps, recording whenever a multiple of compaction.record_every is passed
-        and handing the frames their multiples of the frame interval."""
+    def _advance(self, steps: int) -> Generator[int, None, None]:
+        """Advance `steps` steps (or, resumed inside an advance, the `pending` ones left), asking
+        for them up to each multiple of compaction.record_every (there: check and record) and of
+        the frame interval (there: a frame). The driver counts `pending` down as it steps."""
         every = self.config.compaction.record_every
-
-        def stop() -> None:
+        if not self.pending:
+            self.pending = int(steps)
+        while self.pending > 0:
+            yield min([self.pending] + [e - self.sim.steps % e for e in (every, self.frame_every) if e])
             if self.sim.steps % every == 0:
                 self.sim.check()
                 self._record()
             if self.frame_every and self.sim.steps % self.frame_every == 0:
                 self._frame()
-        advance(self.sim, steps, (every, self.frame_every), stop, check=False)
 
     def _frame(self) -> None:
         if self.frames is not None:
@@ -444,11 +583,9 @@ class _Protocol:
         return f"{to_si(force / self.area, Dim.PRESSURE) / 1e6:.4g} MPa"
 
     def _record(self) -> None:
-        sim: Simulation = self.sim
+        sim = self.sim
         substrate, plate = sim.wall_forces()
-        pos = sim.state.positions()
-        radius = sim.state.radius.to_numpy()[: sim.state.n].astype(np.float64)
-        intact = int(sim.bonds.intact().sum())
+        pos, radius = sim.positions(), sim.radii()
         row = {"run": self.index, "pressure_target_Pa": self.pressure, "phase": self.phase, "step": sim.steps,
                "time_s": to_si(sim.time, Dim.TIME),
                "plate_z_m": to_si(self.plate.z, Dim.LENGTH) if math.isfinite(self.plate.z) else math.nan,
@@ -457,7 +594,7 @@ class _Protocol:
                "film_height_m": film_height(pos, radius, self.config.analysis.height_quantile) * 1e-9,
                "extent_z_m": film_extent(pos, radius) * 1e-9,
                "kinetic_energy_J": to_si(sim.kinetic_energy(), Dim.ENERGY),
-               "bridge_energy_J": to_si(sim.bond_energy(), Dim.ENERGY), "intact_bridges": intact,
-               "broken_bridges": sim.broken_bridges(), "contacts": len(sim.nlist.touching(sim.state, CONTACT_FACTOR))}
+               "bridge_energy_J": to_si(sim.bond_energy(), Dim.ENERGY), "intact_bridges": int(sim.intact().sum()),
+               "broken_bridges": sim.broken_bridges(), "contacts": len(sim.touching(CONTACT_FACTOR))}
         for key, value in row.items():
             self.records[key].append(value)

@@ -25,7 +25,8 @@ CONTACT_FACTOR = 1.01  # the contact rule of the analysis (docs/analysis.md)
 
 class Frame:
     """The simulation `sim` of scene `scene` (e.g. "compaction") at its current step, in `phase`;
-    `run`: the index of the scene's run (a compaction series' pressure)."""
+    `run`: the index of the scene's run (a compaction series' pressure). `sim`: a scene of one
+    (`dem.Simulation`) or a replica (`dem.ReplicaView`)."""
 
     def __init__(self, sim, scene: str, phase: str, run: int = 0):
         self.sim, self.scene, self.phase, self.run = sim, scene, phase, int(run)
@@ -42,23 +43,23 @@ class Frame:
     @cached_property
     def pos_m(self) -> np.ndarray:
         """(N, 3) positions, m (without the rest of `snapshot`)."""
-        return to_si(self.sim.state.positions(), Dim.LENGTH)
+        return to_si(self.sim.positions(), Dim.LENGTH)
 
     @cached_property
     def radius_m(self) -> np.ndarray:
         """(N,) radii, m."""
-        return to_si(self.sim.state.radius.to_numpy()[: self.sim.state.n].astype(np.float64), Dim.LENGTH)
+        return to_si(self.sim.radii(), Dim.LENGTH)
 
     @cached_property
     def force_N(self) -> np.ndarray:
         """(N, 3) net force on each particle from contacts, bridges and walls, N."""
-        return to_si(self.sim.force.to_numpy()[: self.sim.state.n].astype(np.float64), Dim.FORCE)
+        return to_si(self.sim.forces(), Dim.FORCE)
 
     @cached_property
     def coordination(self) -> np.ndarray:
         """(N,) particles within CONTACT_FACTOR x (R_i + R_j) of each particle."""
-        pairs = self.sim.nlist.touching(self.sim.state, CONTACT_FACTOR)
-        return np.bincount(pairs.reshape(-1), minlength=self.sim.state.n).astype(np.int32)
+        pairs = self.sim.touching(CONTACT_FACTOR)
+        return np.bincount(pairs.reshape(-1), minlength=len(self.radius_m)).astype(np.int32)
 
     @cached_property
     def bond_stresses(self) -> dict[str, np.ndarray]:
@@ -69,8 +70,8 @@ class Frame:
         bridge breaks when one passes 1), and `broken_time_s` (scene time, s; NaN while intact
         and for bridges broken before the scene). A broken bridge carries no stress: NaN."""
         sim = self.sim
-        n = sim.bonds.n
-        data = {k: getattr(sim.bonds.data, k).to_numpy()[:n].astype(np.float64) for k in ("f_n", "f_s", "m_b", "m_t", "r_sb")}
+        data = sim.bond_columns(("f_n", "f_s", "m_b", "m_t", "r_sb"))
+        n = len(data["r_sb"])
         r = data["r_sb"]
         area, second = np.pi * r**2, 0.25 * np.pi * r**4
         axial = -data["f_n"] / area
@@ -80,7 +81,7 @@ class Frame:
         fibre = (np.abs(axial) if sim.bond_options & COMPRESSION_BREAKS else axial) + bending
         out = {"axial_stress_Pa": axial, "bending_stress_Pa": bending, "shear_stress_Pa": shear,
                "tensile_ratio": fibre / float(params.sigma_c), "shear_ratio": shear / float(params.tau_c)}
-        broken = ~sim.bonds.intact()
+        broken = ~sim.intact()
         out = {k: to_si(np.where(broken, np.nan, v), Dim.PRESSURE) if k.endswith("_Pa") else np.where(broken, np.nan, v)
                for k, v in out.items()}
         breaks = sim.breaks()
