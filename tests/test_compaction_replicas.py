@@ -94,3 +94,13 @@ def test_films_compacted_together_resume_from_a_checkpoint_bit_for_bit(backend, 
     resumed = compact_replicas(snaps(), CONFIG, checkpoints=checkpoints)
     for got, want in zip(resumed, alone()):
         assert_same_runs(got, want)
+
+
+def test_films_and_frame_sinks_must_match(backend):
+    """No film, or another number of frame sinks than films: a clear error before anything runs."""
+    from taichi_dem.scenes.compaction import compact_replicas
+
+    with pytest.raises(ValueError, match="at least one film"):
+        compact_replicas([], CONFIG)
+    with pytest.raises(ValueError, match="2 films and 1 frame sinks"):
+        compact_replicas(snaps(), CONFIG, frames=[None])

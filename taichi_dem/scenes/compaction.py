@@ -86,7 +86,13 @@ def compact_replicas(snaps: Sequence[Snapshot], config: Config, progress: Progre
     cfg = config.compaction
     targets = cfg.pressures if cfg.control == "force" else (math.nan,)
     sinks = list(frames) if frames is not None else [None] * len(snaps)
+    if not snaps or len(sinks) != len(snaps):
+        raise ValueError(f"compact_replicas: {len(snaps)} films and {len(sinks)} frame sinks; give at least one "
+                         "film and a sink (or None) for each")
     saved = checkpoints.load() if checkpoints is not None else None
+    if saved is not None and len(saved[1].get("replicas", ())) != len(snaps):
+        raise ValueError(f"{checkpoints.path}: a checkpoint of {len(saved[1].get('replicas', ()))} films, this "
+                         f"compaction has {len(snaps)}; delete it to restart the stage")
     out: list[list[CompactionResult]] = [[] for _ in snaps]
     if saved is not None:
         out = [[_done_result(saved[0], saved[1], r, k) for k in range(saved[1]["done"])] for r in range(len(snaps))]
@@ -241,8 +247,6 @@ class _Ensemble:
         return arrays, meta
 
     def _restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
-        if len(meta["replicas"]) != len(self.snaps):
-            raise ValueError(f"checkpoint: {len(meta['replicas'])} films, this run has {len(self.snaps)}")
         self.sim.restore_state(unprefixed("sim", arrays))
         for r, state in enumerate(meta["replicas"]):
             if "results" in state:
