@@ -16,10 +16,11 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 try:
     import resource
@@ -53,8 +54,13 @@ class RunContext:
 
     def checkpoints(self, stage: str) -> Checkpoints:
         """The checkpoint file of a long stage (`taichi_dem.checkpoint`), every run.checkpoint_every."""
-        return Checkpoints(self.folder / f"checkpoint_{stage}.npz", self.config.run.checkpoint_every,
+        return Checkpoints(checkpoint_file(self.folder, stage), self.config.run.checkpoint_every,
                            config_hash(self.config))
+
+
+def checkpoint_file(folder: Path, stage: str) -> Path:
+    """A long stage's checkpoint file in a run folder (removed once the stage completes)."""
+    return folder / f"checkpoint_{stage}.npz"
 
 
 StageFn = Callable[[RunContext, "Snapshot | None"], tuple[Snapshot, dict[str, Any]]]
@@ -132,6 +138,109 @@ def peak_rss_mb() -> float | None:
     return round(peak / 1024.0**2 if sys.platform == "darwin" else peak / 1024.0, 1)
 
 
+class RunFolder:
+    """A run folder's bookkeeping (`run_pipeline`): its
+    manifest (config, attempts, completed stages), results.json, log.txt, and each stage's state
+    file once it completes."""
+
+    def __init__(self, cfg: Config, folder: Path, argv: list[str] | None = None,
+                 input_info: dict[str, Any] | None = None) -> None:
+        self.config, self.folder, self.input_info = cfg, folder, input_info
+        self.argv = argv or sys.argv
+
+    def open(self, overwrite: bool, resume: bool) -> None:
+        """Check and claim the folder (`prepare_folder`) and write its manifest: from here on the
+        folder can be resumed or overwritten."""
+        previous = prepare_folder(self.folder, self.config, overwrite, resume, self.input_info)
+        if previous is not None:
+            for stale in remove_stale_temporaries(self.folder):
+                log.info("removed %s, a temporary file of the interrupted run", stale)
+        now = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        self.done = {s["name"]: s for s in (previous or {}).get("stages", []) if s.get("completed")}
+        self.manifest = {
+            "taichi_dem_version": __version__, "git_revision": git_revision(), "config": config_to_dict(self.config),
+            "config_hash": config_hash(self.config), "seed": self.config.run.seed, "backend": None,
+            "input": self.input_info, "python": sys.version.split()[0], "platform": platform.platform(),
+            "argv": self.argv, "started_utc": (previous or {}).get("started_utc", now),
+            "attempts": [*(previous or {}).get("attempts", []), {"started_utc": now, "argv": self.argv}],
+            "stages": list(self.done.values()),  # completed before, until this attempt redoes one
+        }
+        self.write_manifest()
+        results = self.folder / "results.json"
+        self.results: dict[str, Any] = json.loads(results.read_text()) if previous and results.exists() else {}
+        if self.input_info is not None:
+            self.results["input"] = self.input_info
+
+    def write_manifest(self) -> None:
+        write_json(self.folder / "manifest.json", self.manifest)
+
+    def started(self, backend: dict[str, Any]) -> None:
+        """The backend is up: into the manifest."""
+        self.manifest["backend"] = backend
+        self.write_manifest()
+
+    @contextmanager
+    def logging(self) -> Iterator[None]:
+        """The log into the folder's log.txt while inside."""
+        handler = logging.FileHandler(self.folder / "log.txt", encoding="utf-8")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        try:
+            yield
+        finally:
+            log.removeHandler(handler)
+            handler.close()
+
+    def context(self, progress: Progress) -> RunContext:
+        return RunContext(self.config, self.folder, progress, self.manifest["backend"])
+
+    def completed(self, name: str) -> Snapshot | None:
+        """The state of stage `name` when an earlier attempt completed it (marked resumed), else None."""
+        state_file = self.folder / f"state_{name}.npz"
+        if name not in self.done or not state_file.exists():
+            return None
+        self.done[name]["resumed"] = True
+        return load_snapshot(state_file)
+
+    def record(self, name: str, snapshot: Snapshot, stage_results: dict[str, Any], wall: float) -> Snapshot:
+        """Stage `name` is complete: its state file (which supersedes its checkpoint), results and
+        manifest entry. Returns the state as saved (with its stage and config hash)."""
+        self.manifest["stages"] = [s for s in self.manifest["stages"] if s["name"] != name]
+        entry = {"name": name, "completed": True, "wall_s": round(wall, 3), "peak_rss_mb": peak_rss_mb(),
+                 "state": f"state_{name}.npz"}
+        snapshot = snapshot.with_meta(stage=name, config_hash=self.manifest["config_hash"])
+        save_snapshot(snapshot, self.folder / entry["state"])
+        checkpoint_file(self.folder, name).unlink(missing_ok=True)
+        self.results[name] = stage_results
+        write_json(self.folder / "results.json", self.results)
+        self.manifest["stages"].append(entry)
+        self.write_manifest()
+        log.info("stage %s: done in %.2f s", name, wall)
+        return snapshot
+
+    @contextmanager
+    def attempt(self) -> Iterator[None]:
+        """The stages of this attempt: the manifest says when they all finished, or how the
+        attempt ended (the error goes on up)."""
+        try:
+            yield
+        except BaseException as exc:
+            signum = getattr(exc, "signum", signal.SIGINT if isinstance(exc, KeyboardInterrupt) else None)
+            ended = f"interrupted by {signal.Signals(signum).name}" if signum else f"{type(exc).__name__}: {exc}"
+            self.manifest["attempts"][-1]["ended"] = ended.splitlines()[0][:500]
+            self.write_manifest()
+            raise
+        self.manifest["finished_utc"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        self.write_manifest()
+
+
+def progress_display() -> Progress:
+    """The run's progress bars (stderr): what, bar, fraction, elapsed, ETA."""
+    return Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeElapsedColumn(),
+                    TextColumn("ETA"), TimeRemainingColumn(), console=console, transient=False)
+
+
 def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_backend: Callable[[], dict[str, Any]],
                  overwrite: bool = False, resume: bool = False, argv: list[str] | None = None,
                  initial: Callable[[], Snapshot] | None = None, input_info: dict[str, Any] | None = None) -> Path:
@@ -139,72 +248,26 @@ def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_ba
     Taichi (after the folder checks, so a refused folder costs no start-up) and describes it.
     `initial` reads the state the first stage starts from (None: the stages generate one);
     `input_info` describes it for the manifest and results.json (`inputs.describe_input`)."""
-    previous = prepare_folder(folder, cfg, overwrite, resume, input_info)
-    if previous is not None:
-        for stale in remove_stale_temporaries(folder):
-            log.info("removed %s, a temporary file of the interrupted run", stale)
-    now = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    done = {s["name"]: s for s in (previous or {}).get("stages", []) if s.get("completed")}
-    manifest = {
-        "taichi_dem_version": __version__, "git_revision": git_revision(), "config": config_to_dict(cfg),
-        "config_hash": config_hash(cfg), "seed": cfg.run.seed, "backend": None, "input": input_info,
-        "python": sys.version.split()[0], "platform": platform.platform(), "argv": argv or sys.argv,
-        "started_utc": (previous or {}).get("started_utc", now),
-        "attempts": [*(previous or {}).get("attempts", []), {"started_utc": now, "argv": argv or sys.argv}],
-        "stages": list(done.values()),  # completed before, until this attempt redoes one
-    }
-    write_json(folder / "manifest.json", manifest)  # from here on the folder can be resumed or overwritten
-    manifest["backend"] = start_backend()
-    write_json(folder / "manifest.json", manifest)
-    handler = logging.FileHandler(folder / "log.txt", encoding="utf-8")
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-    log.addHandler(handler)
-    log.setLevel(logging.INFO)
-    results: dict[str, Any] = json.loads((folder / "results.json").read_text()) if previous and \
-        (folder / "results.json").exists() else {}
-    if input_info is not None:
-        results["input"] = input_info
-    snapshot: Snapshot | None = initial() if initial is not None else None
-    try:
-        log.info("run %s into %s (config %s, seed %d)", cfg.run.name, folder, manifest["config_hash"], cfg.run.seed)
-        with Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeElapsedColumn(),
-                      TextColumn("ETA"), TimeRemainingColumn(), console=console, transient=False) as progress:
+    run = RunFolder(cfg, folder, argv, input_info)
+    run.open(overwrite, resume)
+    run.started(start_backend())
+    with run.logging(), run.attempt():
+        snapshot: Snapshot | None = initial() if initial is not None else None
+        log.info("run %s into %s (config %s, seed %d)", cfg.run.name, folder, run.manifest["config_hash"], cfg.run.seed)
+        with progress_display() as progress:
             overall = progress.add_task("stages", total=len(cfg.run.stages))
-            ctx = RunContext(cfg, folder, progress, manifest["backend"])
+            ctx = run.context(progress)
             for name in cfg.run.stages:
-                state_file = folder / f"state_{name}.npz"
-                if name in done and state_file.exists():
-                    snapshot = load_snapshot(state_file)
-                    done[name]["resumed"] = True
+                before = run.completed(name)
+                if before is not None:
+                    snapshot = before
                     log.info("stage %s: already complete, skipped", name)
-                    progress.advance(overall)
-                    continue
-                manifest["stages"] = [s for s in manifest["stages"] if s["name"] != name]
-                progress.update(overall, description=f"stage {name}")
-                t0 = time.perf_counter()
-                snapshot, stage_results = stages[name](ctx, snapshot)
-                snapshot = snapshot.with_meta(stage=name, config_hash=manifest["config_hash"])
-                save_snapshot(snapshot, state_file)
-                ctx.checkpoints(name).clear()  # the stage is complete: its state file supersedes it
-                wall = time.perf_counter() - t0
-                results[name] = stage_results
-                write_json(folder / "results.json", results)
-                manifest["stages"].append({"name": name, "completed": True, "wall_s": round(wall, 3),
-                                           "peak_rss_mb": peak_rss_mb(), "state": state_file.name})
-                write_json(folder / "manifest.json", manifest)
-                log.info("stage %s: done in %.2f s", name, wall)
+                else:
+                    progress.update(overall, description=f"stage {name}")
+                    t0 = time.perf_counter()
+                    snapshot, stage_results = stages[name](ctx, snapshot)
+                    snapshot = run.record(name, snapshot, stage_results, time.perf_counter() - t0)
                 progress.advance(overall)
-        manifest["finished_utc"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        write_json(folder / "manifest.json", manifest)
-    except BaseException as exc:  # the manifest says how the attempt ended; the error goes on up
-        signum = getattr(exc, "signum", signal.SIGINT if isinstance(exc, KeyboardInterrupt) else None)
-        ended = f"interrupted by {signal.Signals(signum).name}" if signum else f"{type(exc).__name__}: {exc}"
-        manifest["attempts"][-1]["ended"] = ended.splitlines()[0][:500]
-        write_json(folder / "manifest.json", manifest)
-        raise
-    finally:
-        log.removeHandler(handler)
-        handler.close()
     return folder
 
 
