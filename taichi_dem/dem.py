@@ -68,7 +68,8 @@ def dem_state(snap: Snapshot, model: ContactModel, capacity: int | None = None) 
 
 def simulation_for(snap: Snapshot | Sequence[Snapshot], config: Config, *,
                    plate: Plate | Sequence[Plate] | None = None,
-                   background_damping: float = 0.0) -> tuple["Simulation", TimeStep]:
+                   background_damping: float = 0.0,
+                   perturbation_seeds: Sequence[int] | None = None) -> tuple["Simulation", TimeStep]:
     """The simulation of a snapshot under a run's config: the contact model of [contact], the model
     mode of dem.mode (bridges from the snapshot's intact bonds and [sinter_bridge]), the time step
     of [dem] (with the Hertz walls' oscillators), the neighbour skin of [neighbors], the wall
@@ -76,11 +77,13 @@ def simulation_for(snap: Snapshot | Sequence[Snapshot], config: Config, *,
     as given. In the rigid mode the time step comes from the contacts alone.
 
     A sequence of snapshots (and of plates, one each) makes them replicas (`Simulation`, docs/dem.md
-    "Replicas"), each perturbed as alone: one model and one time step for the radii and bridges
-    of them all."""
+    "Replicas"), each perturbed as alone (with its own of `perturbation_seeds`, default
+    dem.perturbation_seed for all): one model and one time step for the radii and bridges of
+    them all."""
     dem = config.dem
     snaps = [snap] if isinstance(snap, Snapshot) else list(snap)
-    snaps = [perturbed(s, dem.perturbation, dem.perturbation_seed) for s in snaps]
+    seeds = perturbation_seeds if perturbation_seeds is not None else [dem.perturbation_seed] * len(snaps)
+    snaps = [perturbed(s, dem.perturbation, seed) for s, seed in zip(snaps, seeds, strict=True)]
     snap, counts = concatenate(snaps) if len(snaps) > 1 else (snaps[0], None)
     radii_nm = snap.radius * 1e9
     model = ContactModel.from_config(config.contact, radii_nm, walls=True, components=np.unique(snap.component))

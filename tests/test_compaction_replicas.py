@@ -102,5 +102,5 @@ def test_films_and_frame_sinks_must_match(backend):
 
     with pytest.raises(ValueError, match="at least one film"):
         compact_replicas([], CONFIG)
-    with pytest.raises(ValueError, match="2 films and 1 frame sinks"):
+    with pytest.raises(ValueError, match="2 films, 1 frame sinks"):
         compact_replicas(snaps(), CONFIG, frames=[None])

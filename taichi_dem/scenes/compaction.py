@@ -75,20 +75,23 @@ def compact(snap: Snapshot, config: Config, progress: Progress | None = None,
 
 def compact_replicas(snaps: Sequence[Snapshot], config: Config, progress: Progress | None = None,
                      checkpoints: Checkpoints | None = None,
-                     frames: Sequence[FrameSink | None] | None = None) -> list[list[CompactionResult]]:
+                     frames: Sequence[FrameSink | None] | None = None,
+                     perturbation_seeds: Sequence[int] | None = None) -> list[list[CompactionResult]]:
     """`compact` of R films at once, as replicas of one simulation (docs/dem.md, "Replicas"):
     per pressure one simulation of all R, each film's protocol on its own replica (its plate,
     servo, damping, records and frames, `frames[r]`), all stepped together to the nearest step
     one of them asks for; a film whose protocol is over is frozen while the others go on. Each
     film's results equal those of `compact` of it alone with the ensemble's time step and model
     (the same when the films share their radii: perturbed copies). Returns per film its
-    results per pressure. A failure (`SceneFailure`) names the replica."""
+    results per pressure. `perturbation_seeds`: film r's dem.perturbation_seed (None: the config's
+    for all). A failure (`SceneFailure`) names the replica."""
     cfg = config.compaction
     targets = cfg.pressures if cfg.control == "force" else (math.nan,)
     sinks = list(frames) if frames is not None else [None] * len(snaps)
-    if not snaps or len(sinks) != len(snaps):
-        raise ValueError(f"compact_replicas: {len(snaps)} films and {len(sinks)} frame sinks; give at least one "
-                         "film and a sink (or None) for each")
+    seeds = list(perturbation_seeds) if perturbation_seeds is not None else [config.dem.perturbation_seed] * len(snaps)
+    if not snaps or len(sinks) != len(snaps) or len(seeds) != len(snaps):
+        raise ValueError(f"compact_replicas: {len(snaps)} films, {len(sinks)} frame sinks and {len(seeds)} "
+                         "perturbation seeds; give at least one film and a sink (or None) and seed for each")
     saved = checkpoints.load() if checkpoints is not None else None
     if saved is not None and len(saved[1].get("replicas", ())) != len(snaps):
         raise ValueError(f"{checkpoints.path}: a checkpoint of {len(saved[1].get('replicas', ()))} films, this "
@@ -99,7 +102,7 @@ def compact_replicas(snaps: Sequence[Snapshot], config: Config, progress: Progre
     with interrupts.deferred():
         for k in range(len(out[0]), len(targets)):
             starts = [done[-1].snapshot if cfg.series == "sequential" and done else s for s, done in zip(snaps, out)]
-            ensemble = _Ensemble(starts, config, k, targets[k], progress, checkpoints, out, sinks, len(targets))
+            ensemble = _Ensemble(starts, config, k, targets[k], progress, checkpoints, out, sinks, len(targets), seeds)
             for done, result in zip(out, ensemble.run(saved if saved is not None and saved[1]["index"] == k else None)):
                 done.append(result)
     return out
@@ -153,6 +156,7 @@ class _Ensemble:
     done: list[list[CompactionResult]]
     frames: list[FrameSink | None]
     n_targets: int
+    perturbation_seeds: list[int]
 
     def run(self, saved: tuple[dict[str, np.ndarray], dict] | None = None) -> list[CompactionResult]:
         """Every film's protocol from its start, or from a checkpoint of them (`Checkpoints.load`).
@@ -166,7 +170,8 @@ class _Ensemble:
         cfg = self.config.compaction
         plates = [Plate(_plate_start(s, cfg)) for s in self.snaps]
         self.sim, step = simulation_for(self.snaps, self.config, plate=plates,
-                                        background_damping=to_kernel(cfg.loading_damping, Dim.ANGULAR_VELOCITY))
+                                        background_damping=to_kernel(cfg.loading_damping, Dim.ANGULAR_VELOCITY),
+                                        perturbation_seeds=self.perturbation_seeds)
         self.fractions = [0.0] * len(self.snaps)
         self.protocols = [_Protocol(s, self.config, self.index, self.pressure, self.sim.replica(r), step,
                                     self._part(r), self.frames[r], t0) for r, s in enumerate(self.snaps)]
@@ -217,7 +222,9 @@ class _Ensemble:
         if len(self.snaps) > 1:
             error = type(error)(f"film {r if r is not None else '(one of them)'} of the {len(self.snaps)} compacted "
                                 f"together (replicas): {error}")
-        return self.protocols[r or 0].failure(error, self.done[r or 0])
+        failure = self.protocols[r or 0].failure(error, self.done[r or 0])
+        failure.replica = r
+        return failure
 
     def _part(self, r: int) -> Progress:
         """Film r's progress: the series' fraction done, the mean over the films."""
