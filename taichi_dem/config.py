@@ -69,7 +69,10 @@ class RunSection(Section):
     to start from (a state .npz or a LAMMPS/LIGGGHTS data file read by [run.import]; a relative
     path is relative to the config file); the stages then start from it and list no generating
     stage. `preset`: the speed-accuracy settings of configs/presets/<preset>.toml
-    (docs/speed_accuracy.md), under what the file and --set give."""
+    (docs/speed_accuracy.md), under what the file and --set give. `replicas` = R > 1: R runs of
+    the config, replica r with run.seed + r and dem.perturbation_seed + r, each a run folder
+    replica_<r>/ of the run's folder, their compaction stage stepped together as replicas of one
+    simulation (README, "Replicas"; docs/dem.md, "Replicas")."""
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")] = "run"
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
@@ -79,12 +82,16 @@ class RunSection(Section):
     input: Annotated[str, Field(min_length=1)] | None = None
     import_: ImportSection = Field(default_factory=ImportSection, alias="import")  # `import` is a Python keyword
     preset: Literal["fast", "balanced", "reference"] | None = None  # configs/presets/<name>.toml under the file
+    replicas: Annotated[int, Field(ge=1, le=4096)] = 1
 
     @model_validator(mode="after")
     def _unique_stages(self) -> "RunSection":
         seen = [s for i, s in enumerate(self.stages) if s in self.stages[:i]]
         if seen:
             raise ValueError(f"stage {seen[0]!r} is listed twice in run.stages {list(self.stages)}")
+        if self.seed + self.replicas > 2**63:
+            raise ValueError(f"run.seed {self.seed} + run.replicas {self.replicas} - 1: the last replica's seed is "
+                             "past 2^63 - 1; lower run.seed")
         return self
 
 
@@ -660,6 +667,15 @@ class ConfigError(ValueError):
 
 
 # ----------------------------------------------------------------------------- loading
+
+def replica_configs(cfg: Config) -> list[Config]:
+    """The run.replicas runs of a config: replica r with run.seed + r and dem.perturbation_seed + r,
+    each a run of one replica."""
+    return [cfg.model_copy(update={
+        "run": cfg.run.model_copy(update={"seed": cfg.run.seed + r, "replicas": 1}),
+        "dem": cfg.dem.model_copy(update={"perturbation_seed": cfg.dem.perturbation_seed + r})})
+        for r in range(cfg.run.replicas)]
+
 
 def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = ()) -> Config:
     """Read a TOML config (None: the embedded quickstart), apply `--set key=value` overrides,

@@ -16,7 +16,7 @@ import signal
 import subprocess
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -139,14 +139,15 @@ def peak_rss_mb() -> float | None:
 
 
 class RunFolder:
-    """A run folder's bookkeeping (`run_pipeline`): its
+    """A run folder's bookkeeping (`run_pipeline`; one per replica in `run_replicas`): its
     manifest (config, attempts, completed stages), results.json, log.txt, and each stage's state
     file once it completes."""
 
     def __init__(self, cfg: Config, folder: Path, argv: list[str] | None = None,
-                 input_info: dict[str, Any] | None = None) -> None:
+                 input_info: dict[str, Any] | None = None, extra: dict[str, Any] | None = None) -> None:
         self.config, self.folder, self.input_info = cfg, folder, input_info
         self.argv = argv or sys.argv
+        self.extra = extra or {}  # more manifest fields (a replica's ensemble)
 
     def open(self, overwrite: bool, resume: bool) -> None:
         """Check and claim the folder (`prepare_folder`) and write its manifest: from here on the
@@ -159,7 +160,7 @@ class RunFolder:
         self.done = {s["name"]: s for s in (previous or {}).get("stages", []) if s.get("completed")}
         self.manifest = {
             "taichi_dem_version": __version__, "git_revision": git_revision(), "config": config_to_dict(self.config),
-            "config_hash": config_hash(self.config), "seed": self.config.run.seed, "backend": None,
+            "config_hash": config_hash(self.config), "seed": self.config.run.seed, **self.extra, "backend": None,
             "input": self.input_info, "python": sys.version.split()[0], "platform": platform.platform(),
             "argv": self.argv, "started_utc": (previous or {}).get("started_utc", now),
             "attempts": [*(previous or {}).get("attempts", []), {"started_utc": now, "argv": self.argv}],
@@ -203,20 +204,26 @@ class RunFolder:
         self.done[name]["resumed"] = True
         return load_snapshot(state_file)
 
-    def record(self, name: str, snapshot: Snapshot, stage_results: dict[str, Any], wall: float) -> Snapshot:
-        """Stage `name` is complete: its state file (which supersedes its checkpoint), results and
-        manifest entry. Returns the state as saved (with its stage and config hash)."""
+    def record(self, name: str, snapshot: Snapshot | None, stage_results: dict[str, Any], wall: float,
+               shared: int = 1) -> Snapshot | None:
+        """Stage `name` is complete: its state file (which supersedes its checkpoint; an
+        ensemble's stage has none, its replicas have theirs), results and manifest entry. Returns
+        the state as saved (with its stage and config hash). `shared`: the replicas the stage ran
+        for at once in `wall` s: the entry's wall_s is this one's share, ensemble_wall_s the whole."""
         self.manifest["stages"] = [s for s in self.manifest["stages"] if s["name"] != name]
-        entry = {"name": name, "completed": True, "wall_s": round(wall, 3), "peak_rss_mb": peak_rss_mb(),
-                 "state": f"state_{name}.npz"}
-        snapshot = snapshot.with_meta(stage=name, config_hash=self.manifest["config_hash"])
-        save_snapshot(snapshot, self.folder / entry["state"])
+        entry = {"name": name, "completed": True, "wall_s": round(wall / shared, 3), "peak_rss_mb": peak_rss_mb()}
+        if shared > 1:
+            entry["ensemble_wall_s"] = round(wall, 3)
+        if snapshot is not None:
+            snapshot = snapshot.with_meta(stage=name, config_hash=self.manifest["config_hash"])
+            entry["state"] = f"state_{name}.npz"
+            save_snapshot(snapshot, self.folder / entry["state"])
         checkpoint_file(self.folder, name).unlink(missing_ok=True)
         self.results[name] = stage_results
         write_json(self.folder / "results.json", self.results)
         self.manifest["stages"].append(entry)
         self.write_manifest()
-        log.info("stage %s: done in %.2f s", name, wall)
+        log.info("stage %s: done in %.2f s%s", name, wall, self._where())
         return snapshot
 
     @contextmanager
@@ -233,6 +240,10 @@ class RunFolder:
             raise
         self.manifest["finished_utc"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
         self.write_manifest()
+
+    def _where(self) -> str:
+        replica = self.extra.get("ensemble", {}).get("replica")
+        return "" if replica is None else f" (replica {replica})"
 
 
 def progress_display() -> Progress:
@@ -271,6 +282,72 @@ def run_pipeline(cfg: Config, folder: Path, stages: dict[str, StageFn], start_ba
     return folder
 
 
+JointStageFn = Callable[[RunContext, list[RunContext], list["Snapshot | None"]], list[tuple[Snapshot, dict[str, Any]]]]
+
+
+def replica_folder(folder: Path, r: int) -> Path:
+    """Replica r's run folder in an ensemble's folder."""
+    return folder / f"replica_{r}"
+
+
+def run_replicas(cfg: Config, configs: list[Config], folder: Path, stages: dict[str, StageFn],
+                 joint: dict[str, JointStageFn], start_backend: Callable[[], dict[str, Any]], overwrite: bool = False,
+                 resume: bool = False, argv: list[str] | None = None, initial: Callable[[], Snapshot] | None = None,
+                 input_info: dict[str, Any] | None = None) -> Path:
+    """`run_pipeline` of the replicas `configs` of `cfg` (run.replicas) into `folder`: replica r's
+    run folder is replica_<r>/ (`replica_folder`), complete as `run_pipeline` of configs[r] writes
+    it. The stages run replica after replica, except those of `joint`, which get every replica's
+    context and state at once (with the ensemble's context, whose folder holds their checkpoint)
+    and run for all whenever one is not complete (each replica's results are those it has alone:
+    a rerun writes the same). The ensemble's folder holds manifest.json (the config, the replicas,
+    the stages done), results.json (the replicas' folders and seeds) and log.txt."""
+    names = [replica_folder(Path("."), r).as_posix() for r in range(len(configs))]
+    described = [{"replica": r, "folder": name, "seed": c.run.seed, "perturbation_seed": c.dem.perturbation_seed}
+                 for r, (name, c) in enumerate(zip(names, configs))]
+    ensemble = RunFolder(cfg, folder, argv, input_info, extra={"replicas": described})
+    ensemble.open(overwrite, resume)  # overwrite clears the replicas' folders with it
+    runs = [RunFolder(c, replica_folder(folder, r), argv, input_info,
+                      extra={"ensemble": {"folder": "..", "replica": r, "replicas": len(configs)}})
+            for r, c in enumerate(configs)]
+    for run in runs:
+        run.open(False, resume and (run.folder / "manifest.json").exists())
+    ensemble.results["replicas"] = described
+    write_json(folder / "results.json", ensemble.results)
+    backend = start_backend()
+    for run in [ensemble, *runs]:
+        run.started(backend)
+    with ensemble.logging(), ExitStack() as attempts:
+        for run in [ensemble, *runs]:
+            attempts.enter_context(run.attempt())
+        start = initial() if initial is not None else None
+        snapshots: list[Snapshot | None] = [start] * len(runs)
+        log.info("run %s into %s: %d replicas (config %s, seeds %d to %d)", cfg.run.name, folder, len(runs),
+                 ensemble.manifest["config_hash"], configs[0].run.seed, configs[-1].run.seed)
+        with progress_display() as progress:
+            overall = progress.add_task("stages", total=len(cfg.run.stages) * len(runs))
+            for name in cfg.run.stages:
+                progress.update(overall, description=f"stage {name}")
+                t0 = time.perf_counter()
+                done = [run.completed(name) for run in runs]
+                if name in joint and any(d is None for d in done):
+                    outs = joint[name](ensemble.context(progress), [run.context(progress) for run in runs], snapshots)
+                    wall = time.perf_counter() - t0
+                    done = [run.record(name, *out, wall, len(runs)) for run, out in zip(runs, outs)]
+                    progress.advance(overall, len(runs))
+                else:
+                    for r, run in enumerate(runs):
+                        if done[r] is None:
+                            with run.logging():
+                                t1 = time.perf_counter()
+                                done[r] = run.record(name, *stages[name](run.context(progress), snapshots[r]),
+                                                     time.perf_counter() - t1)
+                        progress.advance(overall)
+                snapshots = done
+                ensemble.record(name, None, {"states": [f"{n}/state_{name}.npz" for n in names]},
+                                time.perf_counter() - t0)
+    return folder
+
+
 def latest_state(path: str | Path) -> Path:
     """A state file, or the state of the last completed stage of a run folder."""
     path = Path(path)
@@ -278,7 +355,11 @@ def latest_state(path: str | Path) -> Path:
         return path
     manifest = path / "manifest.json"
     if manifest.exists():
-        stages = [s for s in json.loads(manifest.read_text()).get("stages", []) if s.get("completed")]
+        described = json.loads(manifest.read_text())
+        if described.get("replicas"):
+            raise RunFolderError(f"{path}: the folder of {len(described['replicas'])} replicas (run.replicas); name "
+                                 f"one of their run folders, e.g. {replica_folder(path, 0)}")
+        stages = [s for s in described.get("stages", []) if s.get("completed")]
         if stages:
             return path / stages[-1]["state"]
     raise RunFolderError(f"{path}: neither a state file nor a run folder with a completed stage")

@@ -42,6 +42,7 @@ def problems(cfg: Config) -> list[str]:
     """What makes the config unrunnable, found without the backend."""
     found = [p for p in (stage_order_problem(cfg.run.stages, cfg.run.input is not None),
                          cache_dir_problem(cfg.backend.cache_dir)) if p]
+    found += replica_problems(cfg)
     radii, tables = _radius_range(cfg)
     found += tables
     if radii is not None:
@@ -52,6 +53,27 @@ def problems(cfg: Config) -> list[str]:
         if "particles" in cfg.run.stages and min(cfg.particles.box) < largest:
             found.append(f"particles.box {[f'{b * 1e9:g} nm' for b in cfg.particles.box]}: smaller than the largest "
                          f"particle ({largest * 1e9:.4g} nm across, particles.radius_max)")
+    return found
+
+
+def replica_problems(cfg: Config) -> list[str]:
+    """Why run.replicas cannot run: replicas step together in the compaction stage (one is
+    needed), not as rigid aggregates, and replicas of one input state differ only by
+    dem.perturbation."""
+    n, found = cfg.run.replicas, []
+    if n == 1:
+        return found
+    if "compaction" not in cfg.run.stages:
+        found.append(f"run.replicas = {n}: the replicas are compacted together, and run.stages "
+                     f"{list(cfg.run.stages)} has no 'compaction'; add it, or set run.replicas = 1 (or sweep seeds)")
+    if cfg.dem.mode == "rigid":
+        found.append(f"run.replicas = {n} with dem.mode = 'rigid': replicas of rigid aggregates are not supported; "
+                     "use dem.mode = 'bridges' or 'single', or run.replicas = 1")
+    if cfg.dem.perturbation_seed + n > 2**63:
+        found.append(f"dem.perturbation_seed {cfg.dem.perturbation_seed} + run.replicas {n} - 1: past 2^63 - 1")
+    if cfg.run.input is not None and cfg.dem.perturbation == 0.0:
+        found.append(f"run.replicas = {n} of run.input with dem.perturbation = 0: every replica would be the same "
+                     "run; set dem.perturbation > 0 (each replica gets dem.perturbation_seed + r)")
     return found
 
 

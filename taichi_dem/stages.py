@@ -10,9 +10,9 @@ from typing import Any, NoReturn
 import numpy as np
 
 from taichi_dem import preflight
-from taichi_dem.config import Config
+from taichi_dem.config import Config, replica_configs
 from taichi_dem.physics import registry
-from taichi_dem.pipeline import RunContext, StageFn, default_run_folder, run_pipeline
+from taichi_dem.pipeline import RunContext, StageFn, default_run_folder, run_pipeline, run_replicas
 from taichi_dem.scenes import SceneFailure
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel
@@ -351,30 +351,70 @@ def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, d
     return out, results
 
 
+def _compaction_task(ctx: RunContext, films: int = 1):
+    cfg = ctx.config.compaction
+    what = "driven plate" if cfg.control == "displacement" else f"{len(cfg.pressures)} pressure(s)"
+    return ctx.progress.add_task(f"compaction ({what}{f', {films} films' if films > 1 else ''})", total=1.0)
+
+
+def _compaction_frames(ctx: RunContext, snap: Snapshot):
+    """The frame sink of a compaction (`_frames`), its movie spanning the plate's start."""
+    cfg = ctx.config.compaction
+    top = float(np.max(snap.pos[:, 2] + snap.radius))
+    plate_start = top + cfg.start_gap if cfg.plate_start is None else cfg.plate_start
+    n_runs = len(cfg.pressures) if cfg.control == "force" else 1
+    return _frames(ctx, "compaction", snap, n_runs, 1.05 * max(top, plate_start), cfg.record_every)
+
+
 def compaction_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, dict[str, Any]]:
     """Compaction protocol (config section [compaction]) for each target pressure; writes
     compaction.csv (plate, stresses, film height, energies, bridges, contacts against time),
     broken_bridges.csv (every break), the plots, and with several pressures each relaxed film as
     compaction/state_<k>.npz. The next stage gets the film of the last pressure."""
-    from taichi_dem.analysis.plots import broken_bridges_against_pressure, stress_against_displacement
-    from taichi_dem.files import write_csv
-    from taichi_dem.scenes.compaction import compact, series_columns
-    from taichi_dem.snapshot import save_snapshot
+    from taichi_dem.scenes.compaction import compact
 
     snap = _need(snapshot, "compaction")
-    cfg = ctx.config.compaction
-    task = ctx.progress.add_task("compaction (driven plate)" if cfg.control == "displacement" else
-                                 f"compaction ({len(cfg.pressures)} pressure(s))", total=1.0)
-    top = float(np.max(snap.pos[:, 2] + snap.radius))
-    plate_start = top + cfg.start_gap if cfg.plate_start is None else cfg.plate_start
-    n_runs = len(cfg.pressures) if cfg.control == "force" else 1
-    frames = _frames(ctx, "compaction", snap, n_runs, 1.05 * max(top, plate_start), cfg.record_every)
+    task = _compaction_task(ctx)
+    frames = _compaction_frames(ctx, snap)
     try:
         runs = compact(snap, ctx.config, progress=lambda f, text: ctx.progress.update(task, completed=f,
                                                                                        description=text),
                        checkpoints=ctx.checkpoints("compaction"), frames=frames)
     except SceneFailure as failure:
         _save_failure(ctx, failure, "compaction.csv")
+    return _compaction_outputs(ctx, snap, runs, frames)
+
+
+def compaction_replicas_stage(ensemble: RunContext, contexts: list[RunContext], snapshots: list[Snapshot | None]
+                              ) -> list[tuple[Snapshot, dict[str, Any]]]:
+    """The compaction stage of run.replicas films at once (`scenes.compaction.compact_replicas`,
+    docs/dem.md "Replicas"): film r (with its replica's config: run.seed + r, dem.perturbation_seed
+    + r) is compacted as alone, with the ensemble's time step and model, and its files go into
+    its replica folder `contexts[r].folder`, as `compaction_stage` writes them; the checkpoint is
+    the ensemble's. A failed film's records and state go into its own folder."""
+    from taichi_dem.scenes.compaction import compact_replicas
+
+    snaps = [_need(s, "compaction") for s in snapshots]
+    task = _compaction_task(ensemble, len(snaps))
+    frames = [_compaction_frames(ctx, s) for ctx, s in zip(contexts, snaps)]
+    try:
+        films = compact_replicas(snaps, ensemble.config, progress=lambda f, text: ensemble.progress.update(
+                                     task, completed=f, description=text),
+                                 checkpoints=ensemble.checkpoints("compaction"), frames=frames,
+                                 perturbation_seeds=[ctx.config.dem.perturbation_seed for ctx in contexts])
+    except SceneFailure as failure:
+        _save_failure(contexts[failure.replica or 0], failure, "compaction.csv")
+    return [_compaction_outputs(ctx, s, runs, f) for ctx, s, runs, f in zip(contexts, snaps, films, frames)]
+
+
+def _compaction_outputs(ctx: RunContext, snap: Snapshot, runs: list, frames) -> tuple[Snapshot, dict[str, Any]]:
+    """A compacted film's files in its run folder (`compaction_stage`) and the stage's results."""
+    from taichi_dem.analysis.plots import broken_bridges_against_pressure, stress_against_displacement
+    from taichi_dem.files import write_csv
+    from taichi_dem.scenes.compaction import series_columns
+    from taichi_dem.snapshot import save_snapshot
+
+    cfg = ctx.config.compaction
     records, breaks = series_columns([r.records for r in runs]), series_columns([r.breaks for r in runs])
     write_csv(ctx.folder / "compaction.csv", records)
     write_csv(ctx.folder / "broken_bridges.csv", breaks)
@@ -497,7 +537,11 @@ def run(cfg: Config, out: str | Path | None = None, *, overwrite: bool = False, 
         return described
 
     folder = Path(out) if out is not None else default_run_folder(cfg)
-    run_pipeline(cfg, folder, STAGES, start, overwrite=overwrite, resume=resume, argv=argv,
-                 initial=(lambda: load_input(cfg)) if cfg.run.input is not None else None,
+    initial = (lambda: load_input(cfg)) if cfg.run.input is not None else None
+    if cfg.run.replicas > 1:
+        return run_replicas(cfg, replica_configs(cfg), folder, STAGES, {"compaction": compaction_replicas_stage}, start,
+                            overwrite=overwrite, resume=resume, argv=argv, initial=initial,
+                            input_info=describe_input(cfg))
+    run_pipeline(cfg, folder, STAGES, start, overwrite=overwrite, resume=resume, argv=argv, initial=initial,
                  input_info=describe_input(cfg))
     return folder
