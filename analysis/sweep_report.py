@@ -2,7 +2,8 @@
 from the point folders alone: `sweep.json` (the plan and statuses that `taichi_dem.sweep` writes)
 names the points, each point's `results.json` and `manifest.json` give its row.
 
-`sweep.csv` (and `sweep.parquet` when pyarrow is installed): one row per point with its status and
+`sweep.csv` (and `sweep.parquet` when pyarrow is installed): one row per point (per replica of a
+point of run.replicas, `<point>/replica_<r>`, its seed the point's + r) with its status and
 error, the seed, each axis value as given and as a number where it is one, and the headline
 results in SI (HEADLINES; flags as 1 or 0). `plots/<result>_vs_<axis>.png`: each result against each numeric axis,
 the mean over seeds with its standard error, one line per value of the other axes, log axes where
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from taichi_dem.files import write_csv
+from taichi_dem.pipeline import replica_folder
 from taichi_dem.quantity import split_quantity
 from taichi_dem.sweep import finished
 
@@ -122,7 +124,19 @@ def table(out: Path, record: dict[str, Any] | None = None) -> list[dict[str, Any
     record = _read(out / "sweep.json") if record is None else record
     status = record.get("status", {})
     numeric = axis_columns(record["points"], record["axes"])
-    return [point_row(out / "points" / p["key"], p, status.get(p["key"], {}), numeric) for p in record["points"]]
+    return [point_row(folder, point, status.get(p["key"], {}), numeric) for p in record["points"]
+            for folder, point in _runs(out / "points" / p["key"], p)]
+
+
+def _runs(folder: Path, point: dict[str, Any]) -> list[tuple[Path, dict[str, Any]]]:
+    """The run folders of a point and what their rows say of them: the point's folder, or for a
+    point of run.replicas = R (README, "Replicas") each replica's folder, its key
+    <point>/replica_<r> and seed the point's + r."""
+    replicas = ((point["config"] or {}).get("run") or {}).get("replicas", 1)
+    if replicas == 1:
+        return [(folder, point)]
+    return [(replica_folder(folder, r), {**point, "key": f"{point['key']}/{replica_folder(Path(), r).name}",
+                                         "seed": point["seed"] + r}) for r in range(replicas)]
 
 
 def write_report(out: str | Path) -> list[Path]:

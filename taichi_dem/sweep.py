@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, ValidationError
+from pydantic import Field, StrictBool, ValidationError
 
 from taichi_dem.config import (Config, ConfigError, config_to_dict, config_to_toml, embedded_config_path, error_lines,
                                load_config, merged, preset_table, set_key, unknown_key, validate_config)
@@ -59,7 +59,9 @@ class SweepFile(Section):
     one_at_a_time: `knob_seeds`, the seeds of the knob points (empty: `seeds`), so that the
     reference can have the larger ensemble that measures the seed-to-seed spread, and `[cross]`
     (config key -> values), scenes crossed with the whole knob study (a reference and every
-    knob at each pressure, say)."""
+    knob at each pressure, say). `replicas` = true: each point's seeds (consecutive, s to s + R - 1)
+    run as one point of run.replicas = R, its films compacted together (README, "Replicas"), a
+    row per replica in the table."""
 
     base: str
     seeds: tuple[int, ...] = ()
@@ -68,18 +70,21 @@ class SweepFile(Section):
     cross: dict[str, Annotated[list[Any], Field(min_length=1)]] = {}
     axes: dict[str, Annotated[list[Any], Field(min_length=1)]] = {}
     set: dict[str, Any] = {}
+    replicas: StrictBool = False
 
 
 @dataclass(frozen=True)
 class Point:
     """One point: its folder name under points/, the axis values (as the sweep file gives them),
-    the seed, the resolved config (None when it is invalid) and the config error."""
+    the seed (the first of its replicas'), the resolved config (None when it is invalid), the
+    config error and the number of replicas (seeds seed to seed + replicas - 1)."""
 
     key: str
     values: dict[str, Any]
     seed: int
     config: dict[str, Any] | None
     error: str | None = None
+    replicas: int = 1
 
 
 @dataclass(frozen=True)
@@ -130,6 +135,11 @@ def load_sweep(path: str | Path) -> Plan:
             problems.append(f"{name}: only with combine = 'one_at_a_time'")
     problems += [f"{key!r} is in [cross] and [axes]: a key is a knob or a crossed scene" for key in sweep.cross
                  if key in sweep.axes]
+    if sweep.replicas:
+        problems += [f"{name} {list(given)}: with replicas = true a point's seeds are its replicas' seeds, s to "
+                     f"s + R - 1; give consecutive seeds, e.g. {list(range(given[0], given[0] + len(given)))}"
+                     for name, given in (("seeds", sweep.seeds), ("knob_seeds", sweep.knob_seeds))
+                     if given and list(given) != list(range(given[0], given[0] + len(given)))]
     if problems:
         raise ConfigError(source, problems)
     base_path = _base_path(sweep.base, path.parent)
@@ -137,8 +147,10 @@ def load_sweep(path: str | Path) -> Plan:
     seeds = sweep.seeds or (base["run"]["seed"],)
     names = _axis_names((*sweep.cross, *sweep.axes))
     label = "reference" if sweep.combine == "one_at_a_time" else None  # the name of the point without a knob
-    points = [_point(base, sweep.set, values, seed, names, source, label, len(sweep.cross))
-              for values, point_seeds in _combinations(sweep, seeds) for seed in point_seeds]
+    groups = [(values, [(s, 1) for s in point_seeds] if not sweep.replicas else [(point_seeds[0], len(point_seeds))])
+              for values, point_seeds in _combinations(sweep, seeds)]
+    points = [_point(base, sweep.set, values, seed, names, source, label, len(sweep.cross), replicas)
+              for values, point_seeds in groups for seed, replicas in point_seeds]
     keys = [p.key for p in points]
     twins = sorted({k for k in keys if keys.count(k) > 1})
     if twins:
@@ -180,28 +192,31 @@ def _axis_names(axes: tuple[str, ...]) -> dict[str, str]:
 
 
 def _point(base: dict[str, Any], fixed: dict[str, Any], values: dict[str, Any], seed: int, names: dict[str, str],
-           source: str, label: str | None = None, crossed: int = 0) -> Point:
-    """One point: the base config with the fixed overrides, the axis values and the seed set,
-    validated (an invalid one keeps its error and no config). `label`: the name part of a
-    point without a knob value (the reference of a knob study), after its `crossed` first
-    values (the [cross] scene)."""
+           source: str, label: str | None = None, crossed: int = 0, replicas: int = 1) -> Point:
+    """One point: the base config with the fixed overrides, the axis values and the seed set
+    (with `replicas` > 1, run.replicas too: seeds seed to seed + replicas - 1), validated (an
+    invalid one keeps its error and no config). `label`: the name part of a point without a
+    knob value (the reference of a knob study), after its `crossed` first values (the [cross]
+    scene)."""
     parts = [f"{names[k]}={_slug(v)}" for k, v in values.items()]
     if label and len(values) == crossed:
         parts.append(label)
-    parts.append(f"seed={seed}")
+    parts.append(f"seed={seed}" if replicas == 1 else f"seeds={seed}-{seed + replicas - 1}")
     key = "_".join(parts)
     if len(key) > MAX_KEY_CHARS:
         key = "point-" + hashlib.sha256(key.encode()).hexdigest()[:12]
     raw = copy.deepcopy(base)
-    for k, v in [*fixed.items(), *values.items(), ("run.seed", seed)]:
+    sets = [*fixed.items(), *values.items(), ("run.seed", seed)] + ([("run.replicas", replicas)] if replicas > 1 else [])
+    for k, v in sets:
         set_key(raw, k, v, source, k)
     preset = values.get("run.preset", fixed.get("run.preset"))
     try:
         if preset is not None:  # the preset is the point's setting: over the base, not under it
             raw = merged(raw, preset_table(preset, f"{source} point {key}"))
-        return Point(key, values, seed, config_to_dict(validate_config(raw, f"{source} point {key}")))
+        return Point(key, values, seed, config_to_dict(validate_config(raw, f"{source} point {key}")),
+                     replicas=replicas)
     except ConfigError as exc:
-        return Point(key, values, seed, None, str(exc))
+        return Point(key, values, seed, None, str(exc), replicas)
 
 
 def _slug(value: Any) -> str:

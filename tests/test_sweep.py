@@ -335,3 +335,43 @@ def test_a_sweep_interrupted_mid_point_resumes_that_point_only(tmp_path):
     assert _attempts(out, "count=3_seed=1") == 1 and _attempts(out, "count=12_seed=1") == 2
     assert "finished_utc" in json.loads((second / "manifest.json").read_text())
     assert "count=12_seed=1,done," in (out / "sweep.csv").read_text()
+
+
+def test_seeds_as_replicas_make_one_point_of_run_replicas(tmp_path):
+    """replicas = true: each point's seeds are the replicas of one run (run.replicas, run.seed
+    the first); seeds that are not s, s + 1, ... are refused, naming the key."""
+    from taichi_dem.config import ConfigError
+    from taichi_dem.sweep import load_sweep
+
+    text = 'base = "tiny.toml"\nseeds = [4, 5, 6]\nreplicas = true\n[axes]\n"aggregates.count" = [3, 5]\n'
+    plan = load_sweep(write_sweep(tmp_path, text))
+    assert [(p.key, p.seed, p.replicas, p.config["run"]["seed"], p.config["run"]["replicas"]) for p in plan.points] \
+        == [("count=3_seeds=4-6", 4, 3, 4, 3), ("count=5_seeds=4-6", 4, 3, 4, 3)]
+    with pytest.raises(ConfigError, match=r"seeds \[4, 6\]: .* give consecutive seeds, e.g. \[4, 5\]"):
+        load_sweep(write_sweep(tmp_path, text.replace("[4, 5, 6]", "[4, 6]")))
+
+
+@pytest.mark.slow  # a Dask worker compacting two films together: about 2 minutes
+def test_a_sweep_of_replicas_has_a_row_per_replica(tmp_path):
+    """A point of two replicas (seeds 3 and 4) runs as one ensemble run folder; the table has a
+    row per replica, its seed and results those of the replica's own folder."""
+    from taichi_dem.analysis.sweep_report import table
+    from taichi_dem.config import config_to_toml, validate_config
+    from taichi_dem.sweep import load_sweep, run_sweep
+    from test_run_replicas import CONFIG
+
+    base = validate_config({**CONFIG, "run": {**CONFIG["run"], "replicas": 1}, "backend": {"threads": 1}})
+    (tmp_path / "base.toml").write_text(config_to_toml(base))
+    (tmp_path / "sweep.toml").write_text('base = "base.toml"\nseeds = [3, 4]\nreplicas = true\n')
+    status = run_sweep(load_sweep(tmp_path / "sweep.toml"), tmp_path / "out", workers=1, show_progress=False)
+    assert status["seeds=3-4"]["status"] == "done", status
+    rows = table(tmp_path / "out")
+    assert [(r["point"], r["seed"], r["status"]) for r in rows] == [
+        ("seeds=3-4/replica_0", 3, "done"), ("seeds=3-4/replica_1", 4, "done")]
+    folder = tmp_path / "out" / "points" / "seeds=3-4"
+    for r, row in enumerate(rows):
+        results = json.loads((folder / f"replica_{r}" / "results.json").read_text())
+        assert row["porosity"] == results["analysis"]["porosity"]["porosity"]
+        assert row["bridges_broken"] == results["compaction"]["runs"][-1]["broken_bridges"]
+    assert rows[0]["porosity"] != rows[1]["porosity"]
+    assert "seeds=3-4/replica_1,done," in (tmp_path / "out" / "sweep.csv").read_text()
