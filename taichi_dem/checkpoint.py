@@ -21,7 +21,7 @@ import numpy as np
 from taichi_dem import interrupts
 from taichi_dem.files import atomic_path
 
-FORMAT = "taichi-dem-checkpoint-2"  # 2: replicas (per-film protocol states, per-replica damping)
+FORMAT = "taichi-dem-checkpoint-3"  # 2: replicas (per-film protocol states, damping); 3: overlaps per replica
 log = logging.getLogger("taichi_dem")
 
 

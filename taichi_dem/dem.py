@@ -25,8 +25,8 @@ from taichi_dem.backend import active_backend
 from taichi_dem.checkpoint import unprefixed
 from taichi_dem.config import Config
 from taichi_dem.contact_history import ContactHistory
-from taichi_dem.forces import (BondFields, PairBuffers, WallFields, bond_energies, gather, match_bonds, pair_forces,
-                               pair_stiffnesses, wall_stiffnesses)
+from taichi_dem.forces import (BondFields, Deepest, PairBuffers, WallFields, bond_energies, gather, match_bonds,
+                               pair_forces, pair_stiffnesses, wall_stiffnesses)
 from taichi_dem.integrate import (NO_DECAY, SUM_BLOCKS, Damping, blocked_sum, count_nonzero, fill_range,
                                   first_unhealthy, kinetic_energies, largest_net_force)
 from taichi_dem.measure import minimum_image
@@ -233,7 +233,7 @@ class Simulation:
         self.theta_wall = fieldpool.field(self, "dem.theta_wall", backend.real, (c, 2), 3)
         self.k_wall = fieldpool.field(self, "dem.k_wall", fr, c)
         self.blocks = fieldpool.field(self, "dem.blocks", ti.f64, SUM_BLOCKS)
-        self.overlap = fieldpool.field(self, "dem.overlap", ti.f64, ())
+        self.overlap = fieldpool.field(self, "dem.overlap", ti.f64, fieldpool.rounded(len(self.ranges)))
         for f in (self.sub_fz, self.plate_fz, self.plate_fz_sum, self.xi_wall, self.theta_wall):
             f.fill(0)
         self.model_fields = model.fields(self)
@@ -247,12 +247,13 @@ class Simulation:
         self.walls_fields = WallFields(self.xi_wall, self.theta_wall, self.k_wall, self.sub_fz, self.plate_fz,
                                        self.plate_fz_sum, self.hertz, self.plate_zv, self.decay_rows,
                                        self.nlist.replica)
+        self.deepest = Deepest(self.overlap, self.nlist.replica)
         self.history = ContactHistory(self.nlist)
         self.pair_capacity = 0
         self.steps, self.time, self.rebuilds = 0, 0.0, 0
         self.checked_step = -1
-        self.overlap[None] = -1.0
-        self.last_overlap = -1.0
+        self.overlap.fill(-1.0)
+        self.overlap_seen = np.full(len(self.ranges), -1.0)  # per replica since taken (`take_overlap`), nm
         self.rebuild()
         self.evaluate_forces()
         self._refuse_overlaps()
@@ -285,8 +286,8 @@ class Simulation:
     def _refuse_overlaps(self) -> None:
         """Raise OverlapError when the set-up evaluation found a DEM overlap beyond the limit,
         naming the deepest contact (found here in numpy: set-up only)."""
-        if not float(self.overlap[None]) > self.overlap_limit:
-            self.overlap[None] = -1.0
+        if not self._deepest().max() > self.overlap_limit:
+            self.overlap.fill(-1.0)
             return
         s = self.state
         pos, radius = s.positions(), s.radius.to_numpy()[: s.n].astype(np.float64)
@@ -320,7 +321,6 @@ class Simulation:
         scheme; the state is checked at every neighbour rebuild and, when `check`, at the end
         (callers stepping one step at a time may leave that to the rebuilds)."""
         limit = (0.5 * self.skin) ** 2
-        self.last_overlap = -1.0
         self._put_controls()
         if self.steps_per_launch > 1:
             self._fused_run(int(steps), limit)
@@ -432,7 +432,7 @@ class Simulation:
         """The stepping kernels' fields, in their order."""
         s, nl = self.state, self.nlist
         return (s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers, self.bond_fields, self.walls_fields,
-                self.force, self.torque, self.overlap, self.model_fields, nl.row_start, nl.col_start, nl.col_items,
+                self.force, self.torque, self.deepest, self.model_fields, nl.row_start, nl.col_start, nl.col_items,
                 nl.pos_at_build)
 
     def _step_switches(self) -> tuple:
@@ -496,7 +496,7 @@ class Simulation:
         terms, for benchmarks; default the model's own)."""
         s, nl, m = self.state, self.nlist, self.model
         pair_forces(nl.n_pairs, s.fields(), tuple(float(b) for b in nl.box), self.pair_buffers, self.bond_fields,
-                    self.overlap, self.steps, self.model_fields, self.dt if advance else 0.0,
+                    self.deepest, self.steps, self.model_fields, self.dt if advance else 0.0,
                     m.terms if terms is None else terms, self.mode, self.bond_options, active_backend().compensated)
 
     def gather_kernel(self, kick: bool = True, terms: int | None = None, advance: bool = True) -> None:
@@ -504,19 +504,23 @@ class Simulation:
         the factors `run` put on the device)."""
         s, nl, m = self.state, self.nlist, self.model
         gather(s.n, nl.row_start, nl.col_start, nl.col_items, self.pair_buffers, s.fields(), self.walls_fields,
-               self.force, self.torque, self.overlap, self.model_fields,
+               self.force, self.torque, self.deepest, self.model_fields,
                m.terms if terms is None else terms, self.sub_terms if terms is None else terms & self.sub_terms,
                self.plate_terms if terms is None else terms & self.plate_terms, self.walls, self.wall_models,
                self.dt if advance else 0.0, self.dt if kick else 0.0, active_backend().compensated)
 
     # --- diagnostics (of one replica, or of a scene of one) ---------------------------------
-    def _range(self, replica: int | None, bonds: bool = False) -> tuple[int, int]:
-        """(start, count) of a replica's particles (or bonds); None: the only replica."""
+    def _replica_index(self, replica: int | None) -> int:
+        """The replica asked for; None: the only replica (refused in a simulation of several)."""
         if replica is None:
             if len(self.ranges) > 1:
                 raise ValueError(f"this simulation holds {len(self.ranges)} replicas: name one (replica=...)")
-            replica = 0
-        a, b = (self.bond_ranges if bonds else self.ranges)[replica]
+            return 0
+        return replica
+
+    def _range(self, replica: int | None, bonds: bool = False) -> tuple[int, int]:
+        """(start, count) of a replica's particles (or bonds); None: the only replica."""
+        a, b = (self.bond_ranges if bonds else self.ranges)[self._replica_index(replica)]
         return a, b - a
 
     def _sum(self, values, replica: int | None, bonds: bool = False) -> float:
@@ -660,9 +664,16 @@ class Simulation:
     def _replica_of(self, i: int) -> int:
         return next(k for k, (a, b) in enumerate(self.ranges) if a <= i < b)
 
-    def max_overlap_seen(self) -> float:
-        """Largest DEM overlap (nm) in the last `run` (negative: no contact)."""
-        return self.last_overlap
+    def take_overlap(self, replica: int | None = None) -> float:
+        """Largest DEM overlap (nm) of a replica (None: the only one) that the checks saw since it
+        was last taken (negative: no contact); the next take starts from here."""
+        r = self._replica_index(replica)
+        worst, self.overlap_seen[r] = float(self.overlap_seen[r]), -1.0
+        return worst
+
+    def _deepest(self) -> np.ndarray:
+        """Each replica's largest DEM overlap (nm) since the last check."""
+        return self.overlap.to_numpy()[: len(self.ranges)]
 
     def check(self) -> None:
         """Raise InstabilityError on a NaN, a particle outside the box, or a run-away overlap."""
@@ -685,15 +696,16 @@ class Simulation:
                 "film: use a smaller "
                 "time step (dem.time_step_safety) or a slower plate", self._replica_of(outside))
         self._collect_breaks()
-        worst = float(self.overlap[None])
-        self.last_overlap = max(self.last_overlap, worst)
-        if worst > self.overlap_limit:
+        deepest = self._deepest()
+        self.overlap_seen = np.maximum(self.overlap_seen, deepest)
+        r = int(np.argmax(deepest))
+        if deepest[r] > self.overlap_limit:
+            which = f" in replica {r}" if len(deepest) > 1 else ""
             raise InstabilityError(
-                f"a contact overlap of {worst * 1e-9:.4g} m {where} exceeds the limit "
-                f"{self.overlap_limit * 1e-9:.4g} m "
-                "(the particle cores interpenetrate): use a smaller time step (dem.time_step_safety), a slower "
-                "plate or a lower target pressure, or raise dem.max_overlap")
-        self.overlap[None] = -1.0
+                f"a contact overlap of {deepest[r] * 1e-9:.4g} m {where}{which} exceeds the limit "
+                f"{self.overlap_limit * 1e-9:.4g} m (the particle cores interpenetrate): use a smaller time step "
+                "(dem.time_step_safety), a slower plate or a lower target pressure, or raise dem.max_overlap", r)
+        self.overlap.fill(-1.0)
         self.checked_step = self.steps
 
     def check_once(self) -> None:
@@ -704,7 +716,7 @@ class Simulation:
 
     # --- checkpoints ------------------------------------------------------------------------
     _STATE_FIELDS = ("force", "torque", "sub_fz", "plate_fz", "plate_fz_sum", "xi_wall", "theta_wall", "overlap")
-    _STATE_SCALARS = ("steps", "time", "rebuilds", "last_overlap", "plate_sum_steps")
+    _STATE_SCALARS = ("steps", "time", "rebuilds", "overlap_seen", "plate_sum_steps")
 
     def save_state(self) -> dict[str, np.ndarray]:
         """Everything the integrator carries from one step to the next, as arrays (docs/dem.md,
@@ -759,7 +771,8 @@ class Simulation:
         self.bonds.breaks_read = int(saved["bonds.breaks_read"])
         for name in self._STATE_SCALARS:
             value = saved[f"sim.{name}"]
-            setattr(self, name, np.atleast_1d(value).tolist() if name == "plate_sum_steps" else value.item())
+            setattr(self, name, np.atleast_1d(value).tolist() if name == "plate_sum_steps" else
+                    np.array(value, dtype=np.float64) if name == "overlap_seen" else value.item())
         self.damping = [Damping(*map(float, row)) for row in saved["damping"]]
         for plate, (z, v, force) in zip(self.plates, saved["plate"].reshape(-1, 3) if self.plates else ()):
             plate.z, plate.v, plate.force = float(z), float(v), float(force)
@@ -801,7 +814,7 @@ class ReplicaView:
 
     OWN = frozenset({"kinetic_energy", "bond_energy", "broken_bridges", "breaks", "wall_forces", "mean_plate_force",
                      "force_balance", "snapshot", "positions", "radii", "forces", "touching", "intact",
-                     "bond_columns"})
+                     "bond_columns", "take_overlap"})
     SHARED = frozenset({"steps", "time", "dt", "model", "rebuilds", "steps_per_launch", "describe_model", "bparams",
                         "bond_options"})
 

@@ -50,6 +50,15 @@ class BondFields(NamedTuple):
     params: Field
 
 
+class Deepest(NamedTuple):
+    """The largest DEM overlap (nm) per replica since it was last read (`value`, f64, a row per
+    replica) and each particle's replica (`replica`, i32: the neighbour list's), one kernel
+    argument (`_record_overlap`)."""
+
+    value: Field
+    replica: Field
+
+
 class WallFields(NamedTuple):
     """Per particle and wall (0 substrate, 1 plate): tangential and rolling history; per particle
     k_n against a wall, its z force on the substrate and on the plate, and the latter's running sum;
@@ -92,11 +101,13 @@ def normal_force(c, P: ti.template(), M: ti.template(), terms: ti.template()):
 
 
 @ti.func
-def _record_overlap(deepest: ti.template(), delta):
-    """deepest[None] = max(deepest[None], delta); the plain read first spares the atomic (and the
-    contention of every thread on one address) for the many contacts below the maximum."""
-    if delta > deepest[None]:
-        ti.atomic_max(deepest[None], delta)
+def _record_overlap(deepest: ti.template(), i, delta):
+    """deepest.value[r] = max(deepest.value[r], delta) for particle i's replica r (`Deepest`); the
+    plain read first spares the atomic (and the contention of every thread on one address) for
+    the many contacts below the maximum."""
+    r = deepest.replica[i]
+    if delta > deepest.value[r]:
+        ti.atomic_max(deepest.value[r], delta)
 
 
 @ti.func
@@ -117,10 +128,11 @@ def friction(xi, theta, v_c, n, area, r_star, w_rel, P: ti.template(), terms: ti
 
 
 @ti.func
-def nonbonded_pair(s, r, n, v_rel, w_i, w_j, r_i, r_j, xi, theta, k_n, deepest: ti.template(), P: ti.template(),
+def nonbonded_pair(s, r, n, v_rel, w_i, w_j, r_i, r_j, xi, theta, k_n, deepest: ti.template(), i, P: ti.template(),
                    M: ti.template(), terms: ti.template(), dt):
-    """Non-bonded contact of a pair at nominal gap s, centre distance r (nm) and unit normal n
-    from i to j: (force on j, torque on i, torque on j, new tangential and rolling history)."""
+    """Non-bonded contact of a pair (first particle i) at nominal gap s, centre distance r (nm)
+    and unit normal n from i to j: (force on j, torque on i, torque on j, new tangential and
+    rolling history); its DEM overlap into i's replica's row of `deepest`."""
     force = ti.Vector([0.0, 0.0, 0.0])
     t_i = ti.Vector([0.0, 0.0, 0.0])
     t_j = ti.Vector([0.0, 0.0, 0.0])
@@ -130,7 +142,7 @@ def nonbonded_pair(s, r, n, v_rel, w_i, w_j, r_i, r_j, xi, theta, k_n, deepest: 
     if s < S.reach:
         c = pair_contact(s, v_rel.dot(n), k_n, r_i, r_j, S)
         force = normal_force(c, P, M, terms) * n
-        _record_overlap(deepest, c.delta)
+        _record_overlap(deepest, i, c.delta)
         if ti.static(terms & FRICTION):
             if c.delta > 0.0:
                 d_i, d_j = r_i + S.contact_shell, r_j + S.contact_shell
@@ -201,7 +213,7 @@ def pair_force(p, S: ti.template(), box, L: ti.template(), B: ti.template(), dee
                compensated: ti.template()):
     """Pair p = (i, j) of L.pairs: force on j into L.f_pair[p], torques on i and j into L.tq_i,
     L.tq_j; the tangential and rolling histories L.xi[p], L.theta[p] advanced by the step dt (0:
-    evaluate only); the largest DEM overlap into deepest[None]. L.k_n[p] from `pair_stiffnesses`
+    evaluate only); the largest DEM overlap into its replica's row of `deepest`. L.k_n[p] from `pair_stiffnesses`
     (at each neighbour rebuild). `mode` (compile time): BRIDGES, an intact sinter bridge
     L.pair_bond[p] >= 0 replaces the non-bonded laws (acts beside them with the ON_BONDED bit
     of `options`, the bridge options of `sinter_bridge.BridgeModel.options`), and one that
@@ -229,7 +241,7 @@ def pair_force(p, S: ti.template(), box, L: ti.template(), B: ti.template(), dee
                 f_b, tb_i, tb_j, sigma, tau, a_i = bridge_pair(b, r, n, v_rel, S.omega[i], S.omega[j],
                                                                S.radius[i], S.radius[j],
                                                                M.shape[None].contact_shell, B, dt, options)
-                _record_overlap(deepest, M.shape[None].delta_h - s)
+                _record_overlap(deepest, i, M.shape[None].delta_h - s)
                 BP = B.params[None]
                 normal = TENSION  # the fibre stress; a pushed bridge's, with compression_breaks: COMPRESSION
                 if ti.static(options & COMPRESSION_BREAKS):
@@ -250,7 +262,7 @@ def pair_force(p, S: ti.template(), box, L: ti.template(), B: ti.template(), dee
     if skip == 0:
         f_c, tc_i, tc_j, new_xi, new_theta = nonbonded_pair(s, r, n, v_rel, S.omega[i], S.omega[j], S.radius[i],
                                                             S.radius[j], L.xi[p], L.theta[p], L.k_n[p], deepest,
-                                                            P, M, terms, dt)
+                                                            i, P, M, terms, dt)
         force += f_c
         t_i += tc_i
         t_j += tc_j
@@ -391,7 +403,7 @@ def gather_particle(i, row_start: ti.template(), col_start: ti.template(), col_i
             f += fw
             t += tw
             W.sub_fz[i] = -fw[2]
-            _record_overlap(deepest, dw)
+            _record_overlap(deepest, i, dw)
         if ti.static(walls & PLATE):
             plate = W.plates[W.replica[i]]
             fw, tw, dw = wall_contact_force(i, 1, models >> 1, plate[0] - z, ti.Vector([0.0, 0.0, 1.0]),
@@ -400,7 +412,7 @@ def gather_particle(i, row_start: ti.template(), col_start: ti.template(), col_i
             t += tw
             W.plate_fz[i] = -fw[2]
             W.plate_fz_sum[i] += -fw[2]
-            _record_overlap(deepest, dw)
+            _record_overlap(deepest, i, dw)
     force[i] = f
     torque[i] = t
     if kick_dt != 0.0:  # damped by its replica's factors

@@ -226,4 +226,4 @@ def test_save_and_restore_continue_bit_for_bit(uninterrupted, mode):
     assert second.steps == whole.steps == 600 and second.rebuilds == whole.rebuilds
     continued = second.save_state()
     for key, value in whole.save_state().items():
-        assert key == "sim.last_overlap" or np.array_equal(continued[key], value, equal_nan=True), key
+        assert np.array_equal(continued[key], value, equal_nan=True), key

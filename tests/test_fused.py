@@ -73,7 +73,7 @@ def test_fused_steps_equal_one_step_per_launch_bit_for_bit(backend, scene):
     assert fused.steps == single.steps == sum(runs)
     assert fused.rebuilds == single.rebuilds >= 2 and fused.broken_bridges() == single.broken_bridges() >= 1
     assert fused.plate.z == single.plate.z and fused.time == single.time
-    assert fused.max_overlap_seen() == single.max_overlap_seen()
+    assert fused.take_overlap() == single.take_overlap() > 0.0
     assert_same(state(fused), state(single))
 
 

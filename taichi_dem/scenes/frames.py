@@ -103,14 +103,13 @@ class FrameSink(Protocol):
 def advance(sim, steps: int, every: tuple[int, ...], at: Callable[[], None], check: bool = True) -> float:
     """Run `steps` steps of `sim`, stopping at each multiple of every interval in `every` (0:
     none) to call `at()`; the state is checked at the end when `check`. Stopping changes
-    nothing in the integration. Returns the largest DEM overlap (nm) seen, as one
-    `Simulation.run` of all the steps would report it."""
-    worst = -1.0
+    nothing in the integration. Returns the largest DEM overlap (nm) the checks saw in these
+    steps (`Simulation.take_overlap`)."""
+    sim.take_overlap()
     while steps > 0:
         chunk = min([steps] + [e - sim.steps % e for e in every if e])
         steps -= chunk
         sim.run(chunk, check=check and steps == 0)
-        worst = max(worst, sim.max_overlap_seen())
         if any(e and sim.steps % e == 0 for e in every):
             at()
-    return worst
+    return sim.take_overlap()
