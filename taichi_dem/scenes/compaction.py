@@ -21,7 +21,6 @@ together, each exactly as alone. Between any two of the driver's advances a chec
 (`taichi_dem.checkpoint`) holds all the protocols need to go on: a resumed compaction gives the
 result of an uninterrupted one, bit for bit. Kernel units inside, SI in the results.
 """
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -32,14 +31,14 @@ import numpy as np
 
 from taichi_dem.measure import film_extent, film_height
 from taichi_dem import interrupts
-from taichi_dem.checkpoint import Checkpoints, prefixed, safe_point, unprefixed
+from taichi_dem.checkpoint import Checkpoints, prefixed, unprefixed
 from taichi_dem.config import Config
 from taichi_dem.dem import InstabilityError, simulation_for, viscous_drag
 from taichi_dem.physics.walls import Plate
-from taichi_dem.scenes import SceneFailure, failed_snapshot
+from taichi_dem.scenes import Driver, SceneFailure, SceneResult, failed_snapshot, json_exact
 from taichi_dem.scenes.frames import CONTACT_FACTOR, Frame, FrameSink
 from taichi_dem.scenes.relax import at_rest
-from taichi_dem.snapshot import Snapshot, snapshot_arrays, snapshot_from_arrays
+from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
 
 RECORD_COLUMNS = ("run", "pressure_target_Pa", "phase", "step", "time_s", "plate_z_m", "plate_stress_Pa",
@@ -54,15 +53,9 @@ class CompactionError(RuntimeError):
     """The protocol could not complete; the message says which setting to change."""
 
 
-@dataclass
-class CompactionResult:
+class CompactionResult(SceneResult):
     """One target pressure: the film after relaxation, a results dict, the records (columns of
     compaction.csv) and the bridge breaks (columns of broken_bridges.csv)."""
-
-    snapshot: Snapshot
-    results: dict
-    records: dict[str, np.ndarray]
-    breaks: dict[str, np.ndarray]
 
 
 def compact(snap: Snapshot, config: Config, progress: Progress | None = None,
@@ -115,23 +108,8 @@ def series_columns(tables: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]
 
 def _done_result(arrays: dict[str, np.ndarray], meta: dict, r: int, k: int) -> CompactionResult:
     """Film r's pressure k of a series, completed before the checkpoint was written."""
-    return _result_from(arrays, f"r{r}.done{k}", meta["done_results"][r][k], f"checkpoint, film {r}, pressure {k}")
-
-
-def _result_arrays(prefix: str, result: CompactionResult) -> dict[str, np.ndarray]:
-    """A completed pressure's arrays in a checkpoint (its results go into the meta)."""
-    return {**prefixed(f"{prefix}.snapshot", snapshot_arrays(result.snapshot)),
-            **prefixed(f"{prefix}.records", result.records), **prefixed(f"{prefix}.breaks", result.breaks)}
-
-
-def _result_from(arrays: dict[str, np.ndarray], prefix: str, results: dict, where: str) -> CompactionResult:
-    return CompactionResult(snapshot_from_arrays(unprefixed(f"{prefix}.snapshot", arrays), where), results,
-                            unprefixed(f"{prefix}.records", arrays), unprefixed(f"{prefix}.breaks", arrays))
-
-
-def _json(value: Any) -> Any:
-    """A JSON round trip that keeps floats exactly (NaN included) and numpy scalars as numbers."""
-    return json.loads(json.dumps(value, default=lambda v: v.tolist()))
+    return CompactionResult.from_arrays(arrays, f"r{r}.done{k}", meta["done_results"][r][k],
+                                        f"checkpoint, film {r}, pressure {k}")
 
 
 def _plate_start(snap: Snapshot, cfg) -> float:
@@ -159,13 +137,8 @@ class _Ensemble:
     perturbation_seeds: list[int]
 
     def run(self, saved: tuple[dict[str, np.ndarray], dict] | None = None) -> list[CompactionResult]:
-        """Every film's protocol from its start, or from a checkpoint of them (`Checkpoints.load`).
-
-        The driver: each protocol yields the steps it asks for next (`_Protocol.steps`); the
-        simulation advances all replicas by the fewest any live one asks for, so each gets exactly
-        its own stops; a protocol that returns is frozen. Between two advances every protocol is
-        somewhere in an advance of its own (`_Protocol.pending` steps to go): a checkpoint may be
-        written there, and a resumed protocol goes on inside that advance."""
+        """Every film's protocol from its start, or from a checkpoint of them (`Checkpoints.load`),
+        each `_Protocol.steps` on its replica, stepped together by a `scenes.Driver`."""
         t0 = time.perf_counter()
         cfg = self.config.compaction
         plates = [Plate(_plate_start(s, cfg)) for s in self.snaps]
@@ -175,50 +148,23 @@ class _Ensemble:
         self.fractions = [0.0] * len(self.snaps)
         self.protocols = [_Protocol(s, self.config, self.index, self.pressure, self.sim.replica(r), step,
                                     self._part(r), self.frames[r], t0) for r, s in enumerate(self.snaps)]
-        self.results: list[CompactionResult | None] = [None] * len(self.snaps)
+        self.driver = Driver(self.sim, self.protocols, self.checkpoints, self._payload)
         if saved is not None:
             self._restore(*saved)
-        setup_s = time.perf_counter() - t0
-        self.live, self.need, self.current = {}, {}, None
-        for r, protocol in enumerate(self.protocols):
-            protocol.setup_s = setup_s
-            if self.results[r] is None:
-                self.live[r] = protocol.steps(resumed=saved is not None)
-            else:
-                self.sim.freeze(r)
+        for protocol in self.protocols:
+            protocol.setup_s = time.perf_counter() - t0
         try:
-            for r in list(self.live):
-                self._next(r)
-            while self.live:
-                k = min(self.need.values())
-                self.sim.run(k, check=False)
-                for r in list(self.live):
-                    self.protocols[r].pending -= k
-                    self.need[r] -= k
-                    if self.need[r] == 0:
-                        self._next(r)
-                safe_point(self.checkpoints, self._payload)
+            results = self.driver.run(resumed=saved is not None)
         except (InstabilityError, CompactionError) as exc:
             raise self._failure(exc) from None
-        return self.results
-
-    def _next(self, r: int) -> None:
-        """Film r's protocol on to its next request (or its end: then its replica is frozen)."""
-        self.current = r
-        try:
-            self.need[r] = next(self.live[r])
-        except StopIteration as stop:
-            self.results[r] = stop.value
-            stop.value.results.update(replica=r, replicas=len(self.snaps))  # the shared fields are all R's
-            del self.live[r]
-            self.need.pop(r, None)
-            self.sim.freeze(r)
-        self.current = None
+        for r, result in enumerate(results):
+            result.results.update(replica=r, replicas=len(self.snaps))  # the shared fields are all R's
+        return results
 
     def _failure(self, error: Exception) -> SceneFailure:
         """The failure of the film whose protocol or replica failed (the first film when no
         particle shows which), its message naming the film among several."""
-        r = self.current if self.current is not None else getattr(error, "replica", None)
+        r = self.driver.current if self.driver.current is not None else getattr(error, "replica", None)
         if len(self.snaps) > 1:
             error = type(error)(f"film {r if r is not None else '(one of them)'} of the {len(self.snaps)} compacted "
                                 f"together (replicas): {error}")
@@ -242,23 +188,23 @@ class _Ensemble:
         arrays, states = prefixed("sim", self.sim.save_state()), []
         for r, protocol in enumerate(self.protocols):
             for k, result in enumerate(self.done[r]):
-                arrays.update(_result_arrays(f"r{r}.done{k}", result))
-            if self.results[r] is not None:
-                arrays.update(_result_arrays(f"r{r}.finished", self.results[r]))
-                states.append({"results": _json(self.results[r].results)})
+                arrays.update(result.arrays(f"r{r}.done{k}"))
+            if self.driver.results[r] is not None:
+                arrays.update(self.driver.results[r].arrays(f"r{r}.finished"))
+                states.append({"results": json_exact(self.driver.results[r].results)})
             else:
                 arrays.update(prefixed(f"r{r}", protocol.arrays()))
                 states.append(protocol.loop_state())
         meta = {"scene": "compaction", "index": self.index, "step": self.sim.steps, "done": len(self.done[0]),
-                "done_results": [_json([d.results for d in done]) for done in self.done], "replicas": states}
+                "done_results": [json_exact([d.results for d in done]) for done in self.done], "replicas": states}
         return arrays, meta
 
     def _restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
         self.sim.restore_state(unprefixed("sim", arrays))
         for r, state in enumerate(meta["replicas"]):
             if "results" in state:
-                self.results[r] = _result_from(arrays, f"r{r}.finished", state["results"],
-                                               f"checkpoint, film {r}, pressure {self.index}")
+                self.driver.results[r] = CompactionResult.from_arrays(
+                    arrays, f"r{r}.finished", state["results"], f"checkpoint, film {r}, pressure {self.index}")
             else:
                 self.protocols[r].restore(unprefixed(f"r{r}", arrays), state)
 
@@ -343,7 +289,7 @@ class _Protocol:
 
     def loop_state(self) -> dict:
         """The loop state of the phases (JSON), for a checkpoint."""
-        return _json({name: getattr(self, name) for name in self._LOOP_STATE})
+        return json_exact({name: getattr(self, name) for name in self._LOOP_STATE})
 
     def restore(self, arrays: dict[str, np.ndarray], state: dict) -> None:
         """Go on from a checkpoint's `arrays` and `loop_state` (the simulation restored apart)."""

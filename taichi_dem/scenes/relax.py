@@ -7,17 +7,19 @@ The plate stays where the state has it (none when plate_z is NaN). The model mod
 """
 import math
 import time
-from typing import Callable
+from collections.abc import Generator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Callable
 
 import numpy as np
 
 from taichi_dem import interrupts
-from taichi_dem.checkpoint import Checkpoints, prefixed, safe_point, unprefixed
+from taichi_dem.checkpoint import Checkpoints, prefixed, unprefixed
 from taichi_dem.config import Config, RelaxSection
 from taichi_dem.dem import InstabilityError, simulation_for, viscous_drag
 from taichi_dem.physics.walls import Plate
-from taichi_dem.scenes import SceneFailure, failed_snapshot
-from taichi_dem.scenes.frames import Frame, FrameSink, advance
+from taichi_dem.scenes import Driver, SceneFailure, SceneResult, failed_snapshot, json_exact
+from taichi_dem.scenes.frames import Frame, FrameSink
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
 
@@ -37,67 +39,171 @@ def relax(snap: Snapshot, config: Config, progress: Callable[[float, str], None]
     end, `scenes.frames`); returns the relaxed snapshot, a results dict, the records (columns
     of relax.csv, SI) taken every relax.record_every steps and the bridge breaks (columns of
     broken_bridges.csv)."""
-    cfg = config.relax
-    t0 = time.perf_counter()
-    plate = Plate(to_kernel(snap.plate_z, Dim.LENGTH)) if math.isfinite(snap.plate_z) else None
-    sim, step = simulation_for(snap, config, plate=plate,
-                               background_damping=to_kernel(cfg.background_damping, Dim.ANGULAR_VELOCITY))
-    sim.viscous = viscous_drag(config, "relax")
-    setup_s = time.perf_counter() - t0
-    threshold = to_kernel(cfg.kinetic_energy, Dim.ENERGY) * snap.n
-    max_time = to_kernel(cfg.max_time, Dim.TIME)
-    records: dict[str, list] = {"step": [], "time_s": [], "kinetic_energy_J": [], "max_overlap_m": [],
-                                "substrate_force_N": [], "force_ratio": [], "wall_imbalance": []}
-    saved = checkpoints.load() if checkpoints is not None else None
-    if saved is not None:
-        sim.restore_state(unprefixed("sim", saved[0]))
-        records = {k: v.tolist() for k, v in unprefixed("records", saved[0]).items()}
-    every = frames.every(to_si(sim.dt, Dim.TIME)) if frames is not None else 0
+    done = relax_replicas([snap], config, progress, checkpoints, [frames])[0]
+    return done.snapshot, done.results, done.records, done.breaks
 
-    def frame() -> None:
-        if frames is not None:
-            frames(Frame(sim, "relax", "relax"))
-    if saved is None:
-        frame()
+
+def relax_replicas(snaps: Sequence[Snapshot], config: Config, progress: Callable[[float, str], None] | None = None,
+                   checkpoints: Checkpoints | None = None, frames: Sequence[FrameSink | None] | None = None,
+                   perturbation_seeds: Sequence[int] | None = None) -> list[SceneResult]:
+    """`relax` of R states at once, as replicas of one simulation (docs/dem.md, "Replicas"): each
+    film relaxes on its own replica until it is at rest (then it is frozen while the others go
+    on), with its own records and frames (`frames[r]`) and perturbation seed
+    (`perturbation_seeds[r]`; None: dem.perturbation_seed for all), stepped together by a
+    `scenes.Driver`; each film's result equals that of `relax` of it alone with the ensemble's
+    time step and model. The states have a plate each or none. Returns per film its result; a
+    failure (`SceneFailure`) names the replica."""
+    snaps = list(snaps)
+    sinks = list(frames) if frames is not None else [None] * len(snaps)
+    seeds = list(perturbation_seeds) if perturbation_seeds is not None else [config.dem.perturbation_seed] * len(snaps)
+    plated = [math.isfinite(s.plate_z) for s in snaps]
+    if not snaps or len(sinks) != len(snaps) or len(seeds) != len(snaps) or 0 < sum(plated) < len(snaps):
+        raise ValueError(f"relax_replicas: {len(snaps)} films ({sum(plated)} with a plate), {len(sinks)} frame sinks "
+                         f"and {len(seeds)} perturbation seeds; give at least one film, all with a plate or none, and "
+                         "a sink (or None) and seed for each")
+    saved = checkpoints.load() if checkpoints is not None else None
+    if saved is not None and len(saved[1].get("replicas", ())) != len(snaps):
+        raise ValueError(f"{checkpoints.path}: a checkpoint of {len(saved[1].get('replicas', ()))} films, this "
+                         f"relaxation has {len(snaps)}; delete it to restart the stage")
+    t0 = time.perf_counter()
+    plates = [Plate(to_kernel(s.plate_z, Dim.LENGTH)) for s in snaps] if all(plated) else None
+    sim, step = simulation_for(snaps, config, plate=plates, perturbation_seeds=seeds,
+                               background_damping=to_kernel(config.relax.background_damping, Dim.ANGULAR_VELOCITY))
+    sim.viscous = viscous_drag(config, "relax")
+    fractions = [0.0] * len(snaps)
+
+    def part(r: int) -> Callable[[float, str], None]:
+        def report(fraction: float, text: str) -> None:
+            fractions[r] = fraction
+            if progress is not None:
+                progress(sum(fractions) / len(snaps), (f"film {r + 1}/{len(snaps)}, " if len(snaps) > 1 else "") + text)
+        return report
+    protocols = [_Relaxation(s, config, sim.replica(r), step, part(r), sinks[r], t0) for r, s in enumerate(snaps)]
 
     def payload() -> tuple[dict[str, np.ndarray], dict]:
-        return {**prefixed("sim", sim.save_state()), **prefixed("records", records)}, \
-            {"scene": "relax", "step": sim.steps}
+        arrays, states = prefixed("sim", sim.save_state()), []
+        for r, (protocol, result) in enumerate(zip(protocols, driver.results)):
+            if result is not None:
+                arrays.update(result.arrays(f"r{r}.finished"))
+                states.append({"results": json_exact(result.results)})
+            else:
+                arrays.update(prefixed(f"r{r}.records", protocol.records))
+                states.append({"pending": protocol.pending})
+        return arrays, {"scene": "relax", "step": sim.steps, "replicas": states}
+    driver = Driver(sim, protocols, checkpoints, payload)
+    if saved is not None:
+        sim.restore_state(unprefixed("sim", saved[0]))
+        for r, state in enumerate(saved[1]["replicas"]):
+            if "results" in state:
+                driver.results[r] = SceneResult.from_arrays(saved[0], f"r{r}.finished", state["results"],
+                                                            f"checkpoint, film {r}")
+            else:
+                protocols[r].records = {k: v.tolist() for k, v in unprefixed(f"r{r}.records", saved[0]).items()}
+                protocols[r].pending = int(state["pending"])
+    for protocol in protocols:
+        protocol.setup_s = time.perf_counter() - t0
     with interrupts.deferred():
+        try:
+            results = driver.run(resumed=saved is not None)
+        except InstabilityError as exc:
+            r = driver.current if driver.current is not None else getattr(exc, "replica", None)
+            if len(snaps) > 1:
+                exc = InstabilityError(f"film {r if r is not None else '(one of them)'} of the {len(snaps)} relaxed "
+                                       f"together (replicas): {exc}", r)
+            failure = protocols[r or 0].failure(exc)
+            failure.replica = r
+            raise failure from None
+    for r, result in enumerate(results):
+        result.results.update(replica=r, replicas=len(snaps))  # the shared fields are all R's
+    return results
+
+
+RECORD_COLUMNS = ("step", "time_s", "kinetic_energy_J", "max_overlap_m", "substrate_force_N", "force_ratio",
+                  "wall_imbalance")
+
+
+@dataclass
+class _Relaxation:
+    """The relaxation of one film on its replica `sim` (`dem.ReplicaView`) of the ensemble's
+    simulation with the time step `step`: a generator of step requests (`steps`) for a
+    `scenes.Driver`; `t0`: when the ensemble started (perf_counter s)."""
+
+    snap: Snapshot
+    config: Config
+    sim: Any
+    step: Any
+    progress: Callable[[float, str], None]
+    frames: FrameSink | None
+    t0: float
+    records: dict[str, list] = field(default_factory=lambda: {c: [] for c in RECORD_COLUMNS})
+
+    def __post_init__(self) -> None:
+        cfg = self.config.relax
+        self.threshold = to_kernel(cfg.kinetic_energy, Dim.ENERGY) * self.snap.n
+        self.max_time = to_kernel(cfg.max_time, Dim.TIME)
+        self.every = self.frames.every(to_si(self.sim.dt, Dim.TIME)) if self.frames is not None else 0
+        self.pending, self.setup_s = 0, 0.0  # the steps left of the record interval it is in
+
+    def steps(self, resumed: bool = False) -> Generator[int, None, SceneResult]:
+        """Record intervals of relax.record_every steps (stopping at each frame), each ended by a
+        check and a record, until the film is at rest or relax.max_time has passed; `resumed`:
+        from a checkpoint inside an interval (`pending` steps of it to go)."""
+        cfg = self.config.relax
+        if not resumed:
+            self._frame()
         while True:
-            try:
-                overlap = advance(sim, cfg.record_every, (every,), frame)
-            except InstabilityError as exc:
-                raise SceneFailure(exc, failed_snapshot(sim, {**snap.meta, "scene": "relax"}), sim.steps,
-                                   {k: np.asarray(v) for k, v in records.items()}, sim.breaks()) from None
-            energy, balance = sim.kinetic_energy(), sim.force_balance()
-            records["step"].append(sim.steps)
-            records["time_s"].append(to_si(sim.time, Dim.TIME))
-            records["kinetic_energy_J"].append(to_si(energy, Dim.ENERGY))
-            records["max_overlap_m"].append(to_si(overlap, Dim.LENGTH))
-            records["substrate_force_N"].append(balance["substrate_force_N"])
-            records["force_ratio"].append(balance["force_ratio"])
-            records["wall_imbalance"].append(balance["wall_imbalance"])
-            if progress is not None:
-                progress(min(sim.time / max_time, 1.0), f"relax: kinetic energy {energy / threshold:.3g} x its "
-                         f"threshold, net force {balance['force_ratio']:.3g} x typical (tolerance {cfg.force_tolerance:g})")
-            relaxed = at_rest(energy, threshold, balance, cfg)
-            if relaxed or sim.time >= max_time:
+            if not self.pending:
+                self.pending = cfg.record_every
+            while self.pending > 0:
+                yield min(self.pending, self.every - self.sim.steps % self.every if self.every else self.pending)
+                if self.pending == 0:
+                    self.sim.check()
+                if self.every and self.sim.steps % self.every == 0:
+                    self._frame()
+            energy, balance = self._record()
+            if at_rest(energy, self.threshold, balance, cfg) or self.sim.time >= self.max_time:
                 break
-            safe_point(checkpoints, payload)
-    if frames is not None and sim.steps % every:
-        frame()  # the end, when it is not a multiple of the interval
-    wall_s = time.perf_counter() - t0
-    out = sim.snapshot(meta={**snap.meta, "scene": "relax"})
-    results = {
-        "relaxed": bool(relaxed), "steps": sim.steps, "time_s": to_si(sim.time, Dim.TIME),
-        "kinetic_energy_J": to_si(energy, Dim.ENERGY),
-        "kinetic_energy_threshold_J": to_si(threshold, Dim.ENERGY), "force_balance": balance,
-        "force_tolerance": cfg.force_tolerance,
-        "time_step": step.describe(), "terms": sim.model.enabled(), "model": sim.describe_model(),
-        "neighbor_rebuilds": sim.rebuilds, "steps_per_launch": sim.steps_per_launch,
-        "capillary_table": sim.model.table.describe(),
-        "mode": config.dem.mode, "broken_bridges": sim.broken_bridges(), "setup_s": round(setup_s, 3), "wall_s": round(wall_s, 3),
-        "particle_steps_per_s": snap.n * sim.steps / max(wall_s - setup_s, 1e-9),
-    }
-    return out, results, {k: np.asarray(v) for k, v in records.items()}, sim.breaks()
+        if self.frames is not None and self.sim.steps % self.every:
+            self._frame()  # the end, when it is not a multiple of the interval
+        return self._result(energy, balance)
+
+    def _record(self) -> tuple[float, dict]:
+        """A row of relax.csv (the largest overlap the checks saw since the last row) and the
+        progress; returns the kinetic energy (kernel units) and the force balance."""
+        sim, cfg = self.sim, self.config.relax
+        energy, balance = sim.kinetic_energy(), sim.force_balance()
+        row = {"step": sim.steps, "time_s": to_si(sim.time, Dim.TIME), "kinetic_energy_J": to_si(energy, Dim.ENERGY),
+               "max_overlap_m": to_si(sim.take_overlap(), Dim.LENGTH), **{
+                   k: balance[k] for k in ("substrate_force_N", "force_ratio", "wall_imbalance")}}
+        for key, value in row.items():
+            self.records[key].append(value)
+        self.progress(min(sim.time / self.max_time, 1.0),
+                      f"relax: kinetic energy {energy / self.threshold:.3g} x its threshold, net force "
+                      f"{balance['force_ratio']:.3g} x typical (tolerance {cfg.force_tolerance:g})")
+        return energy, balance
+
+    def _result(self, energy: float, balance: dict) -> SceneResult:
+        sim, config = self.sim, self.config
+        wall_s = time.perf_counter() - self.t0
+        results = {
+            "relaxed": at_rest(energy, self.threshold, balance, config.relax), "steps": sim.steps,
+            "time_s": to_si(sim.time, Dim.TIME), "kinetic_energy_J": to_si(energy, Dim.ENERGY),
+            "kinetic_energy_threshold_J": to_si(self.threshold, Dim.ENERGY), "force_balance": balance,
+            "force_tolerance": config.relax.force_tolerance,
+            "time_step": self.step.describe(), "terms": sim.model.enabled(), "model": sim.describe_model(),
+            "neighbor_rebuilds": sim.rebuilds, "steps_per_launch": sim.steps_per_launch,
+            "capillary_table": sim.model.table.describe(), "mode": config.dem.mode,
+            "broken_bridges": sim.broken_bridges(), "setup_s": round(self.setup_s, 3), "wall_s": round(wall_s, 3),
+            "particle_steps_per_s": self.snap.n * sim.steps / max(wall_s - self.setup_s, 1e-9),
+        }
+        return SceneResult(sim.snapshot(meta={**self.snap.meta, "scene": "relax"}), results,
+                           {k: np.asarray(v) for k, v in self.records.items()}, sim.breaks())
+
+    def _frame(self) -> None:
+        if self.frames is not None:
+            self.frames(Frame(self.sim, "relax", "relax"))
+
+    def failure(self, error: Exception) -> SceneFailure:
+        """The scene's failure with the film's state now and its records and breaks so far."""
+        return SceneFailure(error, failed_snapshot(self.sim, {**self.snap.meta, "scene": "relax"}), self.sim.steps,
+                            {k: np.asarray(v) for k, v in self.records.items()}, self.sim.breaks())
