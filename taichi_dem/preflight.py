@@ -57,15 +57,15 @@ def problems(cfg: Config) -> list[str]:
 
 
 def replica_problems(cfg: Config) -> list[str]:
-    """Why run.replicas cannot run: replicas step together in the compaction stage (one is
-    needed), not as rigid aggregates, and replicas of one input state differ only by
-    dem.perturbation."""
+    """Why run.replicas cannot run: replicas step together in the DEM stages (one is needed),
+    not as rigid aggregates, and replicas of one input state differ only by dem.perturbation."""
     n, found = cfg.run.replicas, []
     if n == 1:
         return found
-    if "compaction" not in cfg.run.stages:
-        found.append(f"run.replicas = {n}: the replicas are compacted together, and run.stages "
-                     f"{list(cfg.run.stages)} has no 'compaction'; add it, or set run.replicas = 1 (or sweep seeds)")
+    if not set(DEM_STAGES) & set(cfg.run.stages):
+        found.append(f"run.replicas = {n}: the replicas step together in the DEM stages, and run.stages "
+                     f"{list(cfg.run.stages)} has neither 'relax' nor 'compaction'; add one, or set run.replicas = 1 "
+                     "(or sweep seeds)")
     if cfg.dem.mode == "rigid":
         found.append(f"run.replicas = {n} with dem.mode = 'rigid': replicas of rigid aggregates are not supported; "
                      "use dem.mode = 'bridges' or 'single', or run.replicas = 1")

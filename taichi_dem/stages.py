@@ -327,28 +327,52 @@ def relax_stage(ctx: RunContext, snapshot: Snapshot | None) -> tuple[Snapshot, d
     """DEM relaxation of the current state (config sections [relax], [dem], [contact]); writes
     relax.csv (kinetic energy, largest overlap, substrate force against time) and
     broken_bridges.csv."""
-    from taichi_dem.files import write_csv
-    from taichi_dem.scenes.relax import relax
+    from taichi_dem.scenes.relax import relax_replicas
 
     snap = _need(snapshot, "relax")
     task = ctx.progress.add_task("relax", total=1.0)
     frames = _frames(ctx, "relax", snap, fallback_steps=ctx.config.relax.record_every)
     try:
-        out, results, records, breaks = relax(snap, ctx.config, checkpoints=ctx.checkpoints("relax"),
-                                              progress=lambda f, text: ctx.progress.update(task, completed=f,
-                                                                                           description=text),
-                                              frames=frames)
+        done = relax_replicas([snap], ctx.config, checkpoints=ctx.checkpoints("relax"), frames=[frames],
+                              progress=lambda f, text: ctx.progress.update(task, completed=f, description=text))[0]
     except SceneFailure as failure:
         _save_failure(ctx, failure, "relax.csv")
-    write_csv(ctx.folder / "relax.csv", records)
-    write_csv(ctx.folder / "broken_bridges.csv", breaks)
-    _side_views(ctx, "relax", [("before relax", snap), ("relaxed", out)])
+    return _relax_outputs(ctx, snap, done, frames)
+
+
+def relax_replicas_stage(ensemble: RunContext, contexts: list[RunContext], snapshots: list[Snapshot | None]
+                         ) -> list[tuple[Snapshot, dict[str, Any]]]:
+    """The relax stage of run.replicas films at once (`scenes.relax.relax_replicas`), as
+    `compaction_replicas_stage` is the compaction's: each film relaxed as alone (its replica's
+    perturbation seed), its files in its replica folder, the checkpoint the ensemble's."""
+    from taichi_dem.scenes.relax import relax_replicas
+
+    snaps = [_need(s, "relax") for s in snapshots]
+    task = ensemble.progress.add_task(f"relax ({len(snaps)} films)", total=1.0)
+    frames = [_frames(ctx, "relax", s, fallback_steps=ctx.config.relax.record_every) for ctx, s in zip(contexts, snaps)]
+    try:
+        films = relax_replicas(snaps, ensemble.config, checkpoints=ensemble.checkpoints("relax"), frames=frames,
+                               perturbation_seeds=[ctx.config.dem.perturbation_seed for ctx in contexts],
+                               progress=lambda f, text: ensemble.progress.update(task, completed=f, description=text))
+    except SceneFailure as failure:
+        _save_failure(contexts[failure.replica or 0], failure, "relax.csv")
+    return [_relax_outputs(ctx, s, done, f) for ctx, s, done, f in zip(contexts, snaps, films, frames)]
+
+
+def _relax_outputs(ctx: RunContext, snap: Snapshot, done, frames) -> tuple[Snapshot, dict[str, Any]]:
+    """A relaxed film's files in its run folder (`relax_stage`) and the stage's results."""
+    from taichi_dem.files import write_csv
+
+    write_csv(ctx.folder / "relax.csv", done.records)
+    write_csv(ctx.folder / "broken_bridges.csv", done.breaks)
+    _side_views(ctx, "relax", [("before relax", snap), ("relaxed", done.snapshot)])
+    results = done.results
     if frames is not None:
         results["frames"] = frames.describe(ctx.folder)
     if not results["relaxed"]:
         log.warning("relax: not at rest after relax.max_time: %s; raise relax.max_time or "
                     "relax.background_damping", _unrest(results))
-    return out, results
+    return done.snapshot, results
 
 
 def _compaction_task(ctx: RunContext, films: int = 1):
@@ -514,6 +538,7 @@ STAGES: dict[str, StageFn] = {
     "projections": projections_stage,
     "export": export_stage,
 }
+JOINT_STAGES = {"relax": relax_replicas_stage, "compaction": compaction_replicas_stage}  # of all replicas at once
 
 
 def run(cfg: Config, out: str | Path | None = None, *, overwrite: bool = False, resume: bool = False,
@@ -539,7 +564,7 @@ def run(cfg: Config, out: str | Path | None = None, *, overwrite: bool = False, 
     folder = Path(out) if out is not None else default_run_folder(cfg)
     initial = (lambda: load_input(cfg)) if cfg.run.input is not None else None
     if cfg.run.replicas > 1:
-        return run_replicas(cfg, replica_configs(cfg), folder, STAGES, {"compaction": compaction_replicas_stage}, start,
+        return run_replicas(cfg, replica_configs(cfg), folder, STAGES, JOINT_STAGES, start,
                             overwrite=overwrite, resume=resume, argv=argv, initial=initial,
                             input_info=describe_input(cfg))
     run_pipeline(cfg, folder, STAGES, start, overwrite=overwrite, resume=resume, argv=argv, initial=initial,

@@ -1,6 +1,6 @@
 """`[run] replicas = R` (README, "Replicas"): R runs of one config, replica r with run.seed + r and
-dem.perturbation_seed + r, each a complete run folder replica_<r>/, their compaction stepped
-together; each replica's folder holds what the run of its own config alone writes."""
+dem.perturbation_seed + r, each a complete run folder replica_<r>/, their relax and compaction
+stepped together; each replica's folder holds what the run of its own config alone writes."""
 import json
 
 import numpy as np
@@ -12,10 +12,12 @@ from tolerance import PRECISION
 
 # two films of 4 aggregates of one radius (one model and time step alone or together), perturbed
 CONFIG = {
-    "run": {"name": "replicas", "seed": 3, "replicas": 2, "stages": ["aggregates", "film", "compaction", "analysis"]},
+    "run": {"name": "replicas", "seed": 3, "replicas": 2,
+            "stages": ["aggregates", "film", "relax", "compaction", "analysis"]},
     "aggregates": {"count": 4, "radius": {"kind": "monodisperse", "value": "2.5 nm"}},
     "film": {"width": ["300 nm", "300 nm"], "porosity_samples": 2000},
-    "dem": {"time_step_safety": 0.08, "perturbation": 1e-5},
+    "dem": {"time_step_safety": 0.08, "perturbation": 1e-4},
+    "relax": {"background_damping": "200 1/ns", "kinetic_energy": "1e-23 J", "max_time": "1 ns", "record_every": 250},
     "compaction": {"pressures": ["0.3 MPa"], "plate_speed": "20 m/s", "hold_time": "0.5 ns", "record_every": 500,
                    "relax": {"background_damping": "200 1/ns", "max_time": "1 ns", "record_every": 500}},
     "analysis": {"grid_spacing": "1 nm", "pore_sizes": False},
@@ -23,9 +25,9 @@ CONFIG = {
 }
 # what describes the ensemble's simulation (both films together) or the wall clock: not a film's own
 SHARED = ("setup_s", "wall_s", "particle_steps_per_s", "neighbor_rebuilds", "steps_per_launch", "model", "replica",
-          "replicas")
-FILES = ("state_film.npz", "state_compaction.npz", "state_analysis.npz", "compaction.csv", "broken_bridges.csv",
-         "porosity_profile.csv")
+          "replicas", "time_step")
+FILES = ("state_film.npz", "state_relax.npz", "relax.csv", "state_compaction.npz", "state_analysis.npz",
+         "compaction.csv", "broken_bridges.csv", "porosity_profile.csv")
 
 
 def write_config(folder, config) -> str:
@@ -53,9 +55,11 @@ def same_file(a, b) -> bool:
                for k in ("pos", "vel", "omega", "radius", "bonds", "bond_intact", "plate_z"))
 
 
-def compaction_results(folder) -> dict:
-    run = json.loads((folder / "results.json").read_text())["compaction"]["runs"][0]
-    return {k: v for k, v in run.items() if k not in SHARED}
+def dem_results(folder) -> list[dict]:
+    """The relax and compaction results of a run folder but what describes the ensemble."""
+    results = json.loads((folder / "results.json").read_text())
+    return [{k: v for k, v in run.items() if k not in SHARED} for run in (results["relax"],
+                                                                          *results["compaction"]["runs"])]
 
 
 def test_each_replica_folder_is_its_config_run_alone(ensemble, tmp_path):
@@ -71,9 +75,10 @@ def test_each_replica_folder_is_its_config_run_alone(ensemble, tmp_path):
     alone = run(cfg, tmp_path / "alone")
     for name in FILES:
         assert same_file(ensemble / "replica_1" / name, alone / name), name
-    assert compaction_results(ensemble / "replica_1") == compaction_results(alone)
+    assert dem_results(ensemble / "replica_1") == dem_results(alone)
     results = json.loads((ensemble / "replica_1" / "results.json").read_text())
     assert results["compaction"]["runs"][0]["replicas"] == 2 and results["compaction"]["runs"][0]["reached"]
+    assert results["relax"]["replicas"] == 2 and results["relax"]["relaxed"]
     assert results["analysis"] == json.loads((alone / "results.json").read_text())["analysis"]
     # replica 0 is seed 3's film: another one
     assert load_snapshot(ensemble / "replica_0" / "state_film.npz").n != load_snapshot(alone / "state_film.npz").n
@@ -81,7 +86,7 @@ def test_each_replica_folder_is_its_config_run_alone(ensemble, tmp_path):
     assert [(r["folder"], r["seed"], r["perturbation_seed"]) for r in top["replicas"]] == \
         [("replica_0", 3, 0), ("replica_1", 4, 1)]
     assert [s["name"] for s in top["stages"]] == CONFIG["run"]["stages"] and "finished_utc" in top
-    # the compaction's wall time: each replica's manifest has its share of the ensemble's
+    # a joint stage's wall time: each replica's manifest has its share of the ensemble's
     share = next(s for s in manifest["stages"] if s["name"] == "compaction")
     assert share["wall_s"] == pytest.approx(share["ensemble_wall_s"] / 2, abs=1e-3)
     assert share["ensemble_wall_s"] <= next(s for s in top["stages"] if s["name"] == "compaction")["wall_s"]
@@ -95,7 +100,7 @@ def test_the_ensemble_folder_names_its_replicas(ensemble, capsys):
 
 
 @pytest.mark.parametrize("change, says", [
-    ({"run": {"stages": ["aggregates", "film", "relax"]}}, "has no 'compaction'"),
+    ({"run": {"stages": ["aggregates", "film", "analysis"]}}, "has neither 'relax' nor 'compaction'"),
     ({"dem": {"mode": "rigid"}}, "replicas of rigid aggregates are not supported"),
     ({"run": {"input": "film.npz", "stages": ["compaction"]}, "dem": {"perturbation": 0.0}},
      "every replica would be the same run"),
