@@ -81,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("config", nargs="?", help="TOML config (default: the embedded configs/quickstart.toml)")
     run.add_argument("--out", type=Path, help="run folder (default: outputs/<name>_<UTC time>)")
     run.add_argument("--seed", type=int, help="overrides run.seed")
+    run.add_argument("--replicas", type=int, metavar="R", help="overrides run.replicas: R runs of seeds seed..seed+R-1, "
+                     "their DEM stages stepped together (README, \"Replicas\")")
     run.add_argument("--input", type=Path, metavar="FILE", help="start from a state .npz or a LAMMPS/LIGGGHTS "
                      "data file (overrides run.input; list no generating stage)")
     _add_import_options(run, bonds=False)
@@ -199,7 +201,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     overrides = list(args.overrides) + _import_overrides(args)
     if args.input is not None:
         overrides.append(f"run.input={json.dumps(str(args.input.resolve()))}")
-    for key, value in (("run.seed", args.seed), ("backend.arch", args.arch),
+    for key, value in (("run.seed", args.seed), ("run.replicas", args.replicas), ("backend.arch", args.arch),
                        ("backend.precision", args.precision), ("backend.threads", args.threads)):
         if value is not None:
             overrides.append(f"{key}={value!r}" if isinstance(value, str) else f"{key}={value}")

@@ -106,12 +106,13 @@ def test_the_ensemble_folder_names_its_replicas(ensemble, capsys):
      "every replica would be the same run"),
 ])
 def test_replicas_that_cannot_run_are_refused(tmp_path, capsys, change, says):
-    """Before any work: exit 2, the key, the value and what to do instead."""
+    """Before any work: exit 2, the key, the value and what to do instead (the replicas given
+    on the command line)."""
     from taichi_dem.config import merged
 
     (tmp_path / "film.npz").write_bytes(b"")
-    config = merged(CONFIG, change)
-    assert main(["run", write_config(tmp_path, config), "--out", str(tmp_path / "out")]) == 2
+    config = merged(CONFIG, {**change, "run": {**change.get("run", {}), "replicas": 1}})
+    assert main(["run", write_config(tmp_path, config), "--replicas", "2", "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert "run.replicas = 2" in err and says in err and not (tmp_path / "out").exists()
 
