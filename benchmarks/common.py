@@ -1,6 +1,7 @@
 """Shared benchmark helpers: the machine line, per-backend worker processes, the JSON file."""
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -35,6 +36,29 @@ def run_worker(script: str, args: list[str], label: str) -> list[dict]:
         print(f"# {label}: skipped ({lines[-1]})")
         return []
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def replica_rows(script: str, doc: str, worker, replicas: list[int], aggregates: int
+                 ) -> tuple[argparse.Namespace, list[dict]] | None:
+    """The command line of a benchmark of R films as replicas (`--replicas R ...`, `--aggregates`,
+    `--precision`, `--arch`): in its worker process (`--worker`) print `worker(arch, precision, R,
+    aggregates)`'s rows and return None; else run one worker process per R (`run_worker`) and
+    return the arguments and all rows."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--replicas", nargs="+", type=int, default=replicas)
+    parser.add_argument("--aggregates", type=int, default=aggregates)
+    parser.add_argument("--precision", default="f64")
+    parser.add_argument("--arch", default="cpu")
+    parser.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        arch, precision, count, films = args.worker
+        print(json.dumps(worker(arch, precision, int(count), int(films))))
+        return None
+    rows = []
+    for count in args.replicas:
+        rows += run_worker(script, [args.arch, args.precision, str(count), str(args.aggregates)], f"R = {count}")
+    return args, rows
 
 
 def write_results(name: str, rows: list[dict]) -> Path:

@@ -11,15 +11,13 @@ usage: python benchmarks/compaction_replicas.py [--replicas 1 4 16] [--aggregate
 """
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 _HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(_HERE))
-from common import machine, run_worker, write_results  # noqa: E402
+from common import machine, replica_rows, write_results  # noqa: E402
 
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]  # benchmarks/analysis.py hides `analysis`
 
@@ -75,20 +73,10 @@ def worker(arch: str, precision: str, count: int, aggregates: int) -> list[dict]
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--replicas", nargs="+", type=int, default=[1, 4, 16])
-    parser.add_argument("--aggregates", type=int, default=2)
-    parser.add_argument("--precision", default="f64")
-    parser.add_argument("--arch", default="cpu")
-    parser.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.worker:
-        arch, precision, count, aggregates = args.worker
-        print(json.dumps(worker(arch, precision, int(count), int(aggregates))))
+    ran = replica_rows(__file__, __doc__, worker, [1, 4, 16], 2)
+    if ran is None:
         return
-    rows = []
-    for count in args.replicas:
-        rows += run_worker(__file__, [args.arch, args.precision, str(count), str(args.aggregates)], f"R = {count}")
+    args, rows = ran
     print(f"# compaction of R films together (replicas) and one after the other; {args.arch} {args.precision}; "
           f"{machine()}")
     print(f"{'R':>4} {'particles':>9} {'steps max':>9} {'alone s':>8} {'set-up':>7} {'together s':>10} "
