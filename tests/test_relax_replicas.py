@@ -65,9 +65,9 @@ def test_films_and_plates_must_match(backend):
 
     from taichi_dem.scenes.relax import relax_replicas
 
-    with pytest.raises(ValueError, match="all with a plate or none"):
+    with pytest.raises(ValueError, match="1 of 2 films have a plate; relax them all with a plate or none"):
         relax_replicas([snaps()[0], dataclasses.replace(snaps()[1], plate_z=50e-9)], CONFIG)
-    with pytest.raises(ValueError, match="2 films .* 1 frame sinks"):
+    with pytest.raises(ValueError, match="relax_replicas: 2 films, 1 frame sinks"):
         relax_replicas(snaps(), CONFIG, frames=[None])
 
 

@@ -102,6 +102,24 @@ class Driver:
         self.current = None
 
 
+def replica_inputs(name: str, scene: str, snaps, config, frames, perturbation_seeds, checkpoints
+                   ) -> tuple[list, list[int], tuple[dict[str, np.ndarray], dict] | None]:
+    """A scene of replicas' per-film inputs (`name`: its function, `scene`: what it does, for
+    errors): the frame sinks and perturbation seeds, one a film (None: no sinks, and
+    dem.perturbation_seed for all), and the stage's checkpoint (`Checkpoints.load`; None),
+    refused where their counts do not match the films'."""
+    sinks = list(frames) if frames is not None else [None] * len(snaps)
+    seeds = list(perturbation_seeds) if perturbation_seeds is not None else [config.dem.perturbation_seed] * len(snaps)
+    if not snaps or len(sinks) != len(snaps) or len(seeds) != len(snaps):
+        raise ValueError(f"{name}: {len(snaps)} films, {len(sinks)} frame sinks and {len(seeds)} perturbation "
+                         "seeds; give at least one film and a sink (or None) and seed for each")
+    saved = checkpoints.load() if checkpoints is not None else None
+    if saved is not None and len(saved[1].get("replicas", ())) != len(snaps):
+        raise ValueError(f"{checkpoints.path}: a checkpoint of {len(saved[1].get('replicas', ()))} films, this "
+                         f"{scene} has {len(snaps)}; delete it to restart the stage")
+    return sinks, seeds, saved
+
+
 def json_exact(value: Any) -> Any:
     """A JSON round trip (what a checkpoint's meta gives back) that keeps floats exactly (NaN
     included) and numpy scalars as numbers."""

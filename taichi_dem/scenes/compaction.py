@@ -35,7 +35,7 @@ from taichi_dem.checkpoint import Checkpoints, prefixed, unprefixed
 from taichi_dem.config import Config
 from taichi_dem.dem import InstabilityError, simulation_for, viscous_drag
 from taichi_dem.physics.walls import Plate
-from taichi_dem.scenes import Driver, SceneFailure, SceneResult, failed_snapshot, json_exact
+from taichi_dem.scenes import Driver, SceneFailure, SceneResult, failed_snapshot, json_exact, replica_inputs
 from taichi_dem.scenes.frames import CONTACT_FACTOR, Frame, FrameSink
 from taichi_dem.scenes.relax import at_rest
 from taichi_dem.snapshot import Snapshot
@@ -80,15 +80,8 @@ def compact_replicas(snaps: Sequence[Snapshot], config: Config, progress: Progre
     for all). A failure (`SceneFailure`) names the replica."""
     cfg = config.compaction
     targets = cfg.pressures if cfg.control == "force" else (math.nan,)
-    sinks = list(frames) if frames is not None else [None] * len(snaps)
-    seeds = list(perturbation_seeds) if perturbation_seeds is not None else [config.dem.perturbation_seed] * len(snaps)
-    if not snaps or len(sinks) != len(snaps) or len(seeds) != len(snaps):
-        raise ValueError(f"compact_replicas: {len(snaps)} films, {len(sinks)} frame sinks and {len(seeds)} "
-                         "perturbation seeds; give at least one film and a sink (or None) and seed for each")
-    saved = checkpoints.load() if checkpoints is not None else None
-    if saved is not None and len(saved[1].get("replicas", ())) != len(snaps):
-        raise ValueError(f"{checkpoints.path}: a checkpoint of {len(saved[1].get('replicas', ()))} films, this "
-                         f"compaction has {len(snaps)}; delete it to restart the stage")
+    sinks, seeds, saved = replica_inputs("compact_replicas", "compaction", snaps, config, frames, perturbation_seeds,
+                                         checkpoints)
     out: list[list[CompactionResult]] = [[] for _ in snaps]
     if saved is not None:
         out = [[_done_result(saved[0], saved[1], r, k) for k in range(saved[1]["done"])] for r in range(len(snaps))]

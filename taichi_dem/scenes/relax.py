@@ -18,7 +18,7 @@ from taichi_dem.checkpoint import Checkpoints, prefixed, unprefixed
 from taichi_dem.config import Config, RelaxSection
 from taichi_dem.dem import InstabilityError, simulation_for, viscous_drag
 from taichi_dem.physics.walls import Plate
-from taichi_dem.scenes import Driver, SceneFailure, SceneResult, failed_snapshot, json_exact
+from taichi_dem.scenes import Driver, SceneFailure, SceneResult, failed_snapshot, json_exact, replica_inputs
 from taichi_dem.scenes.frames import Frame, FrameSink
 from taichi_dem.snapshot import Snapshot
 from taichi_dem.units import Dim, to_kernel, to_si
@@ -54,17 +54,12 @@ def relax_replicas(snaps: Sequence[Snapshot], config: Config, progress: Callable
     time step and model. The states have a plate each or none. Returns per film its result; a
     failure (`SceneFailure`) names the replica."""
     snaps = list(snaps)
-    sinks = list(frames) if frames is not None else [None] * len(snaps)
-    seeds = list(perturbation_seeds) if perturbation_seeds is not None else [config.dem.perturbation_seed] * len(snaps)
     plated = [math.isfinite(s.plate_z) for s in snaps]
-    if not snaps or len(sinks) != len(snaps) or len(seeds) != len(snaps) or 0 < sum(plated) < len(snaps):
-        raise ValueError(f"relax_replicas: {len(snaps)} films ({sum(plated)} with a plate), {len(sinks)} frame sinks "
-                         f"and {len(seeds)} perturbation seeds; give at least one film, all with a plate or none, and "
-                         "a sink (or None) and seed for each")
-    saved = checkpoints.load() if checkpoints is not None else None
-    if saved is not None and len(saved[1].get("replicas", ())) != len(snaps):
-        raise ValueError(f"{checkpoints.path}: a checkpoint of {len(saved[1].get('replicas', ()))} films, this "
-                         f"relaxation has {len(snaps)}; delete it to restart the stage")
+    if 0 < sum(plated) < len(snaps):
+        raise ValueError(f"relax_replicas: {sum(plated)} of {len(snaps)} films have a plate; relax them all with a "
+                         "plate or none")
+    sinks, seeds, saved = replica_inputs("relax_replicas", "relaxation", snaps, config, frames, perturbation_seeds,
+                                         checkpoints)
     t0 = time.perf_counter()
     plates = [Plate(to_kernel(s.plate_z, Dim.LENGTH)) for s in snaps] if all(plated) else None
     sim, step = simulation_for(snaps, config, plate=plates, perturbation_seeds=seeds,
