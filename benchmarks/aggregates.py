@@ -37,21 +37,20 @@ def worker(arch: str, thesis_count: int) -> list[dict]:
     from taichi_dem.backend import init_backend
     from taichi_dem.config import validate_config
     from taichi_dem.generation.aggregates import make_aggregates, plan
-    from taichi_dem.generation.tunable import TunableGrower, _power_of_two
+    from taichi_dem.generation.tunable import grower_for
 
     backend = init_backend(arch, "f64")
     rows = []
     for name, agg in cases(thesis_count):
         cfg = validate_config({"aggregates": agg}).aggregates
         sizes, clusters, radius, _ = plan(cfg, 1)
-        grower = TunableGrower(_power_of_two(len(radius)), _power_of_two(sum(len(c) for c in clusters)),
-                               _power_of_two(len(sizes)))
+        grower_for(len(radius), sum(len(c) for c in clusters), len(sizes))  # the ensemble's, pooled
         warm = validate_config({"aggregates": {**agg, "count": 8}}).aggregates
         t0 = time.perf_counter()
-        make_aggregates(warm, 2, grower=grower)
+        make_aggregates(warm, 2)
         compile_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        snap, growth = make_aggregates(cfg, 1, grower=grower)
+        snap, growth = make_aggregates(cfg, 1)
         wall = time.perf_counter() - t0
         table = aggregate_table(snap)
         rg_a = table["rg"] / table["a"]

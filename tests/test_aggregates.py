@@ -11,17 +11,18 @@ from taichi_dem.config import ConfigError, validate_config
 
 @pytest.fixture(scope="module")
 def grower(backend):
-    """One grower for the module: its kernels compile once."""
-    from taichi_dem.generation.tunable import TunableGrower
+    """One grower with room for every ensemble of the module, in the process's pool: the kernels
+    compile once."""
+    from taichi_dem.generation.tunable import grower_for
 
-    return TunableGrower(16384, 16384, 512)
+    return grower_for(16384, 16384, 512)
 
 
 def make(grower, seed=11, **aggregates):
     from taichi_dem.generation.aggregates import make_aggregates
 
     cfg = validate_config({"aggregates": aggregates}).aggregates
-    return make_aggregates(cfg, seed, grower=grower)[0], cfg
+    return make_aggregates(cfg, seed)[0], cfg
 
 
 @pytest.fixture(scope="module")
@@ -81,6 +82,25 @@ def test_same_seed_same_aggregates_other_seed_other(grower):
     np.testing.assert_array_equal(a.pos, b.pos)
     np.testing.assert_array_equal(a.bonds, b.bonds)
     assert a.n != c.n or not np.array_equal(a.pos, c.pos)
+
+
+def test_a_used_pooled_grower_grows_what_it_grew_before(grower):
+    """The pool hands the smallest grower that fits to every later ensemble of the process (its
+    kernels compiled once, `grower_for`); what a grower grew before does not change what it grows
+    (each load resets what the kernels read): an ensemble grown, then a larger one of other sizes,
+    radii and law, then the first again gives the first's aggregates bit for bit."""
+    from taichi_dem.generation.tunable import GrowthParams, grow_aggregates, grower_for
+
+    rng = np.random.default_rng(4)
+    sizes = np.array([9, 40, 17])
+    radius = rng.uniform(2.0, 6.0, sizes.sum())
+    assert grower_for(sizes.sum(), 18, 3) is grower_for(sizes.sum(), 18, 3)
+    first = grow_aggregates(radius, sizes, 4, GrowthParams(seed=8))
+    other = np.array([120, 3, 61, 33])
+    grow_aggregates(rng.uniform(1.0, 9.0, other.sum()), other, 6, GrowthParams(fractal_dimension=2.1, seed=9))
+    again = grow_aggregates(radius, sizes, 4, GrowthParams(seed=8))
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("cluster_size", [1, 2, 4, 8, 16])

@@ -105,16 +105,15 @@ def make_diffusive(cfg: AggregatesSection, seed: int, progress=None) -> tuple[Sn
     return snap, {"restarts": np.zeros(int(snap.aggregate.max()) + 1, np.int64), **stats}
 
 
-def make_aggregates(cfg: AggregatesSection, seed: int, progress=None, grower=None) -> tuple[Snapshot, dict]:
-    """Grow the configured ensemble; returns the snapshot (SI) and growth statistics. A
-    `TunableGrower` with room for the ensemble can be passed to reuse its compiled kernels."""
+def make_aggregates(cfg: AggregatesSection, seed: int, progress=None) -> tuple[Snapshot, dict]:
+    """Grow the configured ensemble; returns the snapshot (SI) and growth statistics."""
     if cfg.method == "diffusive":
         return make_diffusive(cfg, seed, progress)
     sizes, clusters, radius, component = plan(cfg, seed)
     params = GrowthParams(cfg.fractal_dimension, cfg.prefactor, cfg.placement_factor, cfg.overlap_factor,
                           cfg.trials, cfg.max_rounds, cfg.max_restarts, seed)
     pos, bonds, restarts = grow_aggregates(radius, sizes, cfg.cluster_size, params, cfg.contact_factor,
-                                           progress, grower)
+                                           progress)
     pos, box = layout(pos, radius, sizes, gap_nm=4.0 * radius.max() * cfg.contact_factor)
     aggregate = np.repeat(np.arange(len(sizes)), sizes).astype(np.int32)
     cluster = np.repeat(np.arange(sum(len(c) for c in clusters)), np.concatenate(clusters)).astype(np.int32)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from taichi_dem.fieldpool import padded
+from taichi_dem.fieldpool import padded, rounded
 from taichi_dem.state import CapacityError
 
 log = logging.getLogger(__name__)
@@ -607,8 +607,22 @@ def pairing_levels(cluster_sizes: list[np.ndarray]) -> list[Pairs]:
     return levels
 
 
-def _power_of_two(x: int, least: int = 64) -> int:
-    return max(least, 1 << max(int(x) - 1, 0).bit_length())
+_GROWERS: list["TunableGrower"] = []  # this process's growers, reused (`grower_for`)
+
+
+def grower_for(particles: int, clusters: int, aggregates: int) -> TunableGrower:
+    """The smallest grower of this process with room for the ensemble, else a new one (capacities
+    rounded up to powers of two, at least 64), kept for later calls. A grower's kernels compile
+    (or load from the offline cache: about 20 s of AST transformation and compilation) once per
+    grower, and its counts and parameters are runtime values, so every later ensemble that fits
+    reuses them; which grower grows an ensemble does not change the result (each load resets
+    what the kernels read)."""
+    fitting = [g for g in _GROWERS if g.fits(particles, clusters, aggregates)]
+    if fitting:
+        return min(fitting, key=lambda g: g.capacity)
+    grower = TunableGrower(*(rounded(max(int(x), 64)) for x in (particles, clusters, aggregates)))
+    _GROWERS.append(grower)
+    return grower
 
 
 def split_clusters(n_particles: int, cluster_size: int) -> np.ndarray:
@@ -619,18 +633,15 @@ def split_clusters(n_particles: int, cluster_size: int) -> np.ndarray:
 
 
 def grow_aggregates(radius_nm: np.ndarray, aggregate_sizes: np.ndarray, cluster_size: int,
-                    params: GrowthParams, contact_factor: float = 1.01, progress=None,
-                    grower: "TunableGrower | None" = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    params: GrowthParams, contact_factor: float = 1.01,
+                    progress=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Grow aggregates of the given sizes from the radii (nm, aggregate-major, cluster-major).
     Returns positions (nm, each aggregate about its centre of mass), the touching pairs inside
-    aggregates (centre distance < contact_factor x radius sum) and restarts per aggregate.
-    Pass a `grower` with enough capacity to reuse its compiled kernels."""
+    aggregates (centre distance < contact_factor x radius sum) and restarts per aggregate (a
+    copy: the grower, this process's `grower_for`, serves later calls)."""
     clusters = [split_clusters(int(n), cluster_size) for n in aggregate_sizes]
     n_clusters = sum(len(c) for c in clusters)
-    if grower is None or not grower.fits(len(radius_nm), n_clusters, len(clusters)):
-        # capacities rounded up to powers of two: Taichi's offline cache then serves later runs
-        # of similar size with the kernels already compiled
-        grower = TunableGrower(*(_power_of_two(x) for x in (len(radius_nm), n_clusters, len(clusters))))
+    grower = grower_for(len(radius_nm), n_clusters, len(clusters))
     grower.load(np.asarray(radius_nm, np.float64), clusters, params)
     pos = grower.grow(progress)
-    return pos, grower.touching_pairs(contact_factor), grower.restarts
+    return pos, grower.touching_pairs(contact_factor), grower.restarts.copy()
