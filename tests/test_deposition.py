@@ -177,6 +177,27 @@ def test_grid_overflow_reallocates_without_changing_the_film(backend, caplog):
     np.testing.assert_array_equal(films[0][0], films[1][0])
 
 
+def test_a_pooled_depositor_deposits_what_it_deposited_before(backend):
+    """`deposit_film` takes the process's pooled depositor (`depositor_for`: box, cells, placement
+    and seed are runtime values, the kernels compiled once); a film deposited, then another of
+    another box, seed, placement and radii in the same depositor, then the first again gives the
+    first film bit for bit; a film with more columns than a pooled grid gets a depositor that fits."""
+    from taichi_dem.generation.deposition import deposit_film, depositor_for, grid_columns
+
+    rng = np.random.default_rng(7)
+    spheres = [(np.zeros((1, 3)), np.array([r])) for r in rng.uniform(2.0, 5.0, 150)]
+    pairs = [(np.array([[-3.0, 0.0, 0.0], [3.0, 0.0, 0.0]]), np.array([3.0, 3.0])) for _ in range(40)]
+    small = depositor_for(150, 60.0, 60.0, 5.0, PLACE, 3)
+    assert depositor_for(150, 60.0, 60.0, 5.0, PLACE, 4) is small
+    first = deposit_film(spheres, 60.0, 60.0, PLACE, 3)
+    deposit_film(pairs, 50.0, 70.0, 1.02, 8)
+    again = deposit_film(spheres, 60.0, 60.0, PLACE, 3)
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+    wide = depositor_for(150, 400.0, 60.0, 5.0, PLACE, 3)
+    assert wide.fits(150, grid_columns(400.0, 60.0, 5.0, PLACE))
+
+
 def test_aggregate_wider_than_the_box_is_refused():
     """A 12-sphere chain 60 nm long cannot sit in a 50 nm periodic box: it would overlap its own image."""
     from taichi_dem.generation.deposition import FilmWidthError, deposit_film

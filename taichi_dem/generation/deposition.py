@@ -14,7 +14,9 @@ layer can raise its touch height, so the cost per aggregate depends on the rough
 film surface, not on the film's size. Buckets have a fixed capacity with an overflow flag; an
 overflow re-allocates the grid once (logged) and rebuilds it from the film, never dropping a
 particle. Kernel lengths are nm. The grid fields are passed to the kernels as arguments, so kernels
-follow a re-allocated grid (attributes of a data-oriented object are fixed at compile time).
+follow a re-allocated grid (attributes of a data-oriented object are fixed at compile time), and
+the box, cells, placement factor and seed live in a field (`GridT`), so a process keeps one
+depositor per grid size (`depositor_for`) and compiles its kernels once.
 """
 import logging
 import math
@@ -23,6 +25,7 @@ from typing import Callable
 import numpy as np
 import taichi as ti
 
+from taichi_dem.fieldpool import rounded
 from taichi_dem.generation.tunable import _random_rotation, _uniform
 from taichi_dem.measure import film_height, unwrapped_positions
 from taichi_dem.snapshot import Snapshot
@@ -30,54 +33,89 @@ from taichi_dem.snapshot import Snapshot
 log = logging.getLogger(__name__)
 
 
+def grid_columns(width_x: float, width_y: float, r_max: float, placement_factor: float,
+                 margin: float = 0.0) -> tuple[int, int]:
+    """Columns of the bucket grid along x and y: cells at least one largest contact distance
+    2 r_max placement_factor (+ margin, nm) wide; at least three each."""
+    reach = 2.0 * r_max * placement_factor + margin
+    ncx, ncy = int(width_x // reach), int(width_y // reach)
+    if ncx < 3 or ncy < 3:
+        raise ValueError(f"film box {width_x:g} x {width_y:g} nm is narrower than three largest radius sums "
+                         f"({3 * reach:g} nm); widen film.width")
+    return ncx, ncy
+
+
+GridT = ti.types.struct(box=ti.types.vector(2, ti.f64), cell=ti.types.vector(3, ti.f64), ncx=ti.i32, ncy=ti.i32, placement=ti.f64,
+                        seed=ti.i32)  # a depositor's runtime geometry (nm; `Depositor.configure`)
+
+
 @ti.data_oriented
 class Depositor:
-    """Film particles and their bucket grid (nm)."""
+    """Film particles and their bucket grid (nm). The box, the cells, the placement factor and the
+    seed are runtime values (`configure`), so one depositor (and its compiled kernels) serves every
+    film that fits (`depositor_for`)."""
 
     def __init__(self, capacity: int, width_x: float, width_y: float, r_max: float,
                  placement_factor: float = 1.0055, seed: int = 0, bucket: int = 32, layers: int = 64,
-                 margin: float = 0.0):
-        self.capacity, self.placement = int(capacity), float(placement_factor)
-        self.box = (float(width_x), float(width_y))
-        reach = 2.0 * r_max * self.placement + margin  # cells: the largest contact distance (+ a step, nm)
-        self.ncx, self.ncy = int(width_x // reach), int(width_y // reach)
-        if self.ncx < 3 or self.ncy < 3:
-            raise ValueError(f"film box {width_x:g} x {width_y:g} nm is narrower than three largest radius sums "
-                             f"({3 * reach:g} nm); widen film.box")
-        self.cell = (width_x / self.ncx, width_y / self.ncy, reach)
-        self.r_max = float(r_max)
-        self.seed = (seed ^ (seed >> 32)) & 0x7FFFFFFF
+                 margin: float = 0.0, columns: tuple[int, int] | None = None):
+        """Room for `capacity` particles and a grid of `columns` (at least the box's) columns of
+        `layers` layers of `bucket` particles, configured for the box (`configure`)."""
+        self.capacity = int(capacity)
         self.pos = ti.Vector.field(3, ti.f64, shape=self.capacity)
         self.rad = ti.field(ti.f64, shape=self.capacity)
         self.agg_pos = ti.Vector.field(3, ti.f64, shape=4096)
         self.agg_rad = ti.field(ti.f64, shape=4096)
         self.drop = ti.field(ti.f64, shape=())
         self.overflow = ti.field(ti.i32, shape=())
-        self.col_top = ti.field(ti.i32, shape=(self.ncx, self.ncy))
-        self.n = 0
+        self.grid = GridT.field(shape=())
+        ncx, ncy = grid_columns(width_x, width_y, r_max, placement_factor, margin)
+        self.columns = columns or (ncx, ncy)
+        self.col_top = ti.field(ti.i32, shape=self.columns)
         self.reallocations = 0
         self._allocate(bucket, layers)
+        self.configure(width_x, width_y, r_max, placement_factor, seed, margin)
+
+    def fits(self, capacity: int, columns: tuple[int, int]) -> bool:
+        return capacity <= self.capacity and all(c <= have for c, have in zip(columns, self.columns))
+
+    def configure(self, width_x: float, width_y: float, r_max: float, placement_factor: float, seed: int,
+                  margin: float = 0.0) -> None:
+        """A film of box width_x x width_y (nm) of particles of radius at most r_max, touching at
+        placement_factor x the radius sum; cells one largest contact distance (+ margin, nm)."""
+        self.placement = float(placement_factor)
+        self.box = (float(width_x), float(width_y))
+        reach = 2.0 * r_max * self.placement + margin  # cells: the largest contact distance (+ a step, nm)
+        self.ncx, self.ncy = grid_columns(width_x, width_y, r_max, placement_factor, margin)
+        if not self.fits(self.capacity, (self.ncx, self.ncy)):
+            raise ValueError(f"a film of {self.ncx} x {self.ncy} columns exceeds the depositor's {self.columns}")
+        self.cell = (width_x / self.ncx, width_y / self.ncy, reach)
+        self.r_max = float(r_max)
+        self.seed = (seed ^ (seed >> 32)) & 0x7FFFFFFF
+        self.grid[None] = GridT(box=self.box, cell=self.cell, ncx=self.ncx, ncy=self.ncy, placement=self.placement,
+                                seed=self.seed)
+        self.n = 0
 
     def _allocate(self, bucket: int, layers: int) -> None:
         self.bucket, self.layers = int(bucket), int(layers)
-        self.count = ti.field(ti.i32, shape=(self.ncx, self.ncy, self.layers))
-        self.items = ti.field(ti.i32, shape=(self.ncx, self.ncy, self.layers, self.bucket))
+        self.count = ti.field(ti.i32, shape=(*self.columns, self.layers))
+        self.items = ti.field(ti.i32, shape=(*self.columns, self.layers, self.bucket))
 
     @ti.func
     def _column(self, x: ti.f64, y: ti.f64):
-        xw = x - self.box[0] * ti.floor(x / self.box[0])
-        yw = y - self.box[1] * ti.floor(y / self.box[1])
-        return ti.min(ti.cast(xw / self.cell[0], ti.i32), self.ncx - 1), \
-            ti.min(ti.cast(yw / self.cell[1], ti.i32), self.ncy - 1)
+        g = self.grid[None]
+        xw = x - g.box[0] * ti.floor(x / g.box[0])
+        yw = y - g.box[1] * ti.floor(y / g.box[1])
+        return ti.min(ti.cast(xw / g.cell[0], ti.i32), g.ncx - 1), ti.min(ti.cast(yw / g.cell[1], ti.i32), g.ncy - 1)
 
     @ti.kernel
     def _place_aggregate(self, m: ti.i32, k: ti.i32, x_at: ti.f64, y_at: ti.f64):
         """Random rotation and lateral position of aggregate number k (particles about their
         centre of mass; x_at, y_at >= 0 fix the position instead); z stays relative."""
-        s = ti.cast(self.seed, ti.u32)
+        g = self.grid[None]
+        s = ti.cast(g.seed, ti.u32)
         rot = _random_rotation(_uniform(s, k, 0, 0, 0, 1), _uniform(s, k, 0, 0, 0, 2), _uniform(s, k, 0, 0, 0, 3))
-        x0 = _uniform(s, k, 0, 0, 0, 4) * self.box[0]
-        y0 = _uniform(s, k, 0, 0, 0, 5) * self.box[1]
+        x0 = _uniform(s, k, 0, 0, 0, 4) * g.box[0]
+        y0 = _uniform(s, k, 0, 0, 0, 5) * g.box[1]
         if x_at >= 0.0:
             x0, y0 = x_at, y_at
             rot = ti.Matrix.identity(ti.f64, 3)
@@ -89,26 +127,27 @@ class Depositor:
         """Highest offset that puts every particle of the aggregate at or above its touch height:
         drop = max_q (h_q - z_q), h_q = max(R_q, max_j z_j + sqrt(s^2 - rho^2))."""
         self.drop[None] = -ti.math.inf
+        g = self.grid[None]
         for q in range(m):
             p = self.agg_pos[q]
             r = self.agg_rad[q]
             h = r  # the substrate
             cx, cy = self._column(p[0], p[1])
             for ox, oy in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-                x = (cx + ox + self.ncx) % self.ncx
-                y = (cy + oy + self.ncy) % self.ncy
+                x = (cx + ox + g.ncx) % g.ncx
+                y = (cy + oy + g.ncy) % g.ncy
                 layer = self.col_top[x, y]
                 while layer >= 0:
                     # a film particle in this layer sits below (layer + 1) * cell, so it can lift
                     # q to at most that plus the largest contact distance
-                    if (layer + 1) * self.cell[2] + self.cell[2] <= h:
+                    if (layer + 1) * g.cell[2] + g.cell[2] <= h:
                         break
                     for b in range(ti.min(count[x, y, layer], items.shape[3])):
                         j = items[x, y, layer, b]
                         d = self.pos[j] - p
-                        d[0] -= self.box[0] * ti.round(d[0] / self.box[0])
-                        d[1] -= self.box[1] * ti.round(d[1] / self.box[1])
-                        s_ = self.placement * (r + self.rad[j])
+                        d[0] -= g.box[0] * ti.round(d[0] / g.box[0])
+                        d[1] -= g.box[1] * ti.round(d[1] / g.box[1])
+                        s_ = g.placement * (r + self.rad[j])
                         rho2 = d[0] * d[0] + d[1] * d[1]
                         if rho2 < s_ * s_:
                             h = ti.max(h, self.pos[j][2] + ti.sqrt(s_ * s_ - rho2))
@@ -131,7 +170,7 @@ class Depositor:
     def _file(self, i: ti.i32, count: ti.template(), items: ti.template()):
         p = self.pos[i]
         cx, cy = self._column(p[0], p[1])
-        cz = ti.cast(p[2] / self.cell[2], ti.i32)
+        cz = ti.cast(p[2] / self.grid[None].cell[2], ti.i32)
         if cz >= count.shape[2]:
             self.overflow[None] = 1
         else:
@@ -214,6 +253,27 @@ class Depositor:
         return self.pos.to_numpy()[: self.n]
 
 
+_DEPOSITORS: list[Depositor] = []  # this process's ballistic depositors, reused (`depositor_for`)
+
+
+def depositor_for(capacity: int, width_x: float, width_y: float, r_max: float, placement_factor: float,
+                  seed: int) -> Depositor:
+    """The smallest ballistic depositor of this process with room for the film, configured for it
+    and reset, else a new one (capacity rounded up to a power of two, columns to a multiple of 8),
+    kept for later calls: its kernels compile once (about 4 s), as `tunable.grower_for`'s."""
+    columns = grid_columns(width_x, width_y, r_max, placement_factor)
+    fitting = [d for d in _DEPOSITORS if d.fits(capacity, columns)]
+    if fitting:
+        dep = min(fitting, key=lambda d: (d.columns, d.capacity))
+        dep.configure(width_x, width_y, r_max, placement_factor, seed)
+    else:
+        dep = Depositor(rounded(capacity), width_x, width_y, r_max, placement_factor, seed,
+                        columns=tuple(-(-c // 8) * 8 for c in columns))
+        _DEPOSITORS.append(dep)
+    dep.reset()
+    return dep
+
+
 def deposit_film(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float, width_y: float,
                  placement_factor: float, seed: int, progress=None,
                  max_height: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
@@ -222,8 +282,7 @@ def deposit_film(aggregates: list[tuple[np.ndarray, np.ndarray]], width_x: float
     aggregate-major, and the number of aggregates deposited."""
     _check_fits(aggregates, width_x, width_y)
     radius = np.concatenate([r for _, r in aggregates])
-    dep = Depositor(len(radius), width_x, width_y, float(radius.max()), placement_factor, seed)
-    dep.reset()
+    dep = depositor_for(len(radius), width_x, width_y, float(radius.max()), placement_factor, seed)
     used = 0
     for k, (p, r) in enumerate(aggregates):
         top = dep.deposit(p, r, k)
