@@ -116,23 +116,32 @@ class BridgeModel:
         return np.max(modes, axis=0)
 
 
-@ti.func
-def rotation(axis_angle):
-    """(unit axis, cos, sin) of the rotation vector axis_angle (its direction the axis, its
-    length the angle, rad); (0, 1, 0) for no rotation."""
-    angle = axis_angle.norm()
-    k = axis_angle * 0.0
-    c, s = 1.0, 0.0
-    if angle > 0.0:
-        k = axis_angle / angle
-        c, s = ti.cos(angle), ti.sin(angle)
-    return k, c, s
+SMALL_ANGLE_SQ = 1e-4  # below (0.01 rad)^2 `rotation` sums its series: no sqrt, division or trig
 
 
 @ti.func
-def rotated(v, k, c, s):
-    """v rotated about the unit axis k by the angle of cosine c and sine s (Rodrigues' formula)."""
-    return v * c + k.cross(v) * s + k * (k.dot(v) * (1.0 - c))
+def rotation(w):
+    """Rodrigues' coefficients (cos a, sin(a)/a, (1 - cos a)/a^2) of the rotation by the vector w
+    (its direction the axis, its length a the angle, rad), for `rotated`. Below a = 0.01 rad (a
+    bond's turn in a step is about 1e-4 rad) their Taylor series in a^2 to a^6, whose first
+    omitted terms (a^8/40320 and smaller) lie below the rounding of 1; above, the trig functions."""
+    a2 = w.dot(w)
+    c = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 * (1.0 / 720.0)))
+    sin_a = 1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 * (1.0 / 5040.0)))
+    versine_a2 = 0.5 - a2 * (1.0 / 24.0 - a2 * (1.0 / 720.0 - a2 * (1.0 / 40320.0)))
+    if a2 > SMALL_ANGLE_SQ:
+        a = ti.sqrt(a2)
+        c = ti.cos(a)
+        sin_a = ti.sin(a) / a
+        versine_a2 = (1.0 - c) / a2
+    return c, sin_a, versine_a2
+
+
+@ti.func
+def rotated(v, w, c, sin_a, versine_a2):
+    """v rotated by the rotation vector w, with its coefficients from `rotation` (Rodrigues'
+    formula, v c + (w x v) sin(a)/a + w (w . v) (1 - cos a)/a^2)."""
+    return v * c + w.cross(v) * sin_a + w * (w.dot(v) * versine_a2)
 
 
 @ti.func
@@ -147,9 +156,11 @@ def turn_with_bond(f_s, m_b, n_old, n, spin):
     """The stored bond vectors f_s and m_b carried from axis n_old to axis n: turned by the mean
     particle rotation `spin` (rotation vector, rad), then by the smallest rotation that takes the
     turned old axis onto n; both rotations set up once for the two vectors."""
-    k, c, s = rotation(spin)
-    if s != 0.0 or c != 1.0:
-        f_s, m_b, n_old = rotated(f_s, k, c, s), rotated(m_b, k, c, s), rotated(n_old, k, c, s)
+    if spin.dot(spin) != 0.0:
+        c, sin_a, versine_a2 = rotation(spin)
+        f_s = rotated(f_s, spin, c, sin_a, versine_a2)
+        m_b = rotated(m_b, spin, c, sin_a, versine_a2)
+        n_old = rotated(n_old, spin, c, sin_a, versine_a2)
     k_a, c_a = n_old.cross(n), n_old.dot(n)
     return aligned(f_s, k_a, c_a), aligned(m_b, k_a, c_a)
 

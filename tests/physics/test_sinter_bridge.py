@@ -214,3 +214,34 @@ def test_largest_bonded_pair_is_pulled_to_its_break(backend, rh):
     assert list(log["criterion"]) == ["tension"]
     stretch = v * (log["step"][0] + 1) * sim.dt
     assert stretch == pytest.approx(SIGMA_C * 2 * big / E, abs=1.5 * v * sim.dt)
+
+
+def test_rotation_of_the_stored_vectors_equals_scipys(backend):
+    """`rotation` + `rotated` (Rodrigues with its series below 0.01 rad, the trig functions above)
+    against scipy's rotation of the same rotation vectors, on both sides of the switch: the
+    series is exact to rounding where it is used."""
+    import taichi as ti
+    from scipy.spatial.transform import Rotation
+
+    from taichi_dem.physics.sinter_bridge import rotated, rotation
+
+    rng = np.random.default_rng(3)
+    angles = np.array([1e-9, 1e-4, 0.0099, 0.0101, 0.3, 3.0])
+    axes = rng.normal(size=(len(angles), 3))
+    w = axes / np.linalg.norm(axes, axis=1)[:, None] * angles[:, None]
+    v = rng.normal(size=(len(angles), 3))
+
+    @ti.kernel
+    def turn(w: ti.types.ndarray(), v: ti.types.ndarray(), out: ti.types.ndarray()):
+        for k in range(w.shape[0]):
+            wk = ti.Vector([w[k, 0], w[k, 1], w[k, 2]], dt=ti.f64)
+            vk = ti.Vector([v[k, 0], v[k, 1], v[k, 2]], dt=ti.f64)
+            c, sin_a, versine_a2 = rotation(wk)
+            r = rotated(vk, wk, c, sin_a, versine_a2)
+            for a in ti.static(range(3)):
+                out[k, a] = r[a]
+
+    out = np.zeros_like(v)
+    turn(w, v, out)
+    expected = Rotation.from_rotvec(w).apply(v)
+    np.testing.assert_allclose(out, expected, rtol=0, atol=per_precision(4e-16, 4e-16, 1e-6) * np.abs(v).max())
