@@ -226,7 +226,7 @@ def pair_force(p, S: ti.template(), box, L: ti.template(), B: ti.template(), dee
         d += S.pos_lo[j] - S.pos_lo[i]
     r = d.norm()
     s = r - S.radius[i] - S.radius[j]
-    n = d / r
+    n = d * (1.0 / r)  # one division, not three
     v_rel = S.vel[j] - S.vel[i]
     force = ti.Vector([0.0, 0.0, 0.0])
     t_i = ti.Vector([0.0, 0.0, 0.0])

@@ -145,10 +145,11 @@ def rotated(v, w, c, sin_a, versine_a2):
 
 
 @ti.func
-def aligned(v, k, c):
+def aligned(v, k, c, inv_1c):
     """v rotated by the smallest rotation that takes a unit vector a onto a unit vector b, given
-    k = a x b and c = a . b."""
-    return v * c + k.cross(v) + k * (k.dot(v) / ti.max(1.0 + c, 1e-12))
+    k = a x b, c = a . b and inv_1c = 1 / max(1 + c, 1e-12) (one division for the vectors of a
+    bond)."""
+    return v * c + k.cross(v) + k * (k.dot(v) * inv_1c)
 
 
 @ti.func
@@ -162,7 +163,8 @@ def turn_with_bond(f_s, m_b, n_old, n, spin):
         m_b = rotated(m_b, spin, c, sin_a, versine_a2)
         n_old = rotated(n_old, spin, c, sin_a, versine_a2)
     k_a, c_a = n_old.cross(n), n_old.dot(n)
-    return aligned(f_s, k_a, c_a), aligned(m_b, k_a, c_a)
+    inv_1c = 1.0 / ti.max(1.0 + c_a, 1e-12)
+    return aligned(f_s, k_a, c_a, inv_1c), aligned(m_b, k_a, c_a, inv_1c)
 
 
 @ti.func
@@ -193,7 +195,8 @@ def beam_update(r, n, n_old, f_n, f_s, m_b, m_t, v_n, v_c, w_rel, spin, length0,
     carried one plus -k_n A v_n dt."""
     area = math.pi * r_sb * r_sb
     second = 0.25 * math.pi * r_sb ** 4
-    k_n, k_s = BP.youngs / length0, BP.shear_modulus / length0
+    inv_l0 = 1.0 / length0
+    k_n, k_s = BP.youngs * inv_l0, BP.shear_modulus * inv_l0
     f_n, f_s, m_b, m_t = carry(f_n, f_s, m_b, m_t, n_old, n, spin, options)
     du = v_c * dt
     dth = w_rel * dt
@@ -213,12 +216,13 @@ def bridge_stresses(f_n, f_s, m_b, m_t, r_sb, options: ti.template()):
     """(sigma, tau): largest tensile fibre stress -F_n/A + |M_b| r_sb/I (|F_n|/A with
     COMPRESSION_BREAKS) and largest shear stress |F_s|/A + |M_t| r_sb/J of a bridge (stress
     units)."""
-    area = math.pi * r_sb * r_sb
-    second = 0.25 * math.pi * r_sb ** 4
+    inv_r = 1.0 / r_sb
+    inv_area = inv_r * inv_r * (1.0 / math.pi)  # 1 / A
+    r_over_i = 4.0 * inv_area * inv_r  # r_sb / I = 4 / (pi r_sb^3); r_sb / J is half of it
     axial = -f_n
     if ti.static(options & COMPRESSION_BREAKS):
         axial = ti.abs(f_n)
-    return axial / area + m_b.norm() * r_sb / second, f_s.norm() / area + ti.abs(m_t) * r_sb / (2.0 * second)
+    return axial * inv_area + m_b.norm() * r_over_i, f_s.norm() * inv_area + ti.abs(m_t) * 0.5 * r_over_i
 
 
 @ti.func
