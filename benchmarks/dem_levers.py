@@ -10,7 +10,9 @@ itself came out 22 % "faster"). Both trees therefore run in one process (the sec
 modules imported under the same names after the first's are set aside, on the one Taichi
 runtime), their simulations stepped in turns of a few steps, many turns: the gain is the median
 of the per-turn time ratios, with its quartiles; `--control` adds the baseline against a copy of
-itself, the noise floor (median 0.997, quartiles 0.89-1.11 with 80 turns of 15 steps). The row
+itself, the noise floor (median 0.997, quartiles 0.89-1.11 with 80 turns of 15 steps). After the
+turns both simulations have made the same steps: the largest position difference between them
+says whether the lever changes results (0: bit for bit). The row
 of the lever (`--lever NAME`) is added to benchmarks/results/dem_levers.json, which keeps the
 rows of earlier levers.
 
@@ -28,6 +30,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import RESULTS_DIR, machine, write_results  # noqa: E402
@@ -87,8 +91,10 @@ def worker(baseline: str, lever: str, film_path: str, precision: str, threads: i
             sim.run(steps)
             out.append(1e3 * (time.perf_counter() - t0) / steps)
     ratios = sorted(b / a for b, a in zip(*times))
+    moved = float(np.abs(sims[1].positions() - sims[0].positions()).max())
     return {"baseline_ms": statistics.median(times[0]), "lever_ms": statistics.median(times[1]),
-            "gain": statistics.median(ratios), "gain_quartiles": [ratios[turns // 4], ratios[(3 * turns) // 4]]}
+            "gain": statistics.median(ratios), "gain_quartiles": [ratios[turns // 4], ratios[(3 * turns) // 4]],
+            "steps_run": sims[0].steps, "max_position_difference_nm": moved}
 
 
 def _run(args: list[str]) -> dict:
@@ -125,7 +131,8 @@ def main() -> None:
         pairs.append(("control: baseline against a copy", copy))
     print(f"# ms per step, 20,000-particle film, cpu, {args.threads} thread(s), {args.turns} turns of {args.steps} "
           f"steps per tree in one process; gain = median of the per-turn ratios; {machine()}")
-    print(f"{'lever':>34} {'precision':>9} {'variant':>8} {'baseline':>9} {'lever':>9} {'gain':>6} {'quartiles':>12}")
+    print(f"{'lever':>34} {'precision':>9} {'variant':>8} {'baseline':>9} {'lever':>9} {'gain':>6} {'quartiles':>12} "
+          f"{'max |dx| nm':>10}")
     rows = []
     for name, tree in pairs:
         for precision in args.precisions:
@@ -134,7 +141,7 @@ def main() -> None:
                             str(args.steps)])
                 q = row["gain_quartiles"]
                 print(f"{name:>34} {precision:>9} {variant:>8} {row['baseline_ms']:>9.3f} {row['lever_ms']:>9.3f} "
-                      f"{row['gain']:>6.3f} {q[0]:>5.3f}-{q[1]:.3f}")
+                      f"{row['gain']:>6.3f} {q[0]:>5.3f}-{q[1]:.3f} {row['max_position_difference_nm']:>10.2e}")
                 rows.append({"lever": name, "precision": precision, "variant": variant, **row, "arch": "cpu",
                              "threads": args.threads, "turns": args.turns, "steps": args.steps, "machine": machine()})
     path = RESULTS_DIR / "dem_levers.json"
