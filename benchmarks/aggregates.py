@@ -37,17 +37,21 @@ def worker(arch: str, thesis_count: int) -> list[dict]:
     from taichi_dem.backend import init_backend
     from taichi_dem.config import validate_config
     from taichi_dem.generation.aggregates import make_aggregates, plan
-    from taichi_dem.generation.tunable import grower_for
+    from taichi_dem.generation.tunable import GrowthParams, grower_for, split_clusters
 
     backend = init_backend(arch, "f64")
     rows = []
     for name, agg in cases(thesis_count):
         cfg = validate_config({"aggregates": agg}).aggregates
         sizes, clusters, radius, _ = plan(cfg, 1)
-        grower_for(len(radius), sum(len(c) for c in clusters), len(sizes))  # the ensemble's, pooled
+        # the pooled grower the ensemble will get (grower_for chooses the same one again below)
+        grower = grower_for(len(radius), sum(len(c) for c in clusters), len(sizes))
         warm = validate_config({"aggregates": {**agg, "count": 8}}).aggregates
+        w_sizes, _, w_radius, _ = plan(warm, 2)
         t0 = time.perf_counter()
-        make_aggregates(warm, 2)
+        grower.load(w_radius, [split_clusters(int(n), warm.cluster_size) for n in w_sizes], GrowthParams(seed=2))
+        grower.grow()
+        grower.touching_pairs(warm.contact_factor)
         compile_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         snap, growth = make_aggregates(cfg, 1)
