@@ -45,8 +45,9 @@ def grid_columns(width_x: float, width_y: float, r_max: float, placement_factor:
     return ncx, ncy
 
 
-GridT = ti.types.struct(box=ti.types.vector(2, ti.f64), cell=ti.types.vector(3, ti.f64), ncx=ti.i32, ncy=ti.i32, placement=ti.f64,
-                        seed=ti.i32)  # a depositor's runtime geometry (nm; `Depositor.configure`)
+# a depositor's runtime geometry (nm; `Depositor.configure`)
+GridT = ti.types.struct(box=ti.types.vector(2, ti.f64), cell=ti.types.vector(3, ti.f64), ncx=ti.i32, ncy=ti.i32,
+                        placement=ti.f64, seed=ti.i32)
 
 
 @ti.data_oriented
