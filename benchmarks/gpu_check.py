@@ -58,7 +58,8 @@ def worker(arch: str, precision: str, sizes: list[int], steps: int, out_dir: str
         path = Path(out_dir) / f"{backend.arch}_{precision}_{size}.npy"
         np.save(path, sim.state.pos.to_numpy()[: snap.n].astype(np.float64))
         rows.append({"arch": backend.arch, "precision": precision, "threads": backend.threads, "requested": size,
-                     "particles": snap.n, "bridges": sim.bonds.n, "steps": steps + 10, "setup_s": setup,
+                     "particles": snap.n, "bridges": sim.bonds.n, "steps": steps + 10, "dt_s": step.dt * 1e-12,
+                     "setup_s": setup,
                      "wall_s": wall, "particle_steps_per_s": snap.n * steps / wall,
                      "peak_host_memory_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
                      "mean_radius_nm": float(radii.mean()), "positions": str(path), "machine": machine()})
