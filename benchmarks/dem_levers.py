@@ -5,8 +5,9 @@ same film ("full"), on this tree and on `--baseline DIR` (a checkout of the comm
 lever, e.g. `git worktree add /tmp/base HEAD~1`).
 
 This host is shared: its speed drifts by tens of per cent within a minute, so even the best of
-several alternating processes cannot resolve a 5 % lever (a tree measured against a copy of
-itself came out 22 % "faster"). Both trees therefore run in one process (the second tree's
+several alternating processes cannot resolve a 5 % lever (the "full" model, which a bridge
+lever does not touch, came out 27 % "faster"; the best turn of a tree against a copy of itself
+in one process, 22 %). Both trees therefore run in one process (the second tree's
 modules imported under the same names after the first's are set aside, on the one Taichi
 runtime), their simulations stepped in turns of a few steps, many turns: the gain is the median
 of the per-turn time ratios, with its quartiles; `--control` adds the baseline against a copy of
