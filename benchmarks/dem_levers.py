@@ -26,7 +26,6 @@ import argparse
 import json
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -35,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS_DIR, machine, write_results  # noqa: E402
+from common import RESULTS_DIR, machine, run_worker, write_results  # noqa: E402
 from dem import film_snapshot, make_film  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -98,13 +97,6 @@ def worker(baseline: str, lever: str, film_path: str, precision: str, threads: i
             "steps_run": sims[0].steps, "max_position_difference_nm": moved}
 
 
-def _run(args: list[str]) -> dict:
-    out = subprocess.run([sys.executable, __file__, "--worker", *args], capture_output=True, text=True)
-    if out.returncode != 0:
-        raise RuntimeError(f"{args}: {out.stderr.strip().splitlines()[-1]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", type=Path, help="a checkout of the commit before the lever")
@@ -138,8 +130,10 @@ def main() -> None:
     for name, tree in pairs:
         for precision in args.precisions:
             for variant in VARIANTS:
-                row = _run([baseline, str(tree), str(film), precision, str(args.threads), variant, str(args.turns),
-                            str(args.steps)])
+                row = run_worker(__file__, [baseline, str(tree), str(film), precision, str(args.threads), variant,
+                                            str(args.turns), str(args.steps)], f"{name} {precision} {variant}")
+                if not row:  # reported and skipped
+                    continue
                 q = row["gain_quartiles"]
                 print(f"{name:>34} {precision:>9} {variant:>8} {row['baseline_ms']:>9.3f} {row['lever_ms']:>9.3f} "
                       f"{row['gain']:>6.3f} {q[0]:>5.3f}-{q[1]:.3f} {row['max_position_difference_nm']:>10.2e}")
